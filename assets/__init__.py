@@ -1,0 +1,1 @@
+"""Non-code files shipped with trackcoach: bundled tracks, vehicle meshes, racing lines."""

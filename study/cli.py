@@ -1,0 +1,111 @@
+"""The ``trackcoach`` command line: one subcommand per job, one-line errors, non-zero exit codes."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from tracks.catalog import DEFAULT_TRACK, bundled_dir, list_tracks, load_track, write_track
+from tracks.errors import TrackFileError
+from tracks.geometry import Track
+
+EXIT_BAD_INPUT = 2
+
+
+class CliError(Exception):
+    """A user mistake the command line reports in one line."""
+
+
+def _summary(track: Track) -> list[str]:
+    s = np.arange(0.0, track.length_m, 1.0)
+    wl, wr = track.widths(s)
+    width = wl + wr
+    z = track.elevation(s)
+    corners = track.corners()
+    return [
+        f"track      {track.name}",
+        f"source     {track.source}",
+        f"length     {track.length_m:.1f} m",
+        f"width      {width.min():.1f} to {width.max():.1f} m (mean {width.mean():.1f} m)",
+        f"elevation  {z.min():.1f} to {z.max():.1f} m (range {z.max() - z.min():.1f} m)",
+        f"corners    {len(corners)}",
+        f"friction   track {track.mu_track:g}, off track {track.mu_offtrack:g}",
+    ]
+
+
+def _track_list(args: argparse.Namespace) -> int:
+    for name in list_tracks():
+        track = load_track(name)
+        default = "  (default)" if name == DEFAULT_TRACK else ""
+        print(f"{name:20s} {track.length_m / 1000:6.3f} km  {track.source}{default}")
+    return 0
+
+
+def _track_show(args: argparse.Namespace) -> int:
+    from study.figures import plan_view
+
+    track = load_track(args.name)
+    print("\n".join(_summary(track)))
+    png = Path(args.png) if args.png else Path(f"{track.name}.png")
+    plan_view(track, png)
+    print(f"plan view  {png}")
+    return 0
+
+
+def _track_build(args: argparse.Namespace) -> int:
+    from tracks.thunderhill import build_thunderhill_west
+
+    builders = {"thunderhill_west": build_thunderhill_west}
+    if args.name not in builders:
+        raise CliError(f"no survey builder for {args.name!r}; known: {', '.join(builders)}")
+    track, report = builders[args.name](args.source)
+    out = Path(args.out) if args.out else bundled_dir()
+    toml_path = write_track(track, out, altitude_datum_m=round(report.altitude_datum_m, 3))
+    print("\n".join(_summary(track)))
+    print(f"rigid fit  rotation {report.fit_rotation_deg:.3f} deg, translation "
+          f"({report.fit_translation_m[0]:.2f}, {report.fit_translation_m[1]:.2f}) m, "
+          f"RMS {report.fit_rms_m:.2f} m over the RTK centre trace")
+    print(f"elevation  {report.elevation_points} RTK points, datum {report.altitude_datum_m:.2f} m")
+    print(f"written    {toml_path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="trackcoach",
+        description="MuJoCo vehicle-dynamics harness for computational driving coaching.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    track = sub.add_parser("track", help="list, show and build tracks",
+                           description="List, show and build race tracks.")
+    track_sub = track.add_subparsers(dest="track_command", required=True, metavar="ACTION")
+    p = track_sub.add_parser("list", help="list the bundled tracks")
+    p.set_defaults(func=_track_list)
+    p = track_sub.add_parser("show", help="print a track's figures and write its plan view PNG")
+    p.add_argument("name", nargs="?", default=DEFAULT_TRACK,
+                   help="bundled track name, or path of a .toml or TUM .csv track file")
+    p.add_argument("--png", help="plan view file (default: NAME.png)")
+    p.set_defaults(func=_track_show)
+    p = track_sub.add_parser("build", help="build a track from survey data")
+    p.add_argument("name", help="track to build (thunderhill_west)")
+    p.add_argument("--from", dest="source", required=True, help="folder of survey files")
+    p.add_argument("--out", help="output folder (default: the bundled tracks folder)")
+    p.set_defaults(func=_track_build)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (TrackFileError, CliError) as exc:
+        print(f"trackcoach: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

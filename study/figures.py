@@ -1,0 +1,55 @@
+"""Figures written as PNG files: the track plan view."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: never ask for a display
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.collections import PolyCollection  # noqa: E402
+
+from tracks.geometry import Track  # noqa: E402
+
+
+def plan_view(track: Track, path: str | Path, *, dpi: int = 150) -> Path:
+    """Plan view: surface coloured by elevation, the start/finish line and numbered corners."""
+    path = Path(path)
+    s = np.arange(0.0, track.length_m, 2.0)
+    left, right = track.edges(s)
+    quads = np.stack([left, np.roll(left, -1, 0), np.roll(right, -1, 0), right], axis=1)
+    z = track.elevation(s)
+    fig, ax = plt.subplots(figsize=(8, 8), layout="constrained")
+    surface = PolyCollection(quads, array=z, cmap="terrain", edgecolors="face", linewidths=0.3)
+    ax.add_collection(surface)
+    ax.plot(*left.T, color="0.2", lw=0.6)
+    ax.plot(*right.T, color="0.2", lw=0.6)
+    wl, wr = track.widths(0.0)
+    start = np.stack([track.to_xy(0.0, wl + 3.0), track.to_xy(0.0, -wr - 3.0)])
+    ax.plot(*start.T, color="red", lw=2.5, label="start/finish")
+    psi0 = float(track.heading(0.0))
+    p0 = track.position(0.0)
+    ax.annotate("", xy=p0 + 40.0 * np.array([np.cos(psi0), np.sin(psi0)]), xytext=p0,
+                arrowprops={"arrowstyle": "->", "color": "red"})
+    for number, (_, apex, direction) in enumerate(track.corners(), start=1):
+        w_l, w_r = track.widths(apex)
+        # label on the outside of the corner, clear of the asphalt
+        offset = -(w_r + 14.0) if direction > 0 else w_l + 14.0
+        ax.text(*track.to_xy(apex, offset), str(number), ha="center", va="center", fontsize=9,
+                bbox={"boxstyle": "circle,pad=0.2", "fc": "white", "ec": "0.3"})
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.margins(0.05)
+    ax.set_xlabel("x (m, east)")
+    ax.set_ylabel("y (m, north)")
+    ax.set_title(f"{track.name}: {track.length_m / 1000:.2f} km, direction of travel from the red line")
+    fig.colorbar(surface, ax=ax, label="elevation (m)", shrink=0.7)
+    ax.legend(loc="lower right")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)
+    tmp.replace(path)
+    return path

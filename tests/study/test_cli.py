@@ -1,0 +1,71 @@
+"""The command line: help, track list/show/build, and one-line errors with a non-zero exit."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from study.cli import main
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "study.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_help_lists_subcommands() -> None:
+    out = run("--help")
+    assert out.returncode == 0
+    assert "track" in out.stdout
+    for sub in (["track", "--help"], ["track", "show", "--help"], ["track", "build", "--help"]):
+        assert run(*sub).returncode == 0
+
+
+def test_track_list(capsys) -> None:
+    assert main(["track", "list"]) == 0
+    out = capsys.readouterr().out
+    assert "thunderhill_west" in out and "(default)" in out
+
+
+def test_track_show_writes_plan_view(tmp_path: Path, capsys) -> None:
+    png = tmp_path / "th.png"
+    assert main(["track", "show", "thunderhill_west", "--png", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "length     2667" in out and "corners" in out and "elevation" in out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert png.stat().st_size > 20_000
+
+
+def test_build_writes_a_loadable_track(tmp_path: Path, survey_dir: Path, capsys) -> None:
+    assert main(["track", "build", "thunderhill_west", "--from", str(survey_dir), "--out",
+                 str(tmp_path)]) == 0
+    assert (tmp_path / "thunderhill_west.csv").exists()
+    assert main(["track", "show", str(tmp_path / "thunderhill_west.toml"), "--png",
+                 str(tmp_path / "p.png")]) == 0
+
+
+@pytest.mark.parametrize("content, field", [
+    ("# x_m,y_m,w_tr_right_m\n1,2,3\n", "w_tr_left_m"),
+    ("# x_m,y_m,w_tr_right_m,w_tr_left_m\n" + "1,2,3,nan\n" * 10, "row 2"),
+])
+def test_bad_track_file_gives_one_line_and_exit_2(tmp_path: Path, content: str, field: str) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text(content)
+    out = run("track", "show", str(bad), "--png", str(tmp_path / "x.png"))
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert str(bad) in lines[0] and field in lines[0]
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_unknown_track_and_bad_toml(tmp_path: Path) -> None:
+    out = run("track", "show", "no_such_track")
+    assert out.returncode == 2 and "unknown track" in out.stderr
+    toml = tmp_path / "t.toml"
+    toml.write_text('name = "t"\nsource = "x"\ncsv = "t.csv"\nmu_track = 7\n')
+    out = run("track", "show", str(toml))
+    assert out.returncode == 2 and "mu_track" in out.stderr and len(out.stderr.splitlines()) == 1

@@ -1,0 +1,146 @@
+"""The terrain under a track as a MuJoCo height field, and the surface map (track or grass, friction).
+
+The road surface follows the centre line's elevation straight across its width (no camber data
+survives the 1 m altitude quantisation); beyond the edges and a shoulder, the run-off blends into
+a smooth terrain made by spreading the track's elevation outward. About 1 m cells: MuJoCo's height
+fields are for macro terrain, and contact cost grows with the cells under each wheel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from scipy.ndimage import gaussian_filter
+
+from tracks.geometry import Track
+
+
+@dataclass(frozen=True)
+class HeightfieldConfig:
+    """How the terrain grid is laid out around a track.
+
+    Attributes:
+      cell_m: grid spacing.
+      margin_m: grid extent beyond the outermost edge point.
+      shoulder_m: flat run-off beyond each edge at the road's height.
+      blend_m: distance over which the run-off blends into the surrounding terrain.
+      terrain_smoothing_m: spread (Gaussian sigma) of the elevation field away from the track.
+      base_m: thickness of the solid below the lowest point (MuJoCo's base height).
+    """
+
+    cell_m: float = 1.0
+    margin_m: float = 40.0
+    shoulder_m: float = 1.5
+    blend_m: float = 20.0
+    terrain_smoothing_m: float = 15.0
+    base_m: float = 5.0
+
+
+@dataclass(frozen=True)
+class Heightfield:
+    """A regular grid of terrain heights in the world frame.
+
+    Attributes:
+      heights_m: [rows, cols] terrain z at the grid nodes; row i lies at y0_m + i * cell_m, column
+        j at x0_m + j * cell_m.
+      x0_m: x of column 0.
+      y0_m: y of row 0.
+      cell_m: grid spacing.
+      base_m: thickness of the solid below the lowest node.
+    """
+
+    heights_m: np.ndarray
+    x0_m: float
+    y0_m: float
+    cell_m: float
+    base_m: float = 5.0
+
+    def validate(self) -> None:
+        if self.heights_m.ndim != 2 or min(self.heights_m.shape) < 2:
+            raise ValueError("heightfield needs a 2-D grid of at least 2 x 2 nodes")
+        if not np.all(np.isfinite(self.heights_m)):
+            raise ValueError("heightfield has non-finite heights")
+
+    @property
+    def extent_m(self) -> tuple[float, float, float, float]:
+        rows, cols = self.heights_m.shape
+        return (self.x0_m, self.x0_m + (cols - 1) * self.cell_m,
+                self.y0_m, self.y0_m + (rows - 1) * self.cell_m)
+
+    def height_at(self, x_m, y_m) -> np.ndarray:
+        """Height under (x, y) on MuJoCo's triangulation of the grid (clamped at the border)."""
+        rows, cols = self.heights_m.shape
+        fx = np.clip((np.asarray(x_m, dtype=float) - self.x0_m) / self.cell_m, 0, cols - 1 - 1e-9)
+        fy = np.clip((np.asarray(y_m, dtype=float) - self.y0_m) / self.cell_m, 0, rows - 1 - 1e-9)
+        j, i = fx.astype(int), fy.astype(int)
+        u, v = fx - j, fy - i
+        h = self.heights_m
+        h00, h10, h01, h11 = h[i, j], h[i, j + 1], h[i + 1, j], h[i + 1, j + 1]
+        # each cell is two triangles split along its (0,0)-(1,1) diagonal
+        lower = h00 + u * (h10 - h00) + v * (h11 - h10)
+        upper = h00 + v * (h01 - h00) + u * (h11 - h01)
+        return np.where(u >= v, lower, upper)
+
+    def add_to_spec(self, spec: mujoco.MjSpec, name: str = "terrain") -> mujoco.MjsGeom:
+        """Add the height field asset and a static geom for it to a MuJoCo model spec."""
+        rows, cols = self.heights_m.shape
+        x_min, x_max, y_min, y_max = self.extent_m
+        z_min, z_max = float(self.heights_m.min()), float(self.heights_m.max())
+        z_span = max(z_max - z_min, 1e-3)
+        hfield = spec.add_hfield()
+        hfield.name = name
+        hfield.nrow = rows
+        hfield.ncol = cols
+        hfield.size = [0.5 * (x_max - x_min), 0.5 * (y_max - y_min), z_span, self.base_m]
+        # MuJoCo wants elevations in [0, 1], scaled by size[2]; row 0 is the lowest y
+        hfield.userdata = ((self.heights_m - z_min) / z_span).astype(np.float32).ravel().tolist()
+        geom = spec.worldbody.add_geom()
+        geom.name = name
+        geom.type = mujoco.mjtGeom.mjGEOM_HFIELD
+        geom.hfieldname = name
+        geom.pos = [0.5 * (x_min + x_max), 0.5 * (y_min + y_max), z_min]
+        return geom
+
+
+def build_heightfield(track: Track, config: HeightfieldConfig = HeightfieldConfig()) -> Heightfield:
+    """Terrain grid for ``track``: road at the centre line's height, run-off blended outward."""
+    left, right = track.edges()
+    pts = np.vstack([left, right])
+    cell = config.cell_m
+    x0 = np.floor((pts[:, 0].min() - config.margin_m) / cell) * cell
+    y0 = np.floor((pts[:, 1].min() - config.margin_m) / cell) * cell
+    cols = int(np.ceil((pts[:, 0].max() + config.margin_m - x0) / cell)) + 1
+    rows = int(np.ceil((pts[:, 1].max() + config.margin_m - y0) / cell)) + 1
+    gx, gy = np.meshgrid(x0 + cell * np.arange(cols), y0 + cell * np.arange(rows))
+    s, n = track.project(np.stack([gx.ravel(), gy.ravel()], axis=-1))
+    z_road = track.elevation(s)
+    wl, wr = track.widths(s)
+    outside = np.maximum.reduce([n - wl, -wr - n, np.zeros_like(n)]) - config.shoulder_m
+    terrain = gaussian_filter(z_road.reshape(rows, cols), config.terrain_smoothing_m / cell,
+                              mode="nearest").ravel()
+    t = np.clip(outside / config.blend_m, 0.0, 1.0)
+    alpha = t * t * (3.0 - 2.0 * t)  # smoothstep: no kink where the run-off meets the terrain
+    heights = ((1.0 - alpha) * z_road + alpha * terrain).reshape(rows, cols)
+    field = Heightfield(heights_m=heights, x0_m=float(x0), y0_m=float(y0), cell_m=cell,
+                        base_m=config.base_m)
+    field.validate()
+    return field
+
+
+class SurfaceMap:
+    """On track or off track (grass) for any (x, y), and the surface friction there."""
+
+    def __init__(self, track: Track) -> None:
+        self.track = track
+
+    def on_track(self, xy, s_guess_m=None) -> tuple[np.ndarray, np.ndarray]:
+        """(on_track mask, station s) for points [..., 2]; ``s_guess_m`` warm-starts the search."""
+        s, n = self.track.project(xy, s_guess_m)
+        wl, wr = self.track.widths(s)
+        return (n <= wl) & (n >= -wr), s
+
+    def friction(self, xy, s_guess_m=None) -> np.ndarray:
+        on, _ = self.on_track(xy, s_guess_m)
+        return np.where(on, self.track.mu_track, self.track.mu_offtrack)
