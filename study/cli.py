@@ -47,8 +47,19 @@ def _track_list(args: argparse.Namespace) -> int:
 def _track_show(args: argparse.Namespace) -> int:
     from study.figures import plan_view
 
+    import mujoco
+
+    from tracks.heightfield import build_heightfield
+
     track = load_track(args.name)
     print("\n".join(_summary(track)))
+    field = build_heightfield(track)
+    spec = mujoco.MjSpec()
+    field.add_to_spec(spec)
+    spec.compile()
+    rows, cols = field.heights_m.shape
+    print(f"terrain    MuJoCo height field {cols} x {rows} nodes at {field.cell_m:g} m, "
+          f"{field.heights_m.min():.1f} to {field.heights_m.max():.1f} m")
     png = Path(args.png) if args.png else Path(f"{track.name}.png")
     plan_view(track, png)
     print(f"plan view  {png}")

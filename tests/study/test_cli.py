@@ -35,6 +35,7 @@ def test_track_show_writes_plan_view(tmp_path: Path, capsys) -> None:
     assert main(["track", "show", "thunderhill_west", "--png", str(png)]) == 0
     out = capsys.readouterr().out
     assert "length     2667" in out and "corners" in out and "elevation" in out
+    assert "terrain    MuJoCo height field" in out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert png.stat().st_size > 20_000
 
