@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import sparse
 from scipy.interpolate import CubicSpline, splev, splprep
+from scipy.ndimage import gaussian_filter1d
 from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
@@ -276,8 +277,6 @@ class Track:
         Consecutive runs bending the same way with less than ``merge_gap_m`` of straighter road
         between them are one corner; a corner must turn the car by ``min_heading_change_deg``.
         """
-        from scipy.ndimage import gaussian_filter1d
-
         s = np.arange(0.0, self.length_m, 1.0)
         k = gaussian_filter1d(self.curvature(s), smoothing_m, mode="wrap")
         bent = np.abs(k) > 1.0 / max_radius_m
