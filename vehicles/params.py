@@ -30,7 +30,7 @@ class ParameterError(ValueError):
         super().__init__(": ".join(p for p in (str(self.path), key, reason) if p))
 
 
-def _p(lo: float, hi: float, *, length: tuple[int, int] | None = None):
+def _param(lo: float, hi: float, *, length: tuple[int, int] | None = None):
     """A parameter field with its admissible range (and, for lists, admissible length)."""
     return field(metadata={"range": (lo, hi), "length": length})
 
@@ -54,18 +54,18 @@ class Chassis:
       height_m: overall height.
     """
 
-    mass_kg: float = _p(500.0, 5000.0)
-    front_weight_fraction: float = _p(0.3, 0.7)
-    wheelbase_m: float = _p(1.5, 4.0)
-    track_front_m: float = _p(1.0, 2.2)
-    track_rear_m: float = _p(1.0, 2.2)
-    cg_height_m: float = _p(0.2, 1.2)
-    yaw_inertia_kgm2: float = _p(300.0, 15000.0)
-    roll_inertia_kgm2: float = _p(100.0, 5000.0)
-    pitch_inertia_kgm2: float = _p(300.0, 15000.0)
-    length_m: float = _p(2.5, 6.5)
-    width_m: float = _p(1.4, 2.6)
-    height_m: float = _p(0.9, 2.2)
+    mass_kg: float = _param(500.0, 5000.0)
+    front_weight_fraction: float = _param(0.3, 0.7)
+    wheelbase_m: float = _param(1.5, 4.0)
+    track_front_m: float = _param(1.0, 2.2)
+    track_rear_m: float = _param(1.0, 2.2)
+    cg_height_m: float = _param(0.2, 1.2)
+    yaw_inertia_kgm2: float = _param(300.0, 15000.0)
+    roll_inertia_kgm2: float = _param(100.0, 5000.0)
+    pitch_inertia_kgm2: float = _param(300.0, 15000.0)
+    length_m: float = _param(2.5, 6.5)
+    width_m: float = _param(1.4, 2.6)
+    height_m: float = _param(0.9, 2.2)
 
 
 @dataclass(frozen=True)
@@ -83,14 +83,14 @@ class Suspension:
       bump_stop_npm: bump-stop stiffness beyond the travel.
     """
 
-    spring_front_npm: float = _p(5e3, 3e5)
-    spring_rear_npm: float = _p(5e3, 3e5)
-    damper_front_nspm: float = _p(5e2, 5e4)
-    damper_rear_nspm: float = _p(5e2, 5e4)
-    antiroll_front_nmprad: float = _p(0.0, 3e5)
-    antiroll_rear_nmprad: float = _p(0.0, 3e5)
-    travel_m: float = _p(0.02, 0.3)
-    bump_stop_npm: float = _p(1e4, 5e6)
+    spring_front_npm: float = _param(5e3, 3e5)
+    spring_rear_npm: float = _param(5e3, 3e5)
+    damper_front_nspm: float = _param(5e2, 5e4)
+    damper_rear_nspm: float = _param(5e2, 5e4)
+    antiroll_front_nmprad: float = _param(0.0, 3e5)
+    antiroll_rear_nmprad: float = _param(0.0, 3e5)
+    travel_m: float = _param(0.02, 0.3)
+    bump_stop_npm: float = _param(1e4, 5e6)
 
 
 @dataclass(frozen=True)
@@ -118,24 +118,24 @@ class Tyres:
       rolling_resistance: rolling-resistance coefficient.
     """
 
-    radius_front_m: float = _p(0.2, 0.5)
-    radius_rear_m: float = _p(0.2, 0.5)
-    width_front_m: float = _p(0.1, 0.4)
-    width_rear_m: float = _p(0.1, 0.4)
-    wheel_inertia_kgm2: float = _p(0.3, 5.0)
-    vertical_stiffness_npm: float = _p(5e4, 1e6)
-    nominal_load_n: float = _p(1e3, 1e4)
-    mu_x: float = _p(0.5, 2.0)
-    mu_y: float = _p(0.5, 2.0)
-    load_sensitivity: float = _p(0.0, 0.5)
-    bx: float = _p(2.0, 30.0)
-    cx: float = _p(1.0, 2.0)
-    ex: float = _p(-3.0, 1.0)
-    by: float = _p(2.0, 30.0)
-    cy: float = _p(1.0, 2.0)
-    ey: float = _p(-3.0, 1.0)
-    relaxation_length_m: float = _p(0.05, 2.0)
-    rolling_resistance: float = _p(0.0, 0.05)
+    radius_front_m: float = _param(0.2, 0.5)
+    radius_rear_m: float = _param(0.2, 0.5)
+    width_front_m: float = _param(0.1, 0.4)
+    width_rear_m: float = _param(0.1, 0.4)
+    wheel_inertia_kgm2: float = _param(0.3, 5.0)
+    vertical_stiffness_npm: float = _param(5e4, 1e6)
+    nominal_load_n: float = _param(1e3, 1e4)
+    mu_x: float = _param(0.5, 2.0)
+    mu_y: float = _param(0.5, 2.0)
+    load_sensitivity: float = _param(0.0, 0.5)
+    bx: float = _param(2.0, 30.0)
+    cx: float = _param(1.0, 2.0)
+    ex: float = _param(-3.0, 1.0)
+    by: float = _param(2.0, 30.0)
+    cy: float = _param(1.0, 2.0)
+    ey: float = _param(-3.0, 1.0)
+    relaxation_length_m: float = _param(0.05, 2.0)
+    rolling_resistance: float = _param(0.0, 0.05)
 
 
 @dataclass(frozen=True)
@@ -155,16 +155,16 @@ class Engine:
       drag_torque_nm: engine braking at closed throttle.
     """
 
-    torque_curve_rpm: tuple[float, ...] = _p(0.0, 20000.0, length=(3, 64))
-    torque_curve_nm: tuple[float, ...] = _p(0.0, 3000.0, length=(3, 64))
-    idle_rpm: float = _p(300.0, 2000.0)
-    rev_limit_rpm: float = _p(3000.0, 20000.0)
-    peak_power_kw: float = _p(20.0, 1500.0)
-    peak_power_rpm: float = _p(1000.0, 20000.0)
-    peak_torque_nm: float = _p(50.0, 3000.0)
-    peak_torque_rpm: float = _p(500.0, 20000.0)
-    inertia_kgm2: float = _p(0.05, 2.0)
-    drag_torque_nm: float = _p(0.0, 300.0)
+    torque_curve_rpm: tuple[float, ...] = _param(0.0, 20000.0, length=(3, 64))
+    torque_curve_nm: tuple[float, ...] = _param(0.0, 3000.0, length=(3, 64))
+    idle_rpm: float = _param(300.0, 2000.0)
+    rev_limit_rpm: float = _param(3000.0, 20000.0)
+    peak_power_kw: float = _param(20.0, 1500.0)
+    peak_power_rpm: float = _param(1000.0, 20000.0)
+    peak_torque_nm: float = _param(50.0, 3000.0)
+    peak_torque_rpm: float = _param(500.0, 20000.0)
+    inertia_kgm2: float = _param(0.05, 2.0)
+    drag_torque_nm: float = _param(0.0, 300.0)
 
 
 @dataclass(frozen=True)
@@ -182,14 +182,14 @@ class Gearbox:
       top_speed_limit_kph: electronic speed limit.
     """
 
-    ratios: tuple[float, ...] = _p(0.3, 8.0, length=(1, 12))
-    final_drive: float = _p(1.5, 6.0)
-    shift_time_s: float = _p(0.02, 1.0)
-    upshift_rpm: float = _p(2000.0, 20000.0)
-    downshift_rpm: float = _p(800.0, 15000.0)
-    efficiency: float = _p(0.7, 1.0)
-    lsd_locking: float = _p(0.0, 1.0)
-    top_speed_limit_kph: float = _p(100.0, 500.0)
+    ratios: tuple[float, ...] = _param(0.3, 8.0, length=(1, 12))
+    final_drive: float = _param(1.5, 6.0)
+    shift_time_s: float = _param(0.02, 1.0)
+    upshift_rpm: float = _param(2000.0, 20000.0)
+    downshift_rpm: float = _param(800.0, 15000.0)
+    efficiency: float = _param(0.7, 1.0)
+    lsd_locking: float = _param(0.0, 1.0)
+    top_speed_limit_kph: float = _param(100.0, 500.0)
 
 
 @dataclass(frozen=True)
@@ -202,9 +202,9 @@ class Brakes:
       abs_slip: longitudinal slip ratio the anti-lock system holds the wheel at.
     """
 
-    max_torque_nm: float = _p(1000.0, 30000.0)
-    front_bias: float = _p(0.4, 0.85)
-    abs_slip: float = _p(0.03, 0.3)
+    max_torque_nm: float = _param(1000.0, 30000.0)
+    front_bias: float = _param(0.4, 0.85)
+    abs_slip: float = _param(0.03, 0.3)
 
 
 @dataclass(frozen=True)
@@ -219,11 +219,11 @@ class Aero:
       air_density_kgpm3: air density.
     """
 
-    drag_coefficient: float = _p(0.15, 1.5)
-    frontal_area_m2: float = _p(1.0, 5.0)
-    lift_coefficient: float = _p(-3.0, 1.0)
-    front_lift_fraction: float = _p(0.0, 1.0)
-    air_density_kgpm3: float = _p(0.9, 1.4)
+    drag_coefficient: float = _param(0.15, 1.5)
+    frontal_area_m2: float = _param(1.0, 5.0)
+    lift_coefficient: float = _param(-3.0, 1.0)
+    front_lift_fraction: float = _param(0.0, 1.0)
+    air_density_kgpm3: float = _param(0.9, 1.4)
 
 
 @dataclass(frozen=True)
@@ -236,9 +236,9 @@ class Steering:
       ackermann: fraction of full Ackermann geometry (0 parallel, 1 full).
     """
 
-    max_angle_rad: float = _p(0.2, 1.0)
-    rate_limit_radps: float = _p(0.1, 5.0)
-    ackermann: float = _p(0.0, 1.2)
+    max_angle_rad: float = _param(0.2, 1.0)
+    rate_limit_radps: float = _param(0.1, 5.0)
+    ackermann: float = _param(0.0, 1.2)
 
 
 @dataclass(frozen=True)
@@ -352,8 +352,9 @@ def load_vehicle_file(path: str | Path) -> VehicleParams:
         if not isinstance(table, dict):
             raise ParameterError(path, section, "missing table")
         specs = {f.name: f for f in dataclasses.fields(cls)}
-        for key in sorted(set(table) - set(specs)):
-            raise ParameterError(path, f"{section}.{key}", "unknown key")
+        unknown_keys = sorted(set(table) - set(specs))
+        if unknown_keys:
+            raise ParameterError(path, f"{section}.{unknown_keys[0]}", "unknown key")
         values = {}
         for key, spec in specs.items():
             full = f"{section}.{key}"
