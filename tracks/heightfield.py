@@ -49,6 +49,8 @@ class Heightfield:
       y0_m: y of row 0.
       cell_m: grid spacing.
       base_m: thickness of the solid below the lowest node.
+      edge_distance_m: [rows, cols] distance outside the nearer track edge at the nodes (negative
+        on the track), or None; interpolated, it tells a wheel on the grass without a projection.
     """
 
     heights_m: np.ndarray
@@ -56,6 +58,7 @@ class Heightfield:
     y0_m: float
     cell_m: float
     base_m: float = 5.0
+    edge_distance_m: np.ndarray | None = None
 
     def validate(self) -> None:
         if self.heights_m.ndim != 2 or min(self.heights_m.shape) < 2:
@@ -82,6 +85,35 @@ class Heightfield:
         lower = h00 + u * (h10 - h00) + v * (h11 - h10)
         upper = h00 + v * (h01 - h00) + u * (h11 - h01)
         return np.where(u >= v, lower, upper)
+
+    def _cell(self, x_m, y_m):
+        rows, cols = self.heights_m.shape
+        fx = np.clip((np.asarray(x_m, dtype=float) - self.x0_m) / self.cell_m, 0, cols - 1 - 1e-9)
+        fy = np.clip((np.asarray(y_m, dtype=float) - self.y0_m) / self.cell_m, 0, rows - 1 - 1e-9)
+        j, i = fx.astype(np.intp), fy.astype(np.intp)
+        return i, j, fx - j, fy - i
+
+    def surface_at(self, x_m, y_m):
+        """(height, unit normal [..., 3], edge distance) under (x, y) on MuJoCo's triangulation.
+
+        The edge distance is bilinear in the node values (+inf where the field has none).
+        """
+        i, j, u, v = self._cell(x_m, y_m)
+        h = self.heights_m
+        h00, h10, h01, h11 = h[i, j], h[i, j + 1], h[i + 1, j], h[i + 1, j + 1]
+        lower = u >= v
+        z = np.where(lower, h00 + u * (h10 - h00) + v * (h11 - h10),
+                     h00 + v * (h01 - h00) + u * (h11 - h01))
+        dzdx = np.where(lower, h10 - h00, h11 - h01) / self.cell_m
+        dzdy = np.where(lower, h11 - h10, h01 - h00) / self.cell_m
+        inv = 1.0 / np.sqrt(1.0 + dzdx * dzdx + dzdy * dzdy)
+        normal = np.stack([-dzdx * inv, -dzdy * inv, inv], axis=-1)
+        if self.edge_distance_m is None:
+            return z, normal, np.full(np.shape(z), np.inf)
+        e = self.edge_distance_m
+        dist = ((1 - u) * (1 - v) * e[i, j] + u * (1 - v) * e[i, j + 1]
+                + (1 - u) * v * e[i + 1, j] + u * v * e[i + 1, j + 1])
+        return z, normal, dist
 
     def add_to_spec(self, spec: mujoco.MjSpec, name: str = "terrain") -> mujoco.MjsGeom:
         """Add the height field asset and a static geom for it to a MuJoCo model spec."""
@@ -117,14 +149,15 @@ def build_heightfield(track: Track, config: HeightfieldConfig = HeightfieldConfi
     s, n = track.project(np.stack([gx.ravel(), gy.ravel()], axis=-1))
     z_road = track.elevation(s)
     wl, wr = track.widths(s)
-    outside = np.maximum.reduce([n - wl, -wr - n, np.zeros_like(n)]) - config.shoulder_m
+    edge_distance = np.maximum(n - wl, -wr - n)
+    outside = np.maximum(edge_distance, 0.0) - config.shoulder_m
     terrain = gaussian_filter(z_road.reshape(rows, cols), config.terrain_smoothing_m / cell,
                               mode="nearest").ravel()
     t = np.clip(outside / config.blend_m, 0.0, 1.0)
     alpha = t * t * (3.0 - 2.0 * t)  # smoothstep: no kink where the run-off meets the terrain
     heights = ((1.0 - alpha) * z_road + alpha * terrain).reshape(rows, cols)
     field = Heightfield(heights_m=heights, x0_m=float(x0), y0_m=float(y0), cell_m=cell,
-                        base_m=config.base_m)
+                        base_m=config.base_m, edge_distance_m=edge_distance.reshape(rows, cols))
     field.validate()
     return field
 
@@ -144,3 +177,32 @@ class SurfaceMap:
     def friction(self, xy, s_guess_m=None) -> np.ndarray:
         on, _ = self.on_track(xy, s_guess_m)
         return np.where(on, self.track.mu_track, self.track.mu_offtrack)
+
+
+@dataclass(frozen=True)
+class FlatGround:
+    """A level plane at z = 0, everywhere on the track surface: the proving ground's pad.
+
+    It answers the same surface query as ``Heightfield`` so that a car meets either the same way.
+
+    Attributes:
+      size_m: half extent of the plane drawn (the contact plane itself is infinite).
+    """
+
+    size_m: float = 5000.0
+
+    def height_at(self, x_m, y_m) -> np.ndarray:
+        return np.zeros(np.broadcast(np.asarray(x_m), np.asarray(y_m)).shape)
+
+    def surface_at(self, x_m, y_m):
+        z = self.height_at(x_m, y_m)
+        normal = np.zeros(z.shape + (3,))
+        normal[..., 2] = 1.0
+        return z, normal, np.full(z.shape, -np.inf)
+
+    def add_to_spec(self, spec: mujoco.MjSpec, name: str = "terrain") -> mujoco.MjsGeom:
+        geom = spec.worldbody.add_geom()
+        geom.name = name
+        geom.type = mujoco.mjtGeom.mjGEOM_PLANE
+        geom.size = [self.size_m, self.size_m, 1.0]
+        return geom

@@ -168,9 +168,8 @@ def read_tum_csv(path: str | Path, *, name: str | None = None, source: str | Non
         mu_track=mu_track, mu_offtrack=mu_offtrack)
 
 
-def write_tum_csv(track: Track, path: str | Path, *, with_z: bool = True) -> None:
-    """Write the track's stations; atomic, so a reader never sees half a file."""
-    path = Path(path)
+def tum_csv_text(track: Track, *, with_z: bool = True) -> str:
+    """The track's stations as TUM CSV text (what ``write_tum_csv`` writes)."""
     cols = [track.x_m, track.y_m, track.w_right_m, track.w_left_m]
     header = "# x_m,y_m,w_tr_right_m,w_tr_left_m"
     if with_z:
@@ -178,7 +177,12 @@ def write_tum_csv(track: Track, path: str | Path, *, with_z: bool = True) -> Non
         header += ",z_m"
     data = np.stack(cols, axis=1)
     body = "\n".join(",".join(f"{v:.4f}" for v in row) for row in data)
-    atomic_write_text(path, header + "\n" + body + "\n")
+    return header + "\n" + body + "\n"
+
+
+def write_tum_csv(track: Track, path: str | Path, *, with_z: bool = True) -> None:
+    """Write the track's stations; atomic, so a reader never sees half a file."""
+    atomic_write_text(Path(path), tum_csv_text(track, with_z=with_z))
 
 
 def atomic_write_text(path: Path, text: str) -> None:

@@ -81,6 +81,8 @@ class Suspension:
       antiroll_rear_nmprad: rear anti-roll bar stiffness.
       travel_m: wheel travel each way from static ride height before the bump stop.
       bump_stop_npm: bump-stop stiffness beyond the travel.
+      unsprung_mass_front_kg: wheel, tyre, brake and upright of one front corner.
+      unsprung_mass_rear_kg: the same for one rear corner.
     """
 
     spring_front_npm: float = _param(5e3, 3e5)
@@ -91,6 +93,8 @@ class Suspension:
     antiroll_rear_nmprad: float = _param(0.0, 3e5)
     travel_m: float = _param(0.02, 0.3)
     bump_stop_npm: float = _param(1e4, 5e6)
+    unsprung_mass_front_kg: float = _param(5.0, 150.0)
+    unsprung_mass_rear_kg: float = _param(5.0, 150.0)
 
 
 @dataclass(frozen=True)

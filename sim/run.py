@@ -1,0 +1,219 @@
+"""Driving sessions: a driver in the loop with a batch of cars, sampled at 50 Hz, recorded as MCAP.
+
+Each control period the driver sees an ``Observation`` (car state and track position), returns
+controls, and the cars step; every sample goes to the in-memory result and, when log paths are
+given, to one MCAP log per car, flushed every second of simulation so a killed run keeps all but
+its last second.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Callable, Protocol
+
+import numpy as np
+
+from sim.cars import Cars, CarState, Controls
+from sim.laps import LapEvent, LapTimer, TrackPosition
+from sim.recording import (TOPIC_CONTROLS, TOPIC_LAP, TOPIC_SCENE, TOPIC_STATE, TOPIC_TF,
+                           LogWriter, frame_transform_columns, scene_update)
+from sim.world import World
+from tracks.tum_csv import tum_csv_text
+
+FLUSH_SAMPLES = 50
+STATE_FIELDS = ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "yaw_rate", "speed")
+
+
+@dataclass
+class Observation:
+    """What a driver sees at one sample.
+
+    Attributes:
+      state: the cars' state.
+      position: the cars' track position (s, n, lap, wheels off).
+    """
+
+    state: CarState
+    position: TrackPosition
+
+
+class Driver(Protocol):
+    name: str
+
+    def act(self, obs: Observation) -> Controls: ...
+
+
+@dataclass
+class RunResult:
+    """A session's samples and laps, per car.
+
+    Attributes:
+      samples: field -> [samples, cars] array (state, track position, controls, ax, ay).
+      laps: completed laps, all cars, in time order.
+      valid: [cars] False where a car's run diverged.
+      log_paths: the MCAP logs written, one per car (empty if none).
+    """
+
+    samples: dict[str, np.ndarray]
+    laps: list[LapEvent]
+    valid: np.ndarray
+    log_paths: list[Path] = field(default_factory=list)
+
+
+def software_version() -> str:
+    try:
+        return importlib_metadata.version("trackcoach")
+    except importlib_metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _sample_columns(state: CarState, pos: TrackPosition, controls: Controls, ax, ay) -> dict:
+    cols = {name: getattr(state, name) for name in STATE_FIELDS}
+    cols.update(t=state.t, s=pos.s, n=pos.n, lap=pos.lap, wheels_off=pos.wheels_off,
+                distance=pos.distance, ax=ax, ay=ay, gear=state.gear, engine_rpm=state.engine_rpm,
+                steer=state.steer, steer_cmd=controls.steer_rad, throttle=controls.throttle,
+                brake=controls.brake, valid=state.valid)
+    for k in range(4):
+        cols[f"wheel_load_{k}"] = state.wheel_load_n[:, k]
+        cols[f"kappa_{k}"] = state.kappa[:, k]
+        cols[f"alpha_{k}"] = state.alpha[:, k]
+    cols["quat"] = state.quat
+    return cols
+
+
+class _Logs:
+    """One MCAP writer per car, fed in blocks of samples."""
+
+    def __init__(self, world: World, paths: list[Path], driver: str, seed: int,
+                 extra: dict[str, str]) -> None:
+        track_csv = tum_csv_text(world.track).encode()
+        self.writers = []
+        for path in paths:
+            meta = {"track": world.track.name, "vehicle": world.params.name,
+                    "vehicle_digest": world.params.digest, "driver": driver, "coach": "none",
+                    "seed": str(seed), "software_version": software_version(),
+                    "timestep_s": repr(world.config.timestep_s)}
+            meta.update(extra)
+            self.writers.append(LogWriter(path, meta, {"track.csv": ("text/csv", track_csv)}))
+        left, right = world.track.edges()
+        s = world.track.s_m
+        lines = {"left": np.column_stack([left, world.track.elevation(s)]),
+                 "right": np.column_stack([right, world.track.elevation(s)]),
+                 "centre": np.column_stack([world.track.position(s), world.track.elevation(s)])}
+        c = world.params.chassis
+        scene = scene_update(0, lines, (c.length_m, c.width_m, c.height_m),
+                             car_origin_height_m=c.height_m / 2 - c.cg_height_m)
+        for w in self.writers:
+            w.write(TOPIC_SCENE, 0, scene)
+        self.pending: list[dict] = []
+
+    def add(self, cols: dict) -> None:
+        self.pending.append(cols)
+        if len(self.pending) >= FLUSH_SAMPLES:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.pending:
+            return
+        block = {k: np.stack([p[k] for p in self.pending]) for k in self.pending[0]}
+        self.pending = []
+        t_ns = np.round(block["t"] * 1e9).astype(np.int64)
+        for car, w in enumerate(self.writers):
+            state = {k: block[k][:, car] for k in (
+                "t", *STATE_FIELDS, "ax", "ay", "s", "n", "lap", "wheels_off", "gear",
+                "engine_rpm", "distance", "valid")}
+            state["wheel_load"] = np.stack([block[f"wheel_load_{k}"][:, car] for k in range(4)], 1)
+            state["kappa"] = np.stack([block[f"kappa_{k}"][:, car] for k in range(4)], 1)
+            state["alpha"] = np.stack([block[f"alpha_{k}"][:, car] for k in range(4)], 1)
+            w.write_many(TOPIC_STATE, t_ns[:, car], state)
+            w.write_many(TOPIC_CONTROLS, t_ns[:, car], {
+                "t": block["t"][:, car], "steer": block["steer"][:, car],
+                "throttle": block["throttle"][:, car], "brake": block["brake"][:, car],
+                "gear": block["gear"][:, car]})
+            w.write_many(TOPIC_TF, t_ns[:, car], frame_transform_columns(
+                t_ns[:, car], block["x"][:, car], block["y"][:, car], block["z"][:, car],
+                block["quat"][:, car]))
+
+    def lap(self, event: LapEvent) -> None:
+        self.flush()
+        self.writers[event.car].write(TOPIC_LAP, int(round(event.t * 1e9)), {
+            "lap": event.lap, "lap_time": event.lap_time,
+            "out_of_bounds_fraction": event.out_of_bounds_fraction, "valid": event.valid})
+
+    def close(self, ok: bool) -> None:
+        self.flush()
+        for w in self.writers:
+            if ok:
+                w.close()
+            else:  # a failed run keeps its .partial, readable up to its last chunk
+                w.__exit__(RuntimeError, None, None)
+
+
+def drive(world: World, driver: Driver, duration_s: float, *, n_cars: int = 1,
+          cars: Cars | None = None, log_paths: list[Path] | None = None, seed: int = 0,
+          stop: Callable[[Observation], np.ndarray] | None = None,
+          metadata: dict[str, str] | None = None, laps: int | None = None) -> RunResult:
+    """Run ``driver`` for ``duration_s`` of simulation (or until ``stop`` is true for every car,
+    or every car has completed ``laps`` laps) and return the samples; log if paths are given."""
+    cars = cars if cars is not None else Cars(world, n_cars)
+    n = cars.n
+    timer = LapTimer(world.track, n)
+    dt = world.config.control_dt_s
+    logs = _Logs(world, [Path(p) for p in log_paths], driver.name, seed, metadata or {}) \
+        if log_paths else None
+    rows: list[dict] = []
+    events: list[LapEvent] = []
+    ok = False
+    try:
+        state = cars.state()
+        pos, _ = timer.update(state.t, np.column_stack([state.x, state.y]), state.patch_xy,
+                              state.valid)
+        v_prev = None
+        for _ in range(int(math.ceil(duration_s / dt))):
+            obs = Observation(state, pos)
+            controls = driver.act(obs)
+            cars.set_controls(controls)
+            # body-frame acceleration over the period, from the world-frame velocity change
+            vw = _world_velocity(state)
+            if v_prev is None:
+                ax = ay = np.zeros(n)
+            else:
+                a_world = (vw - v_prev) / dt
+                ax = np.cos(state.yaw) * a_world[:, 0] + np.sin(state.yaw) * a_world[:, 1]
+                ay = -np.sin(state.yaw) * a_world[:, 0] + np.cos(state.yaw) * a_world[:, 1]
+            v_prev = vw
+            cols = _sample_columns(state, pos, controls, ax, ay)
+            rows.append(cols)
+            if logs:
+                logs.add(cols)
+            cars.step()
+            state = cars.state()
+            pos, lap_events = timer.update(state.t, np.column_stack([state.x, state.y]),
+                                           state.patch_xy, state.valid)
+            for ev in lap_events:
+                events.append(ev)
+                if logs:
+                    logs.lap(ev)
+            if stop is not None and np.all(stop(Observation(state, pos)) | ~state.valid):
+                break
+            if laps is not None and np.all((pos.lap >= laps) | ~state.valid):
+                break
+        ok = True
+    finally:
+        if logs:
+            logs.close(ok)
+    samples = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
+    return RunResult(samples=samples, laps=events, valid=cars.valid.copy(),
+                     log_paths=[Path(p) for p in log_paths] if log_paths else [])
+
+
+def _world_velocity(state: CarState) -> np.ndarray:
+    c, s = np.cos(state.yaw), np.sin(state.yaw)
+    return np.column_stack([c * state.vx - s * state.vy, s * state.vx + c * state.vy])
+
+
+def state_fields() -> list[str]:
+    return [f.name for f in fields(CarState)]

@@ -1,0 +1,134 @@
+"""Engine, torque converter, automatic gearbox and limited-slip differential as array functions.
+
+The engine's torque follows its full-load curve, scaled by the pedal, cut at the rev limiter and by
+the top-speed limiter. Below the converter's coupling point the engine runs at a throttle-dependent
+stall speed and the converter multiplies torque; once coupled, engine speed follows the rear
+wheels through the gear, and the engine's inertia is felt at the wheels (the simulation adds it to
+the rear spin joints as armature). Shifts follow a throttle-dependent schedule and cut drive torque
+for the shift time. The differential splits torque evenly plus a locking torque that moves torque
+to the slower wheel, bounded by the locking fraction of the input torque.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vehicles.params import VehicleParams
+
+RPM_PER_RADPS = 30.0 / np.pi
+STALL_RPM = 2800.0  # converter stall speed at full throttle
+STALL_TORQUE_RATIO = 1.8  # converter torque multiplication at stall
+REV_LIMIT_BAND_RPM = 150.0
+SPEED_LIMIT_BAND_MPS = 1.0
+LSD_PRELOAD_NM = 40.0
+LSD_GAIN_NMSPRAD = 40.0  # locking torque per unit wheel-speed difference, before its bound
+
+
+@dataclass
+class PowertrainState:
+    """Gearbox state of each car.
+
+    Attributes:
+      gear: [cars] engaged gear, 1-based.
+      shift_timer_s: [cars] time left in the shift under way (drive torque is cut), 0 if none.
+    """
+
+    gear: np.ndarray
+    shift_timer_s: np.ndarray
+
+    @classmethod
+    def initial(cls, n: int) -> PowertrainState:
+        return cls(gear=np.ones(n, dtype=np.int64), shift_timer_s=np.zeros(n))
+
+    def validate(self) -> None:
+        if self.gear.shape != self.shift_timer_s.shape or np.any(self.gear < 1):
+            raise ValueError("powertrain state: gear and shift timer need one entry per car, gear >= 1")
+
+
+@dataclass
+class PowertrainOutput:
+    """Drive torques and engine state.
+
+    Attributes:
+      wheel_torque_nm: [cars, 2] drive torque at the rear-left and rear-right wheels.
+      engine_rpm: [cars] engine speed.
+      engine_torque_nm: [cars] engine torque delivered (after pedal and limiters).
+      coupled: [cars] 1 once the converter is coupled (engine inertia reaches the wheels), else 0.
+      overall_ratio: [cars] gear times final drive.
+    """
+
+    wheel_torque_nm: np.ndarray
+    engine_rpm: np.ndarray
+    engine_torque_nm: np.ndarray
+    coupled: np.ndarray
+    overall_ratio: np.ndarray
+
+
+class Powertrain:
+    """The powertrain of one vehicle type, applied to arrays of cars."""
+
+    def __init__(self, params: VehicleParams) -> None:
+        self.engine, self.gearbox = params.engine, params.gearbox
+        self.ratios = np.array((np.nan,) + self.gearbox.ratios)  # index by 1-based gear
+        self.curve_rpm = np.array(self.engine.torque_curve_rpm)
+        self.curve_nm = np.array(self.engine.torque_curve_nm)
+        self.top_speed_mps = self.gearbox.top_speed_limit_kph / 3.6
+        self.n_gears = len(self.gearbox.ratios)
+
+    def reflected_inertia_kgm2(self, gear, coupled) -> np.ndarray:
+        """Engine inertia seen at each rear wheel (half each) in ``gear`` when coupled."""
+        g = self.ratios[gear] * self.gearbox.final_drive
+        return 0.5 * self.engine.inertia_kgm2 * g * g * coupled
+
+    def _shift(self, state: PowertrainState, wheel_rpm, throttle, dt_s):
+        gb = self.gearbox
+        gear = state.gear
+        timer = np.maximum(state.shift_timer_s - dt_s, 0.0)
+        ready = timer <= 0.0
+        rpm = wheel_rpm * self.ratios[gear] * gb.final_drive
+        pedal = np.clip(throttle, 0.0, 1.0)
+        up_rpm = gb.upshift_rpm * (0.45 + 0.55 * pedal)
+        down_rpm = gb.downshift_rpm * (0.4 + 0.6 * pedal)
+        up = ready & (rpm > up_rpm) & (gear < self.n_gears)
+        lower = np.maximum(gear - 1, 1)
+        rpm_lower = wheel_rpm * self.ratios[lower] * gb.final_drive
+        down = ready & ~up & (rpm < down_rpm) & (gear > 1) & (rpm_lower < 0.92 * up_rpm)
+        new_gear = gear + up.astype(np.int64) - down.astype(np.int64)
+        timer = np.where(up | down, gb.shift_time_s, timer)
+        return PowertrainState(gear=new_gear, shift_timer_s=timer)
+
+    def step(self, state: PowertrainState, throttle, rear_omega_radps, speed_mps, dt_s: float,
+             torque_scale=1.0):
+        """One step: returns (new state, output). ``rear_omega_radps`` is [cars, 2].
+
+        ``torque_scale`` (0 to 1) is traction control's cut of engine torque; the pedal still
+        sets the converter's stall speed and the shift schedule.
+        """
+        e, gb = self.engine, self.gearbox
+        wheel_radps = np.maximum(rear_omega_radps.mean(axis=-1), 0.0)
+        state = self._shift(state, wheel_radps * RPM_PER_RADPS, throttle, dt_s)
+        ratio = self.ratios[state.gear] * gb.final_drive
+        pedal = np.clip(throttle, 0.0, 1.0)
+        locked_rpm = wheel_radps * ratio * RPM_PER_RADPS
+        stall_rpm = e.idle_rpm + (STALL_RPM - e.idle_rpm) * pedal
+        coupled = (locked_rpm >= stall_rpm).astype(float)
+        rpm = np.maximum(locked_rpm, stall_rpm)
+        converter = 1.0 + (STALL_TORQUE_RATIO - 1.0) * np.clip(1.0 - locked_rpm / stall_rpm, 0.0, 1.0)
+        limiter = np.clip((e.rev_limit_rpm - rpm) / REV_LIMIT_BAND_RPM, 0.0, 1.0)
+        limiter = limiter * np.clip((self.top_speed_mps - speed_mps) / SPEED_LIMIT_BAND_MPS, 0.0, 1.0)
+        full = np.interp(rpm, self.curve_rpm, self.curve_nm)
+        drive = full * pedal * limiter * torque_scale
+        # closed throttle with the converter coupled: the engine drags the wheels
+        drag = e.drag_torque_nm * (1.0 - pedal) * coupled * (rpm > e.idle_rpm)
+        engine_torque = np.where(state.shift_timer_s > 0.0, 0.0, drive - drag)
+        total = engine_torque * converter * ratio * np.where(engine_torque > 0, gb.efficiency, 1.0)
+        total = np.where(speed_mps < -0.5, np.minimum(total, 0.0), total)  # no drive in reverse
+        lock = np.clip(LSD_GAIN_NMSPRAD * 0.5 * (rear_omega_radps[..., 0] - rear_omega_radps[..., 1]),
+                       -(gb.lsd_locking * 0.5 * np.abs(total) + LSD_PRELOAD_NM),
+                       gb.lsd_locking * 0.5 * np.abs(total) + LSD_PRELOAD_NM)
+        torque = np.stack([0.5 * total - lock, 0.5 * total + lock], axis=-1)
+        return state, PowertrainOutput(wheel_torque_nm=torque, engine_rpm=rpm,
+                                       engine_torque_nm=engine_torque, coupled=coupled,
+                                       overall_ratio=ratio)
