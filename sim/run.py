@@ -9,7 +9,7 @@ its last second.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Callable, Protocol
@@ -176,15 +176,7 @@ def drive(world: World, driver: Driver, duration_s: float, *, n_cars: int = 1,
             obs = Observation(state, pos)
             controls = driver.act(obs)
             cars.set_controls(controls)
-            # body-frame acceleration over the period, from the world-frame velocity change
-            vw = _world_velocity(state)
-            if v_prev is None:
-                ax = ay = np.zeros(n)
-            else:
-                a_world = (vw - v_prev) / dt
-                ax = np.cos(state.yaw) * a_world[:, 0] + np.sin(state.yaw) * a_world[:, 1]
-                ay = -np.sin(state.yaw) * a_world[:, 0] + np.cos(state.yaw) * a_world[:, 1]
-            v_prev = vw
+            ax, ay, v_prev = _body_acceleration(state, v_prev, dt)
             cols = _sample_columns(state, pos, controls, ax, ay)
             rows.append(cols)
             if logs:
@@ -201,6 +193,12 @@ def drive(world: World, driver: Driver, duration_s: float, *, n_cars: int = 1,
                 break
             if laps is not None and np.all((pos.lap >= laps) | ~state.valid):
                 break
+        # the state the last step reached, so a log ends where the run ended
+        ax, ay, _ = _body_acceleration(state, v_prev, dt)
+        cols = _sample_columns(state, pos, cars.controls, ax, ay)
+        rows.append(cols)
+        if logs:
+            logs.add(cols)
         ok = True
     finally:
         if logs:
@@ -210,10 +208,12 @@ def drive(world: World, driver: Driver, duration_s: float, *, n_cars: int = 1,
                      log_paths=[Path(p) for p in log_paths] if log_paths else [])
 
 
-def _world_velocity(state: CarState) -> np.ndarray:
+def _body_acceleration(state: CarState, v_prev: np.ndarray | None, dt: float):
+    """(ax, ay, world velocity): body-frame acceleration over the last period, from the change
+    of the horizontal world-frame velocity (zero at the first sample)."""
     c, s = np.cos(state.yaw), np.sin(state.yaw)
-    return np.column_stack([c * state.vx - s * state.vy, s * state.vx + c * state.vy])
-
-
-def state_fields() -> list[str]:
-    return [f.name for f in fields(CarState)]
+    v_world = np.column_stack([c * state.vx - s * state.vy, s * state.vx + c * state.vy])
+    if v_prev is None:
+        return np.zeros(state.t.size), np.zeros(state.t.size), v_world
+    a = (v_world - v_prev) / dt
+    return c * a[:, 0] + s * a[:, 1], -s * a[:, 0] + c * a[:, 1], v_world

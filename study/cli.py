@@ -8,9 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.recording import LogFileError
 from tracks.catalog import DEFAULT_TRACK, bundled_dir, list_tracks, load_track, write_track
 from tracks.errors import TrackFileError
 from tracks.geometry import Track
+from vehicles.params import ParameterError, load_vehicle
+
+DRIVERS = ("path_follower", "accel", "braking", "step_steer", "rest")
 
 EXIT_BAD_INPUT = 2
 
@@ -84,6 +88,62 @@ def _track_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _validate_vehicle(args: argparse.Namespace) -> int:
+    from sim.recording import read_log
+    from study.validate import SCENARIOS, run_scenario, table
+
+    params = load_vehicle(args.vehicle)
+    names = args.only or list(SCENARIOS)
+    unknown = [n for n in names if n not in SCENARIOS]
+    if unknown:
+        raise CliError(f"unknown scenario {unknown[0]!r}; known: {', '.join(SCENARIOS)}")
+    figures = []
+    for name in names:
+        if args.source:
+            path = Path(args.source) / f"{name}.mcap"
+            figures += SCENARIOS[name].measure(read_log(path), params)
+        else:
+            print(f"running {name} ...", file=sys.stderr, flush=True)
+            figures += run_scenario(name, params, Path(args.out))
+    print(table(figures))
+    return 0 if all(f.passed for f in figures) else 1
+
+
+def _drive(args: argparse.Namespace) -> int:
+    from drivers.scripted import BrakeFromSpeed, PathFollower, PedalSchedule, StepSteer
+    from sim.run import drive
+    from sim.world import build_world
+
+    params = load_vehicle(args.vehicle)
+    track = load_track(args.track)
+    if args.duration <= 0:
+        raise CliError(f"--duration must be positive, got {args.duration:g}")
+    world = build_world(track, params)
+    drivers = {
+        "path_follower": lambda: PathFollower(track, speed_mps=args.speed, lateral_g=0.6,
+                                              wheelbase_m=params.chassis.wheelbase_m),
+        "accel": lambda: PedalSchedule(lambda t: 1.0 + 0.0 * t, name="accel"),
+        "braking": lambda: BrakeFromSpeed(entry_mps=args.speed),
+        "step_steer": lambda: StepSteer(args.speed, 0.03, 5.0),
+        "rest": lambda: PedalSchedule(lambda t: 0.0 * t, lambda t: 0.3 + 0.0 * t, name="rest"),
+    }
+    result = drive(world, drivers[args.driver](), args.duration, log_paths=[Path(args.out)],
+                   laps=args.laps, seed=args.seed)
+    for lap in result.laps:
+        print(f"lap {lap.lap}: {lap.lap_time:.2f} s, out of bounds {lap.out_of_bounds_fraction:.1%}"
+              f"{'' if lap.valid else ' (invalid)'}")
+    t_end = float(result.samples["t"][-1, 0])
+    print(f"drove {t_end:.1f} s, {'valid' if result.valid[0] else 'DIVERGED'}; log {args.out}")
+    return 0 if result.valid[0] else 1
+
+
+def _bench_sim(args: argparse.Namespace) -> int:
+    from study.bench import bench_sim
+
+    print(bench_sim(seconds=args.seconds, batch=args.batch))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="trackcoach",
@@ -105,6 +165,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--from", dest="source", required=True, help="folder of survey files")
     p.add_argument("--out", help="output folder (default: the bundled tracks folder)")
     p.set_defaults(func=_track_build)
+
+    p = sub.add_parser("drive", help="drive a scripted manoeuvre and write an MCAP log",
+                       description="Drive one car with a scripted driver; write an MCAP log.")
+    p.add_argument("--track", default=DEFAULT_TRACK, help="bundled track or track file")
+    p.add_argument("--vehicle", default="lc500", help="bundled vehicle or parameter file")
+    p.add_argument("--driver", choices=DRIVERS, default="path_follower")
+    p.add_argument("--speed", type=float, default=25.0,
+                   help="speed for the driver, m/s (path follower cap, braking entry, step steer)")
+    p.add_argument("--duration", type=float, default=300.0, help="longest run, s")
+    p.add_argument("--laps", type=int, default=None, help="stop after this many laps")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="MCAP log to write")
+    p.set_defaults(func=_drive)
+
+    validate = sub.add_parser("validate", help="validate models against published figures",
+                              description="Validate models against published figures.")
+    validate_sub = validate.add_subparsers(dest="validate_command", required=True,
+                                           metavar="WHAT")
+    p = validate_sub.add_parser("vehicle", help="run the vehicle scenarios and print the table")
+    p.add_argument("--vehicle", default="lc500", help="bundled vehicle or parameter file")
+    p.add_argument("--out", default="out/validate", help="folder for the scenario logs")
+    p.add_argument("--from", dest="source",
+                   help="measure the logs already in this folder instead of driving")
+    p.add_argument("--only", nargs="+", metavar="SCENARIO", help="run only these scenarios")
+    p.set_defaults(func=_validate_vehicle)
+
+    bench = sub.add_parser("bench", help="measure performance budgets",
+                           description="Measure the performance budgets of DESIGN.md.")
+    bench_sub = bench.add_subparsers(dest="bench_command", required=True, metavar="WHAT")
+    p = bench_sub.add_parser("sim", help="simulation cost and real-time factors")
+    p.add_argument("--seconds", type=float, default=5.0, help="simulated time per measurement")
+    p.add_argument("--batch", type=int, default=64, help="cars in the batch measurement")
+    p.set_defaults(func=_bench_sim)
     return parser
 
 
@@ -113,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (TrackFileError, CliError) as exc:
+    except (TrackFileError, ParameterError, LogFileError, CliError) as exc:
         print(f"trackcoach: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
 

@@ -70,3 +70,53 @@ def test_unknown_track_and_bad_toml(tmp_path: Path) -> None:
     toml.write_text('name = "t"\nsource = "x"\ncsv = "t.csv"\nmu_track = 7\n')
     out = run("track", "show", str(toml))
     assert out.returncode == 2 and "mu_track" in out.stderr and len(out.stderr.splitlines()) == 1
+
+
+def test_drive_writes_a_log_and_validate_rechecks_it(tmp_path: Path) -> None:
+    log = tmp_path / "rest.mcap"
+    out = run("drive", "--driver", "rest", "--duration", "3", "--out", str(log))
+    assert out.returncode == 0, out.stderr
+    assert log.exists() and not Path(str(log) + ".partial").exists()
+    # re-measuring the rest figures from the file alone (10 s window shorter than this run: the
+    # figure still reads, from the whole 3 s)
+    again = run("validate", "vehicle", "--from", str(tmp_path), "--only", "rest")
+    assert "movement over 10 s at rest" in again.stdout, again.stderr
+    for sub in (["drive", "--help"], ["validate", "vehicle", "--help"], ["bench", "sim", "--help"]):
+        assert run(*sub).returncode == 0
+
+
+@pytest.mark.parametrize("edit, key", [
+    (lambda t: t.replace('mass_kg = { value = 2030.0, status = "estimated", note = "published kerb '
+                         'mass 1,935 to 1,970 kg; 1,955 kg plus a 75 kg driver" }\n', ""),
+     "chassis.mass_kg: missing key"),
+    (lambda t: t.replace("[aero]\n", "[aero]\nspoiler_m = { value = 1.0, status = \"estimated\" }\n"),
+     "aero.spoiler_m: unknown key"),
+    (lambda t: t.replace("wheelbase_m = { value = 2.870", "wheelbase_m = { value = 9.870"),
+     "chassis.wheelbase_m"),
+])
+def test_bad_parameter_file_gives_one_line(tmp_path: Path, edit, key: str) -> None:
+    from vehicles.params import bundled_vehicles_dir
+
+    text = (bundled_vehicles_dir() / "lc500.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(edit(text))
+    assert bad.read_text() != text
+    out = run("drive", "--vehicle", str(bad), "--duration", "1", "--out", str(tmp_path / "x.mcap"))
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(bad) in lines[0] and key in lines[0]
+    assert not (tmp_path / "x.mcap").exists()
+
+
+@pytest.mark.parametrize("content", [b"", b"# x_m,y_m\n1,2\n", b"\x89MCAX0\r\n" + b"0" * 100])
+def test_a_log_that_is_not_mcap_gives_one_line(tmp_path: Path, content: bytes) -> None:
+    (tmp_path / "rest.mcap").write_bytes(content)
+    out = run("validate", "vehicle", "--from", str(tmp_path), "--only", "rest")
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "rest.mcap" in lines[0]
+
+
+def test_missing_log_gives_one_line(tmp_path: Path) -> None:
+    out = run("validate", "vehicle", "--from", str(tmp_path), "--only", "accel")
+    assert out.returncode == 2 and "accel.mcap" in out.stderr

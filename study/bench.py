@@ -1,0 +1,86 @@
+"""Benchmarks of the performance budgets in DESIGN.md (printed, never asserted by tests)."""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+import mujoco
+import numpy as np
+
+from sim.cars import Cars, Controls
+from sim.world import build_world
+from tracks.catalog import load_track
+from vehicles.params import load_vehicle
+
+BUDGET_RATIO = 1.6
+BUDGET_RT_ONE = 50.0
+BUDGET_RT_BATCH = 250.0
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            names = [line.split(":", 1)[1].strip() for line in f if line.startswith("model name")]
+        cpu = names[0] if names else cpu
+    except OSError:
+        pass
+    return (f"machine    {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+            f"MuJoCo {mujoco.__version__}, numpy {np.__version__}")
+
+
+def _rolling(cars: Cars) -> None:
+    n = cars.n
+    cars.reset(speed_mps=20.0)
+    cars.set_controls(Controls(np.full(n, 0.01), np.full(n, 0.3), np.zeros(n)))
+    cars.step(50)  # past the first steps' settling
+
+
+def bench_sim(seconds: float = 5.0, batch: int = 64) -> str:
+    """Bare MuJoCo step against the full vehicle step; real-time factors for 1 and N cars."""
+    world = build_world(load_track("thunderhill_west"), load_vehicle())
+    dt = world.model.opt.timestep
+    steps = max(int(seconds / dt), 100)
+
+    cars = Cars(world, 1, nthread=1)
+    _rolling(cars)
+    data = cars.batch.get_data(0)
+    model = world.model
+    start = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+    bare_s = (time.perf_counter() - start) / steps
+
+    _rolling(cars)
+    start = time.perf_counter()
+    cars.step(steps)
+    full_s = (time.perf_counter() - start) / steps
+
+    many = Cars(world, batch, nthread=2)
+    _rolling(many)
+    batch_steps = max(steps // 4, 50)
+    start = time.perf_counter()
+    many.step(batch_steps)
+    batch_s = (time.perf_counter() - start) / batch_steps
+
+    ratio = full_s / bare_s
+    rt_one = dt / full_s
+    rt_batch = batch * dt / batch_s
+
+    def verdict(ok: bool) -> str:
+        return "within budget" if ok else "OVER BUDGET"
+
+    return "\n".join([
+        machine(),
+        f"model      {world.model.nv} dof, time step {dt * 1000:g} ms, Thunderhill West",
+        f"bare       mj_step {bare_s * 1e6:8.1f} us",
+        f"full       step    {full_s * 1e6:8.1f} us  ratio {ratio:5.2f} (budget <= "
+        f"{BUDGET_RATIO:g}, {verdict(ratio <= BUDGET_RATIO)})",
+        f"one car    {rt_one:8.1f} x real time on one core (budget >= {BUDGET_RT_ONE:g}, "
+        f"{verdict(rt_one >= BUDGET_RT_ONE)})",
+        f"{batch:3d} cars    {rt_batch:8.1f} x real time in total on two threads "
+        f"({batch_s * 1e6 / batch:.1f} us per car step; budget >= {BUDGET_RT_BATCH:g}, "
+        f"{verdict(rt_batch >= BUDGET_RT_BATCH)})",
+    ])

@@ -1,0 +1,65 @@
+"""Batched cars: a batch of one is one car, cars in a batch do not interact, divergence, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.cars import Cars, Controls
+from sim.world import build_world
+from tracks.catalog import load_track
+from tracks.heightfield import FlatGround
+from tracks.proving import straight_loop
+from vehicles.params import load_vehicle
+
+
+@pytest.fixture(scope="module")
+def world():
+    return build_world(load_track("thunderhill_west"), load_vehicle())
+
+
+def _drive(cars: Cars, controls: Controls, periods: int) -> np.ndarray:
+    cars.reset(speed_mps=15.0)
+    cars.set_controls(controls)
+    rows = []
+    for _ in range(periods):
+        cars.step()
+        rows.append(cars._qpos.copy())
+    return np.stack(rows)
+
+
+def test_one_car_equals_its_row_in_a_batch(world) -> None:
+    one = _drive(Cars(world, 1), Controls(np.array([0.05]), np.array([0.4]), np.zeros(1)), 100)
+    many = _drive(Cars(world, 3, nthread=2),
+                  Controls(np.array([0.1, 0.05, -0.03]), np.array([1.0, 0.4, 0.0]),
+                           np.array([0.0, 0.0, 0.6])), 100)
+    np.testing.assert_array_equal(one[:, 0], many[:, 1])
+    assert not np.allclose(many[:, 0], many[:, 1])
+
+
+def test_same_inputs_same_trajectory(world) -> None:
+    c = Controls(np.array([0.02, -0.02]), np.array([0.5, 0.5]), np.zeros(2))
+    a = _drive(Cars(world, 2), c, 50)
+    b = _drive(Cars(world, 2), c, 50)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_divergence_ends_only_that_car() -> None:
+    world = build_world(straight_loop(), load_vehicle(), heightfield=FlatGround())
+    cars = Cars(world, 2)
+    cars.reset(speed_mps=10.0)
+    cars.set_controls(Controls.zeros(2))
+    cars._qvel[1, 0] = np.nan  # a blown-up state in car 1
+    cars.step()
+    assert cars.valid.tolist() == [True, False]
+    cars.step(50)
+    s = cars.state()
+    assert np.all(np.isfinite(s.x)) and s.speed[0] > 5.0
+
+
+def test_controls_are_checked(world) -> None:
+    cars = Cars(world, 2)
+    with pytest.raises(ValueError):
+        cars.set_controls(Controls(np.zeros(3), np.zeros(3), np.zeros(3)))
+    with pytest.raises(ValueError):
+        cars.set_controls(Controls(np.array([0.0, np.nan]), np.zeros(2), np.zeros(2)))
