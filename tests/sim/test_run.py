@@ -1,0 +1,67 @@
+"""Driving sessions: logs carry every topic, repeat byte for byte, and a failed run stays partial."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.scripted import PathFollower
+from sim.recording import read_log
+from sim.run import drive
+from sim.world import build_world
+from tracks.catalog import load_track
+from vehicles.params import load_vehicle
+
+
+@pytest.fixture(scope="module")
+def world():
+    return build_world(load_track("thunderhill_west"), load_vehicle())
+
+
+def _follower(world):
+    return PathFollower(world.track, speed_mps=15.0, lateral_g=0.5)
+
+
+def test_log_has_the_design_topics_at_50_hz(world, tmp_path: Path) -> None:
+    path = tmp_path / "a.mcap"
+    drive(world, _follower(world), 4.0, log_paths=[path], seed=7)
+    log = read_log(path)
+    assert log.metadata["seed"] == "7" and log.metadata["driver"] == "path_follower"
+    st = log.topics["/vehicle/state"]
+    assert np.allclose(np.diff(st["t"]), 0.02)
+    assert np.array_equal(st["log_time_ns"], np.round(st["t"] * 1e9).astype(np.int64))
+    assert {"/vehicle/state", "/vehicle/controls", "/tf", "/scene"} <= set(log.topics)
+    assert st["speed"][-1] > 5.0
+    tf = log.topics["/tf"]
+    assert np.allclose(tf["translation.x"], st["x"])
+
+
+def test_same_seed_same_log(world, tmp_path: Path) -> None:
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    drive(world, _follower(world), 2.0, log_paths=[a], seed=1)
+    drive(world, _follower(world), 2.0, log_paths=[b], seed=1)
+    assert a.read_bytes() == b.read_bytes()
+
+
+class _Crash:
+    name = "crash"
+
+    def __init__(self, world) -> None:
+        self.inner = _follower(world)
+
+    def act(self, obs):
+        if obs.state.t[0] > 1.5:
+            raise RuntimeError("driver crashed")
+        return self.inner.act(obs)
+
+
+def test_failed_run_leaves_a_readable_partial(world, tmp_path: Path) -> None:
+    path = tmp_path / "c.mcap"
+    with pytest.raises(RuntimeError):
+        drive(world, _Crash(world), 5.0, log_paths=[path])
+    assert not path.exists()
+    log = read_log(Path(str(path) + ".partial"))
+    assert log.truncated and log.metadata["track"] == "thunderhill_west"
+    assert len(log.topics["/vehicle/state"]["t"]) >= 50  # every flushed second survives
