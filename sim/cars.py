@@ -1,9 +1,11 @@
 """Stepping N cars on mujoco.batch.Batch, with tyres, suspension, powertrain, brakes and aero.
 
-Each physics step reads the batch's kinematics, computes every wheel's contact patch on the
-terrain, its normal load, slip and Magic Formula force, the suspension and aero forces and the
-drive and brake torques, all as numpy arrays over [cars, wheels], and writes them back as applied
-forces before MuJoCo steps. Nothing loops over cars or wheels in Python. One car is a batch of one.
+Each physics step one call of the compiled kernel (sim.kernel) reads the batch's kinematics,
+computes every wheel's contact patch on the terrain, its normal load, slip and Magic Formula
+force, the suspension and aero forces and the drive and brake torques, for every car, and writes
+them back as applied forces before MuJoCo steps. The maths is that of the numpy functions in
+vehicles/ (the reference the kernel is tested against); nothing loops over cars or wheels in
+Python. One car is a batch of one.
 """
 
 from __future__ import annotations
@@ -14,20 +16,14 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
+from sim import kernel
 from sim.world import World
-from vehicles.aero import aero_forces
-from vehicles.brakes import brake_torque
 from vehicles.mjcf import CORNERS, GRAVITY_MPS2
 from vehicles.powertrain import Powertrain, PowertrainState
-from vehicles.steering import rate_limited, wheel_angles
 from vehicles.suspension import SuspensionModel
-from vehicles.tyre import TyreModel, tyre_step
+from vehicles.tyre import TyreModel
 
-# The tyre counts as touching while its centre is within this of a radius above the ground
-# (MuJoCo's contact carries it from penetration on; the ramp keeps the load continuous).
-CONTACT_RAMP_M = 0.01
-SURFACE_BLEND_M = 0.3  # friction blends from track to grass over this much of the edge
-TRACTION_SLIP_BAND = 0.05
+_STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
 
 
 @dataclass
@@ -108,12 +104,30 @@ def _cross(a, b):
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
-def _unit(v):
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+def _state_column(state: np.ndarray, view: np.ndarray) -> int:
+    """Column of the batch's state rows at which a bound state field (a view of them) starts."""
+    offset = view.__array_interface__["data"][0] - state.__array_interface__["data"][0]
+    if state.ndim != 2 or not state.flags.c_contiguous or offset % state.itemsize:
+        raise RuntimeError("mujoco.batch state rows are not laid out as the kernel expects")
+    return offset // state.itemsize
+
+
+class _CarField:
+    """A field of ``Cars._car`` (the kernel's per-car records) as an attribute: a live [cars, ...]
+    view; assigning writes into the records, so the kernel sees it."""
+
+    def __init__(self, field: str) -> None:
+        self.field = field
+
+    def __get__(self, cars: Cars | None, owner=None):
+        return self if cars is None else cars._car[self.field]
+
+    def __set__(self, cars: Cars, value) -> None:
+        cars._car[self.field] = value
 
 
 class Cars:
-    """N copies of a world's vehicle, stepped together (MuJoCo threads, numpy vehicle maths)."""
+    """N copies of a world's vehicle, stepped together (MuJoCo threads, compiled vehicle maths)."""
 
     def __init__(self, world: World, n: int, nthread: int = 1) -> None:
         self.world, self.n = world, n
@@ -157,8 +171,59 @@ class Cars:
         self._axle_points = np.stack([axle_x, np.zeros(2), np.zeros(2)], axis=-1)  # chassis frame
         # explicit low-speed tyre damping must stay within what the spin integration takes
         self._damping_limit = 0.5 * p.tyres.wheel_inertia_kgm2 / (self.radius_m ** 2 * self.dt_s)
+
+        # the kernel's inputs, bound once: it reads and writes these arrays in place every step
+        state = b.state
+        self._constants = kernel.pack_constants(
+            p, self.tyre, self.suspension, self.powertrain, world.heightfield,
+            mu_track=world.track.mu_track, mu_offtrack=world.track.mu_offtrack, dt_s=self.dt_s,
+            radius_m=self.radius_m, unsprung_weight_n=self.unsprung_weight_n, axle_x_m=axle_x,
+            damping_limit_nspm=self._damping_limit, base_armature_kgm2=self.base_armature,
+            ids=dict(chassis=self.chassis, wheels=self.wheels, uprights=self.uprights,
+                     slide_qpos=self.slide_qpos, slide_dof=self.slide_dof, spin_dof=self.spin_dof,
+                     steer_act=self.steer_act),
+            state_cols={f"{name}_col": _state_column(state, view) for name, view in (
+                ("qpos", self._qpos), ("qvel", self._qvel), ("ctrl", self._ctrl),
+                ("qfrc", self._qfrc), ("xfrc", self._xfrc))})
+        self._car = np.zeros(n, kernel.CAR_DTYPE)  # per-car kernel state; attributes are views
+        heights, edges = kernel.ground_arrays(world.heightfield)
+        pt = self.powertrain
+        self._kernel_inputs = (self._constants, *map(kernel.kernel_array, (
+            pt.ratios, pt.curve_rpm, pt.curve_nm)), heights, edges, state, self._xpos, self._xmat,
+            self._xipos, self._cvel, self._com)
+        self._kernel_outputs = (self._car, self._armature, self._frictionloss)
+        cfg = world.config
+        self._divergence_inputs = (state, _state_column(state, self._qpos), m.nq,
+                                   _state_column(state, self._qvel), m.nv, self._xmat, self.chassis,
+                                   cfg.max_speed_mps, np.cos(cfg.max_tilt_rad), b.warning)
+        self._bad = np.zeros(n, dtype=bool)
         self.controls = Controls.zeros(n)
         self.reset()
+
+    # per-car state the kernel carries: live views of its records, assignments write in place
+    steer_rad = _CarField("steer_rad")
+    defl_x = _CarField("defl_x_m")
+    defl_y = _CarField("defl_y_m")
+    kappa = _CarField("kappa")
+    alpha = _CarField("alpha")
+    fx = _CarField("fx_n")
+    fy = _CarField("fy_n")
+    fz = _CarField("fz_n")
+    patch = _CarField("patch_m")
+    engine_rpm = _CarField("engine_rpm")
+
+    @property
+    def pt_state(self) -> PowertrainState:
+        return PowertrainState(gear=self._car["gear"], shift_timer_s=self._car["shift_timer_s"])
+
+    @pt_state.setter
+    def pt_state(self, value: PowertrainState) -> None:
+        value.validate()
+        # the kernel indexes the gear ratios by gear without a bounds check
+        if np.any(value.gear > self.powertrain.n_gears):
+            raise ValueError(f"powertrain state: gear above {self.powertrain.n_gears}")
+        self._car["gear"] = value.gear
+        self._car["shift_timer_s"] = value.shift_timer_s
 
     # ----------------------------------------------------------------------------------------
     def reset(self, qpos: np.ndarray | None = None, speed_mps: np.ndarray | float = 0.0) -> None:
@@ -179,19 +244,11 @@ class Cars:
             self._qvel[:, self.spin_dof] = speed[:, None] / self.radius_m
         self._xfrc[:] = 0.0
         self._qfrc[:] = 0.0
+        self._car[:] = np.zeros((), kernel.CAR_DTYPE)
         self.pt_state = PowertrainState.initial(n)
-        self.steer_rad = np.zeros(n)
-        self.defl_x = np.zeros((n, 4))
-        self.defl_y = np.zeros((n, 4))
-        self.kappa = np.zeros((n, 4))
-        self.alpha = np.zeros((n, 4))
-        self.fx = np.zeros((n, 4))
-        self.fy = np.zeros((n, 4))
-        self.fz = np.zeros((n, 4))
-        self.patch = np.zeros((n, 4, 3))
-        self.engine_rpm = np.zeros(n)
         self.valid = np.ones(n, dtype=bool)
-        self.active = np.arange(n)
+        self.active = np.arange(n, dtype=np.int32)
+        self._resets = np.zeros(n, dtype=np.int64)  # MuJoCo's bad-state resets seen so far
         self.batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
 
     def set_controls(self, controls: Controls) -> None:
@@ -211,94 +268,37 @@ class Cars:
         w_body = np.einsum("nji,nj->ni", rot, cv[:, :3])
         return rot, pos, v_world, v_body, w_body
 
-    def _apply_forces(self) -> None:
-        n, dt = self.n, self.dt_s
-        p = self.world.params
-        rot, pos, _, v_body, _ = self._chassis_frame()
-        vx = v_body[:, 0]
-
-        # contact patches on the terrain
-        centre = self._xpos[:, self.wheels]
-        upright = self._xmat[:, self.uprights].reshape(n, 4, 3, 3)
-        axle = upright[..., :, 1]
-        ground_z, normal, edge = self.world.heightfield.surface_at(centre[..., 0], centre[..., 1])
-        height = (centre[..., 2] - ground_z) * normal[..., 2]
-        patch = centre - normal * height[..., None]
-        e_x = _unit(_cross(axle, normal))
-        e_y = _cross(normal, e_x)
-        cv = self._cvel[:, self.uprights]
-        com = self._com[:, self.chassis][:, None, :]
-        v_patch = cv[..., 3:] + _cross(cv[..., :3], patch - com)
-        vx_t = np.einsum("nwk,nwk->nw", v_patch, e_x)
-        vy_t = np.einsum("nwk,nwk->nw", v_patch, e_y)
-
-        # suspension and normal load
-        travel = self._qpos[:, self.slide_qpos]
-        travel_v = self._qvel[:, self.slide_dof]
-        spring = self.suspension.force(travel, travel_v)
-        touching = np.clip((self.radius_m + CONTACT_RAMP_M - height) / CONTACT_RAMP_M, 0.0, 1.0)
-        fz = np.maximum(spring + self.unsprung_weight_n * normal[..., 2], 0.0) * touching
-
-        mu_surface = self.world.track.mu_track + (
-            self.world.track.mu_offtrack - self.world.track.mu_track) * np.clip(
-            edge / SURFACE_BLEND_M + 0.5, 0.0, 1.0)
-        omega = self._qvel[:, self.spin_dof]
-        radius = np.minimum(height, self.radius_m)
-        out = tyre_step(self.tyre, fz, vx_t, vy_t, omega, radius, mu_surface, self.defl_x,
-                        self.defl_y, dt, self._damping_limit)
-        self.defl_x, self.defl_y = out.deflection_x_m, out.deflection_y_m
-        self.kappa, self.alpha, self.fx, self.fy, self.fz = out.kappa, out.alpha, out.fx_n, out.fy_n, fz
-        self.patch = patch
-        force = out.fx_n[..., None] * e_x + out.fy_n[..., None] * e_y
-        self._xfrc[:, self.wheels, :3] = force
-        self._xfrc[:, self.wheels, 3:] = _cross(patch - self._xipos[:, self.wheels], force)
-
-        # aero: drag through the centre of gravity, lift at the axles
-        drag, lift_f, lift_r = aero_forces(p.aero, vx)
-        up = rot[:, :, 2]
-        axle_world = np.einsum("nij,aj->nai", rot, self._axle_points)
-        lift = np.stack([lift_f, lift_r], axis=-1)[..., None] * up[:, None, :]
-        arm = axle_world + pos[:, None, :] - self._xipos[:, self.chassis][:, None, :]
-        self._xfrc[:, self.chassis, :3] = rot[:, :, 0] * drag[:, None] + lift.sum(axis=1)
-        self._xfrc[:, self.chassis, 3:] = _cross(arm, lift).sum(axis=1)
-
-        # steering, drive and brakes
+    def _kernel_args(self) -> tuple:
+        """The kernel's arguments for the current controls (once per ``step`` call)."""
         c = self.controls
-        self.steer_rad = rate_limited(p.steering, self.steer_rad, c.steer_rad, dt)
-        self._ctrl[:, self.steer_act] = wheel_angles(p.steering, self.steer_rad,
-                                                     p.chassis.wheelbase_m, p.chassis.track_front_m)
-        rear_slip = self.kappa[:, 2:].max(axis=1)
-        traction = np.clip(1.0 - (rear_slip - p.brakes.abs_slip) / TRACTION_SLIP_BAND, 0.0, 1.0)
-        self.pt_state, drive = self.powertrain.step(self.pt_state, c.throttle, omega[:, 2:], vx, dt,
-                                                    torque_scale=traction)
-        self.engine_rpm = drive.engine_rpm
-        self._qfrc[:, self.spin_dof[2:]] = drive.wheel_torque_nm
-        self._qfrc[:, self.slide_dof] = -spring
-        self._armature[:, self.spin_dof[2:]] = self.base_armature + \
-            self.powertrain.reflected_inertia_kgm2(self.pt_state.gear, drive.coupled)[:, None]
-        self._frictionloss[:, self.spin_dof] = brake_torque(p.brakes, c.brake, self.kappa, vx)
+        inputs = tuple(map(kernel.kernel_array, (c.steer_rad, c.throttle, c.brake)))
+        # the kernel reads one value per car without a bounds check
+        if any(a.shape != (self.n,) for a in inputs):
+            raise ValueError(f"controls need one value per car ({self.n})")
+        return self._kernel_inputs + inputs + self._kernel_outputs
+
+    def _apply_forces(self) -> None:
+        """One physics step's applied forces, steer controls, armature and brake friction."""
+        kernel.apply_forces(*self._kernel_args())
 
     def step(self, nstep: int | None = None) -> None:
         """Advance every valid car by ``nstep`` physics steps (default: one control period)."""
         nstep = self.world.config.control_period_steps if nstep is None else nstep
-        ids = None if self.active.size == self.n else self.active
         if self.active.size == 0:
             return
+        ids = None if self.active.size == self.n else self.active
+        args = self._kernel_args()
+        apply_forces, batch_step = kernel.apply_forces, self.batch.step
         for _ in range(nstep):
-            self._apply_forces()
-            self.batch.step(ids=ids, stage=mujoco.mjtStage.mjSTAGE_VEL)
+            apply_forces(*args)
+            batch_step(ids=ids, stage=_STAGE_VEL)
         self._check_divergence()
 
     def _check_divergence(self) -> None:
-        cfg = self.world.config
-        speed = np.linalg.norm(self._qvel[:, :3], axis=1)
-        up_z = self._xmat[:, self.chassis, 8]
-        bad = (~np.all(np.isfinite(self._qpos), axis=1) | ~np.all(np.isfinite(self._qvel), axis=1)
-               | (speed > cfg.max_speed_mps) | (up_z < np.cos(cfg.max_tilt_rad)))
-        bad &= self.valid
-        if np.any(bad):
+        if kernel.find_diverged(*self._divergence_inputs, self._resets, self.valid, self._bad):
+            bad = self._bad
             self.valid &= ~bad
-            self.active = np.flatnonzero(self.valid)
+            self.active = np.flatnonzero(self.valid).astype(np.int32)
             # park a diverged car where it started so its numbers stay finite for the others' logs
             self._qpos[bad] = self.world.start_qpos
             self._qvel[bad] = 0.0

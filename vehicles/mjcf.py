@@ -121,8 +121,9 @@ def _coupe_body(body: mujoco.MjsBody, params: VehicleParams, rgba) -> None:
     visual(box, [half_l * 0.86, half_w * 0.97, 0.17], [0.05, 0, sill + 0.17], rgba)
     visual(ell, [half_l * 0.98, half_w, 0.26], [0.0, 0, sill + 0.30], rgba)  # flanks and bumpers
     visual(ell, [0.95, half_w * 0.86, 0.18], [1.0, 0, sill + 0.48], rgba)  # long bonnet
-    visual(ell, [1.25, half_w * 0.78, 0.36], [-0.45, 0, sill + 0.52], rgba)  # fastback roof
-    visual(ell, [1.05, half_w * 0.74, 0.30], [-0.40, 0, sill + 0.60], dark)  # glasshouse
+    roof = c.height_m - 0.16 - 0.52  # roof crown at the car's published height
+    visual(ell, [1.30, half_w * 0.78, 0.52], [-0.45, 0, sill + roof], rgba)  # fastback roof
+    visual(ell, [1.12, half_w * 0.745, 0.47], [-0.40, 0, sill + roof + 0.04], dark)  # glasshouse
     visual(box, [0.02, half_w * 0.35, 0.09], [half_l - 0.02, 0, sill + 0.22], dark)  # spindle grille
     for side in (1, -1):
         visual(box, [0.10, 0.18, 0.03], [half_l - 0.25, side * (half_w - 0.28), sill + 0.42],
