@@ -85,7 +85,8 @@ class CarEnv(dm_env.Environment):
         if not state.valid[0]:
             self._done = True
             return dm_env.termination(reward, obs)
-        if state.t[0] >= self.time_limit_s or (self.laps is not None and pos.lap[0] >= self.laps):
+        out_of_time = state.t[0] >= self.time_limit_s - 1e-9
+        if out_of_time or (self.laps is not None and pos.lap[0] >= self.laps):
             self._done = True
             return dm_env.truncation(reward, obs)
         return dm_env.transition(reward, obs)

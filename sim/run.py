@@ -172,7 +172,7 @@ def drive(world: World, driver: Driver, duration_s: float, *, n_cars: int = 1,
         pos, _ = timer.update(state.t, np.column_stack([state.x, state.y]), state.patch_xy,
                               state.valid)
         v_prev = None
-        for _ in range(int(math.ceil(duration_s / dt))):
+        for _ in range(int(math.ceil(duration_s / dt - 1e-9))):
             obs = Observation(state, pos)
             controls = driver.act(obs)
             cars.set_controls(controls)

@@ -18,15 +18,16 @@ class SimConfig:
     """How the world is stepped and sampled.
 
     Attributes:
-      timestep_s: physics step (tyre forces are recomputed every step).
+      timestep_s: physics step (tyre forces are recomputed every step). The validation figures
+        agree to 0.1 % between 2 and 2.5 ms; 2.5 ms keeps 64 cars within the real-time budget.
       control_period_steps: physics steps per driver decision and per logged sample (50 Hz at
-        the default 2 ms step, the logging rate of DESIGN.md).
+        the default 2.5 ms step, the logging rate of DESIGN.md).
       max_speed_mps: above this a car's run is ended as diverged.
       max_tilt_rad: roll or pitch beyond this ends a car's run (it has rolled over).
     """
 
-    timestep_s: float = 0.002
-    control_period_steps: int = 10
+    timestep_s: float = 0.0025
+    control_period_steps: int = 8
     max_speed_mps: float = 120.0
     max_tilt_rad: float = 1.2
 

@@ -63,3 +63,21 @@ def test_controls_are_checked(world) -> None:
         cars.set_controls(Controls(np.zeros(3), np.zeros(3), np.zeros(3)))
     with pytest.raises(ValueError):
         cars.set_controls(Controls(np.array([0.0, np.nan]), np.zeros(2), np.zeros(2)))
+
+
+def test_grass_has_less_grip_than_the_track(world) -> None:
+    # two cars braking hard from 15 m/s on the start straight: one on the asphalt, one on the
+    # grass 14 m left of the centre line (the surface map gives grass half the friction)
+    cars = Cars(world, 2)
+    qpos = np.stack([world.pose_qpos(100.0, 0.0), world.pose_qpos(100.0, 14.0)])
+    cars.reset(qpos=qpos, speed_mps=15.0)
+    start = cars.state()
+    cars.set_controls(Controls(np.zeros(2), np.zeros(2), np.ones(2)))
+    for _ in range(150):
+        cars.step()
+    end = cars.state()
+    assert np.all(end.speed < 0.1)
+    dist = np.hypot(end.x - start.x, end.y - start.y)
+    # 15^2 / (2 mu g): about 10 m on the track, about twice that on the grass
+    assert 8.0 < dist[0] < 14.0
+    assert dist[1] > 1.6 * dist[0]
