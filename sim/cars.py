@@ -97,6 +97,16 @@ class CarState:
     omega_radps: np.ndarray
     valid: np.ndarray
 
+    def validate(self) -> None:
+        """Every field has one row per car, of the shape its docstring gives."""
+        n = self.t.shape[0]
+        trailing = {"quat": (4,), "patch_xy": (4, 2)}
+        for name in ("wheel_load_n", "kappa", "alpha", "fx_n", "fy_n", "omega_radps"):
+            trailing[name] = (4,)
+        for name, value in vars(self).items():
+            if value.shape != (n, *trailing.get(name, ())):
+                raise ValueError(f"car state: {name} has shape {value.shape} for {n} cars")
+
 
 def _cross(a, b):
     return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
@@ -250,6 +260,9 @@ class Cars:
         self.active = np.arange(n, dtype=np.int32)
         self._resets = np.zeros(n, dtype=np.int64)  # MuJoCo's bad-state resets seen so far
         self.batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
+        # until the first step computes them, the patches lie under the wheel centres (so track
+        # limits hold from the first sample)
+        self.patch[:] = self._xpos[:, self.wheels]
 
     def set_controls(self, controls: Controls) -> None:
         controls.validate()

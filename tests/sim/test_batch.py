@@ -81,3 +81,12 @@ def test_grass_has_less_grip_than_the_track(world) -> None:
     # 15^2 / (2 mu g): about 10 m on the track, about twice that on the grass
     assert 8.0 < dist[0] < 14.0
     assert dist[1] > 1.6 * dist[0]
+
+
+def test_state_has_one_row_per_car(world) -> None:
+    cars = Cars(world, 3)
+    state = cars.state()
+    state.validate()
+    state.kappa = state.kappa[:2]
+    with pytest.raises(ValueError, match="kappa"):
+        state.validate()

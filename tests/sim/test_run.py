@@ -34,6 +34,7 @@ def test_log_has_the_design_topics_at_50_hz(world, tmp_path: Path) -> None:
     assert np.array_equal(st["log_time_ns"], np.round(st["t"] * 1e9).astype(np.int64))
     assert {"/vehicle/state", "/vehicle/controls", "/tf", "/scene"} <= set(log.topics)
     assert st["speed"][-1] > 5.0
+    assert np.all(st["wheels_off"] == 0)  # on the centre line from the first sample
     tf = log.topics["/tf"]
     assert np.allclose(tf["translation.x"], st["x"])
 

@@ -104,7 +104,8 @@ def test_lap_of_thunderhill_completes(logs: Path) -> None:
     assert laps["lap"][0] == 0
     assert laps["valid"][0]
     assert 60.0 < laps["lap_time"][0] < 400.0
-    assert 0.0 <= laps["out_of_bounds_fraction"][0] <= 1.0
+    # a moderate follower of the centre line stays inside the edges
+    assert laps["out_of_bounds_fraction"][0] < 0.01
     st = log.topics["/vehicle/state"]
     assert set(np.unique(st["wheels_off"])) <= {0, 1, 2, 3, 4}
     assert st["s"].max() > 2600.0 and st["lap"].max() == 1
