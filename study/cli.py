@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drivers.raceline import RacelineError
 from sim.recording import LogFileError
 from tracks.catalog import DEFAULT_TRACK, bundled_dir, list_tracks, load_track, write_track
 from tracks.errors import TrackFileError
@@ -137,6 +138,35 @@ def _drive(args: argparse.Namespace) -> int:
     return 0 if result.valid[0] else 1
 
 
+def _raceline(args: argparse.Namespace) -> int:
+    from drivers.raceline import (RacelineSettings, cache_key, solve_raceline,
+                                  write_raceline_csv)
+    from study.figures import raceline_view
+
+    track = load_track(args.track)
+    params = load_vehicle(args.vehicle)
+    if not 0.5 <= args.ds <= 20.0:
+        raise CliError(f"--ds must be between 0.5 and 20 m, got {args.ds:g}")
+    settings = RacelineSettings(ds_m=args.ds)
+    print(f"solving    {track.name}, {params.name}, stations every {args.ds:g} m ...",
+          file=sys.stderr, flush=True)
+    line, report = solve_raceline(track, params, settings)
+    out = Path(args.out) if args.out else Path("out") / f"{track.name}_{params.name}.csv"
+    png = Path(args.png) if args.png else out.with_suffix(".png")
+    write_raceline_csv(line, out, {"track": track.name, "vehicle": params.name,
+                                   "key": cache_key(track, params, settings)})
+    raceline_view(track, line, png)
+    gap = report.qss_lap_time_s / line.lap_time_s - 1.0
+    print(f"lap time   {line.lap_time_s:.2f} s (top speed {line.vx_mps.max() * 3.6:.0f} km/h)")
+    print(f"solve      {report.solve_s:.1f} s in {report.iterations} iterations "
+          f"({report.status}); model built in {report.build_s:.1f} s; {report.stations} "
+          f"stations of {report.ds_m:.2f} m")
+    print(f"cross-check quasi-steady-state lap along the line {report.qss_lap_time_s:.2f} s "
+          f"({gap:+.1%})")
+    print(f"written    {out}, {png}")
+    return 0
+
+
 def _bench_sim(args: argparse.Namespace) -> int:
     from study.bench import bench_sim
 
@@ -179,6 +209,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="MCAP log to write")
     p.set_defaults(func=_drive)
 
+    p = sub.add_parser("raceline", help="solve the minimum-time racing line of a track",
+                       description="Solve the minimum-time lap (CasADi, IPOPT) from a cold "
+                                   "start; write the racing-line CSV and a PNG by speed.")
+    p.add_argument("--track", default=DEFAULT_TRACK, help="bundled track or track file")
+    p.add_argument("--vehicle", default="lc500", help="bundled vehicle or parameter file")
+    p.add_argument("--ds", type=float, default=2.5, help="station spacing, m")
+    p.add_argument("--out", help="racing-line CSV (default: out/TRACK_VEHICLE.csv)")
+    p.add_argument("--png", help="figure (default: beside the CSV)")
+    p.set_defaults(func=_raceline)
+
     validate = sub.add_parser("validate", help="validate models against published figures",
                               description="Validate models against published figures.")
     validate_sub = validate.add_subparsers(dest="validate_command", required=True,
@@ -206,7 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (TrackFileError, ParameterError, LogFileError, CliError) as exc:
+    except (TrackFileError, ParameterError, LogFileError, RacelineError, CliError) as exc:
         print(f"trackcoach: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
 

@@ -1,4 +1,4 @@
-"""Figures written as PNG files: the track plan view."""
+"""Figures written as PNG files: the track plan view and the racing line coloured by speed."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ import matplotlib
 matplotlib.use("Agg")  # headless: never ask for a display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.collections import PolyCollection  # noqa: E402
+from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
 
+from drivers.raceline import RacingLine  # noqa: E402
 from tracks.geometry import Track  # noqa: E402
 
 
@@ -47,9 +48,37 @@ def plan_view(track: Track, path: str | Path, *, dpi: int = 150) -> Path:
     ax.set_title(f"{track.name}: {track.length_m / 1000:.2f} km, direction of travel from the red line")
     fig.colorbar(surface, ax=ax, label="elevation (m)", shrink=0.7)
     ax.legend(loc="lower right")
+    return _save(fig, path, dpi)
+
+
+def _save(fig, path: Path, dpi: int) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.savefig(tmp, dpi=dpi)
     plt.close(fig)
-    tmp.replace(path)
+    tmp.replace(path)  # never a half-written PNG under the final name
     return path
+
+
+def raceline_view(track: Track, line: RacingLine, path: str | Path, *, dpi: int = 150) -> Path:
+    """The track's edges and the racing line coloured by speed (km/h)."""
+    path = Path(path)
+    s = np.arange(0.0, track.length_m, 2.0)
+    left, right = track.edges(s)
+    fig, ax = plt.subplots(figsize=(8, 8), layout="constrained")
+    for edge in (left, right):
+        closed = np.vstack([edge, edge[:1]])
+        ax.plot(*closed.T, color="0.3", lw=0.7)
+    xy = np.column_stack([line.x_m, line.y_m])
+    xy = np.vstack([xy, xy[:1]])
+    segments = np.stack([xy[:-1], xy[1:]], axis=1)
+    coloured = LineCollection(segments, array=line.vx_mps * 3.6, cmap="turbo", linewidths=2.2)
+    ax.add_collection(coloured)
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.margins(0.05)
+    ax.set_xlabel("x (m, east)")
+    ax.set_ylabel("y (m, north)")
+    ax.set_title(f"{track.name}: minimum-time line, lap {line.lap_time_s:.2f} s")
+    fig.colorbar(coloured, ax=ax, label="speed (km/h)", shrink=0.7)
+    return _save(fig, path, dpi)

@@ -1,0 +1,192 @@
+"""The vehicle for optimisation: a CasADi single-track model with load transfer, in track coordinates.
+
+Built from the same parameter file as the simulator. Tyres are the simulator's Magic Formula
+family per axle: the lateral force of an axle is the pure-slip curve at the axle's slip (tan of the
+slip angle, as the simulator defines it), and each axle's longitudinal and lateral forces stay
+inside a friction ellipse. Longitudinal load transfer follows the longitudinal force, lateral load
+transfer the lateral force, split between the axles by roll stiffness; with the tyres' load
+sensitivity it costs the more loaded axle grip, which is what makes the real car understeer at the
+limit. Distance along the track is the independent variable: d(state)/ds = f / (ds/dt).
+
+State x = [vx, vy, r, n, xi] (body-frame velocities, yaw rate, lateral offset, heading error);
+control u = [delta, f_drive_kn, f_brake_kn] (road-wheel angle, rear drive force, total brake force,
+forces in kN for scaling).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from vehicles.mjcf import GRAVITY_MPS2, vehicle_layout
+from vehicles.params import VehicleParams
+from vehicles.tyre import TyreModel
+
+KN = 1000.0
+NX, NU = 5, 3
+NG = 5  # path constraints per station: two ellipses, power, two slips
+
+
+@dataclass(frozen=True)
+class OcpVehicle:
+    """The single-track model's constants, derived from a vehicle's parameters.
+
+    Attributes:
+      mass_kg: whole car.
+      yaw_inertia_kgm2: about the vertical axis.
+      cg_to_front_m, cg_to_rear_m: axle distances from the centre of gravity.
+      cg_height_m: centre-of-gravity height (load transfer).
+      roll_share_front: front axle's share of the roll stiffness (lateral load transfer).
+      track_front_m, track_rear_m: axle track widths.
+      width_m: body width (the racing line keeps half of it inside the edges).
+      tyre: Magic Formula coefficients.
+      drag_npm2s2: aerodynamic drag force per speed squared.
+      lift_front_npm2s2, lift_rear_npm2s2: lift per speed squared at each axle (positive up).
+      power_w: most power at the driven wheels.
+      drive_force_n: most drive force at the wheels (first gear at peak torque).
+      brake_force_n: most braking force the brakes give (before grip).
+      brake_front_share: front share of the brake force.
+      rolling_n: rolling resistance force.
+      max_steer_rad: steering lock.
+      top_speed_mps: the speed limiter.
+    """
+
+    mass_kg: float
+    yaw_inertia_kgm2: float
+    cg_to_front_m: float
+    cg_to_rear_m: float
+    cg_height_m: float
+    roll_share_front: float
+    track_front_m: float
+    track_rear_m: float
+    width_m: float
+    tyre: TyreModel
+    drag_npm2s2: float
+    lift_front_npm2s2: float
+    lift_rear_npm2s2: float
+    power_w: float
+    drive_force_n: float
+    brake_force_n: float
+    brake_front_share: float
+    rolling_n: float
+    max_steer_rad: float
+    top_speed_mps: float
+
+    @classmethod
+    def from_params(cls, p: VehicleParams) -> OcpVehicle:
+        lay = vehicle_layout(p)
+        s, c, a = p.suspension, p.chassis, p.aero
+        k_front = s.antiroll_front_nmprad + s.spring_front_npm * c.track_front_m ** 2 / 2
+        k_rear = s.antiroll_rear_nmprad + s.spring_rear_npm * c.track_rear_m ** 2 / 2
+        q = 0.5 * a.air_density_kgpm3 * a.frontal_area_m2
+        radius = p.tyres.radius_rear_m
+        return cls(
+            mass_kg=c.mass_kg, yaw_inertia_kgm2=c.yaw_inertia_kgm2,
+            cg_to_front_m=lay.cg_to_front_m, cg_to_rear_m=lay.cg_to_rear_m,
+            cg_height_m=c.cg_height_m, roll_share_front=k_front / (k_front + k_rear),
+            track_front_m=c.track_front_m, track_rear_m=c.track_rear_m, width_m=c.width_m,
+            tyre=TyreModel.from_params(p.tyres), drag_npm2s2=q * a.drag_coefficient,
+            lift_front_npm2s2=q * a.lift_coefficient * a.front_lift_fraction,
+            lift_rear_npm2s2=q * a.lift_coefficient * (1 - a.front_lift_fraction),
+            power_w=p.engine.peak_power_kw * 1000.0 * p.gearbox.efficiency,
+            drive_force_n=p.engine.peak_torque_nm * p.gearbox.ratios[0] * p.gearbox.final_drive
+            * p.gearbox.efficiency / radius,
+            brake_force_n=p.brakes.max_torque_nm / radius, brake_front_share=p.brakes.front_bias,
+            rolling_n=p.tyres.rolling_resistance * c.mass_kg * GRAVITY_MPS2,
+            max_steer_rad=p.steering.max_angle_rad,
+            top_speed_mps=p.gearbox.top_speed_limit_kph / 3.6 - 1.0)
+
+    @property
+    def wheelbase_m(self) -> float:
+        return self.cg_to_front_m + self.cg_to_rear_m
+
+
+def _axle_grip(v: OcpVehicle, fz_axle, dfz, mu):
+    """Sum over an axle's two wheels of peak friction times load, with load sensitivity.
+
+    The wheels carry fz/2 -+ dfz; friction falls linearly with load above nominal, so transfer
+    dfz costs the axle 2 eps dfz^2 / Fz0 of grip.
+    """
+    t = v.tyre
+    eps, f0 = t.load_sensitivity, t.nominal_load_n
+    total = fz_axle * (1 + eps) - eps / f0 * (fz_axle ** 2 / 2 + 2 * dfz ** 2)
+    return mu * total
+
+
+def _magic(x, b, c, d, e):
+    bx = b * x
+    return d * ca.sin(c * ca.atan(bx - e * (bx - ca.atan(bx))))
+
+
+def dynamics(v: OcpVehicle, mu_scale: float = 1.0) -> ca.Function:
+    """Function (x, u, kappa) -> (dx/ds, dt/ds, g), g = [front ellipse, rear ellipse, power,
+    front slip, rear slip].
+
+    The ellipse entries are <= 1 when the axle's forces are within grip; power is drive power
+    over the engine's; the slips are in units of the lateral peak slip, kept within +-1: beyond
+    the peak a tyre only loses force, and there the force's slope in the steering vanishes, which
+    leaves the optimiser's multipliers undetermined.
+    """
+    x = ca.SX.sym("x", NX)
+    u = ca.SX.sym("u", NU)
+    kappa = ca.SX.sym("kappa")
+    vx, vy, r, n, xi = x[0], x[1], x[2], x[3], x[4]
+    delta, f_drive, f_brake = u[0], u[1] * KN, u[2] * KN
+    m, a, b, h, L = v.mass_kg, v.cg_to_front_m, v.cg_to_rear_m, v.cg_height_m, v.wheelbase_m
+    g = GRAVITY_MPS2
+    t = v.tyre
+
+    fx_front = v.brake_front_share * f_brake
+    fx_rear = f_drive + (1 - v.brake_front_share) * f_brake
+    drag = v.drag_npm2s2 * vx * vx
+    # quasi-static load transfer from the longitudinal force (no algebraic loop through ax)
+    ax_approx = (fx_front + fx_rear - drag) / m
+    fz_front = m * g * b / L - m * ax_approx * h / L - v.lift_front_npm2s2 * vx * vx
+    fz_rear = m * g * a / L + m * ax_approx * h / L - v.lift_rear_npm2s2 * vx * vx
+
+    # axle slips, signed as the simulator's: positive gives leftward force
+    vy_front = vy + a * r
+    vx_wf = ca.cos(delta) * vx + ca.sin(delta) * vy_front
+    vy_wf = -ca.sin(delta) * vx + ca.cos(delta) * vy_front
+    alpha_front = -vy_wf / vx_wf
+    alpha_rear = -(vy - b * r) / vx
+
+    mu_y = t.mu_y * mu_scale
+    mu_x = t.mu_x * mu_scale
+    # lateral load transfer from the lateral acceleration the axles' forces give
+    ay_approx = vx * r
+    dfz_front = m * ay_approx * h * v.roll_share_front / v.track_front_m
+    dfz_rear = m * ay_approx * h * (1 - v.roll_share_front) / v.track_rear_m
+    grip_y_front = _axle_grip(v, fz_front, dfz_front, mu_y)
+    grip_y_rear = _axle_grip(v, fz_rear, dfz_rear, mu_y)
+    grip_x_front = _axle_grip(v, fz_front, dfz_front, mu_x)
+    grip_x_rear = _axle_grip(v, fz_rear, dfz_rear, mu_x)
+    fy_front = _magic(alpha_front, t.by, t.cy, 1.0, t.ey) * grip_y_front
+    fy_rear = _magic(alpha_rear, t.by, t.cy, 1.0, t.ey) * grip_y_rear
+
+    fx_body = fx_front * ca.cos(delta) - fy_front * ca.sin(delta) + fx_rear - drag - v.rolling_n
+    fy_body = fx_front * ca.sin(delta) + fy_front * ca.cos(delta) + fy_rear
+    mz = a * (fx_front * ca.sin(delta) + fy_front * ca.cos(delta)) - b * fy_rear
+
+    dvx = fx_body / m + vy * r
+    dvy = fy_body / m - vx * r
+    dr = mz / v.yaw_inertia_kgm2
+    s_dot = (vx * ca.cos(xi) - vy * ca.sin(xi)) / (1 - n * kappa)
+    dn = vx * ca.sin(xi) + vy * ca.cos(xi)
+    dxi = r - kappa * s_dot
+    dt_ds = 1 / s_dot
+    dx_ds = ca.vertcat(dvx, dvy, dr, dn, dxi) * dt_ds
+    ellipse_front = (fx_front / grip_x_front) ** 2 + (fy_front / grip_y_front) ** 2
+    ellipse_rear = (fx_rear / grip_x_rear) ** 2 + (fy_rear / grip_y_rear) ** 2
+    power = f_drive * vx / v.power_w
+    slips = ca.vertcat(alpha_front, alpha_rear) / t.alpha_peak
+    return ca.Function("spatial_dynamics", [x, u, kappa],
+                       [dx_ds, dt_ds, ca.vertcat(ellipse_front, ellipse_rear, power, slips)],
+                       ["x", "u", "kappa"], ["dx_ds", "dt_ds", "g"])
+
+
+def scales() -> tuple[np.ndarray, np.ndarray]:
+    """Typical magnitudes of the state and control, for the optimiser's variable scaling."""
+    return np.array([30.0, 1.0, 0.5, 3.0, 0.1]), np.array([0.1, 5.0, 10.0])

@@ -1,0 +1,82 @@
+"""Quasi-steady-state lap simulation: a point mass within a g-g-v envelope along a given path.
+
+The independent check of the optimiser (and its cold start): at each station the speed is capped
+by the lateral grip the path's curvature asks for; a forward pass accelerates within the grip
+left over and the engine's power, a backward pass brakes within the grip left over; the lap's
+speed is the lower of the two. The envelope is an ellipse in (ax, ay) whose sizes depend on speed
+through aero lift and drag and engine power.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers.ocp_vehicle import OcpVehicle
+from vehicles.mjcf import GRAVITY_MPS2
+
+PASSES = 3  # around the loop, so the periodic lap settles
+
+
+@dataclass(frozen=True)
+class QssLap:
+    """Speed profile of a quasi-steady-state lap.
+
+    Attributes:
+      s_m: stations (uniform, closed lap; the last station joins the first).
+      speed_mps: speed at each station.
+      ax_mps2: longitudinal acceleration between a station and the next.
+      lap_time_s: time of the lap.
+    """
+
+    s_m: np.ndarray
+    speed_mps: np.ndarray
+    ax_mps2: np.ndarray
+    lap_time_s: float
+
+
+def _grip(v: OcpVehicle, speed_mps, mu: float):
+    """Peak acceleration the tyres give at ``speed_mps`` (lift unloads them)."""
+    lift = (v.lift_front_npm2s2 + v.lift_rear_npm2s2) * speed_mps ** 2
+    return mu * np.maximum(v.mass_kg * GRAVITY_MPS2 - lift, 0.0) / v.mass_kg
+
+
+def qss_lap(v: OcpVehicle, ds_m: float, curvature_radpm: np.ndarray, mu_scale: float = 1.0) -> QssLap:
+    """Lap over ``curvature_radpm`` sampled every ``ds_m`` along a closed path."""
+    t = v.tyre
+    k = np.abs(np.asarray(curvature_radpm, dtype=float))
+    n = k.size
+    mu_y, mu_x = t.mu_y * mu_scale, t.mu_x * mu_scale
+    # the lateral cap: v^2 k = grip_y(v), solved by fixed point (lift makes grip fall with v)
+    v_cap = np.full(n, v.top_speed_mps)
+    for _ in range(30):
+        ay = _grip(v, v_cap, mu_y)
+        v_cap = np.minimum(np.sqrt(ay / np.maximum(k, 1e-9)), v.top_speed_mps)
+    rear_share = v.cg_to_front_m / v.wheelbase_m
+
+    def ax_room(speed, i, mu):
+        ay_need = speed ** 2 * k[i]
+        ay_max = _grip(v, speed, mu_y)
+        room = np.sqrt(np.clip(1.0 - (ay_need / np.maximum(ay_max, 1e-9)) ** 2, 0.0, 1.0))
+        return room * _grip(v, speed, mu)
+
+    speed = v_cap.copy()
+    drag = lambda s: (v.drag_npm2s2 * s ** 2 + v.rolling_n) / v.mass_kg  # noqa: E731
+    for _ in range(PASSES):
+        for i in range(n):  # forward: accelerate from i to i + 1
+            j = (i + 1) % n
+            s0 = speed[i]
+            traction = ax_room(s0, i, mu_x) * rear_share
+            engine = min(v.power_w / max(s0, 1.0), v.drive_force_n) / v.mass_kg
+            ax = min(traction, engine) - drag(s0)
+            speed[j] = min(speed[j], np.sqrt(max(s0 ** 2 + 2 * ax * ds_m, 0.0)))
+        for i in range(n - 1, -1, -1):  # backward: brake from i + 1 down to i
+            j = (i + 1) % n
+            s1 = speed[j]
+            brake = min(ax_room(s1, j, mu_x), v.brake_force_n / v.mass_kg) + drag(s1)
+            speed[i] = min(speed[i], np.sqrt(s1 ** 2 + 2 * brake * ds_m))
+    nxt = np.roll(speed, -1)
+    ax = (nxt ** 2 - speed ** 2) / (2 * ds_m)
+    lap_time = float(np.sum(2 * ds_m / (speed + nxt)))
+    return QssLap(s_m=np.arange(n) * ds_m, speed_mps=speed, ax_mps2=ax, lap_time_s=lap_time)

@@ -1,0 +1,302 @@
+"""Minimum-time racing line: a periodic optimal-control problem over a full lap, solved by IPOPT.
+
+Direct collocation (trapezoidal) of the single-track model of ``drivers.ocp_vehicle`` on uniform
+stations in s: the lap time is the integral of dt/ds; the car stays inside the track edges less
+half its width and a margin, its axles within their friction ellipses and its drive within the
+engine's power. The cold start is the quasi-steady-state speed profile on the centre line. The
+whole NLP is built from one mapped CasADi function (SX, so IPOPT gets exact sparse derivatives).
+
+A solved line is written as the racing-line CSV of DESIGN.md and cached per track and vehicle
+parameter file: the cache key is the hash of both files' contents and of the solve settings.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from drivers.ocp_vehicle import KN, NG, NU, NX, OcpVehicle, dynamics, scales
+from drivers.qss import qss_lap
+from tracks.geometry import Track
+from tracks.tum_csv import atomic_write_text, tum_csv_text
+from vehicles.params import VehicleParams
+
+HEADER = "# s_m; x_m; y_m; psi_rad; kappa_radpm; vx_mps; ax_mps2; n_m; t_s; delta_rad; vy_mps; r_radps"
+COLUMNS = [c.strip() for c in HEADER[2:].split(";")]
+SOLVER_VERSION = 1  # bump when the formulation changes: cached lines then solve afresh
+
+
+class RacelineError(ValueError):
+    """A racing line that cannot be solved or read; ``str()`` names the track or file."""
+
+
+@dataclass(frozen=True)
+class RacingLine:
+    """A closed minimum-time lap.
+
+    Attributes:
+      s_m: station along the centre line from the start/finish line.
+      x_m, y_m: world position of the line.
+      psi_rad: heading of the car's velocity on the line.
+      kappa_radpm: curvature of the line.
+      vx_mps: forward speed.
+      ax_mps2: longitudinal acceleration.
+      n_m: lateral offset from the centre line, positive left.
+      t_s: time since the start/finish line.
+      delta_rad: road-wheel angle of the solution.
+      vy_mps: lateral velocity.
+      r_radps: yaw rate.
+      lap_time_s: time of the lap.
+    """
+
+    s_m: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    psi_rad: np.ndarray
+    kappa_radpm: np.ndarray
+    vx_mps: np.ndarray
+    ax_mps2: np.ndarray
+    n_m: np.ndarray
+    t_s: np.ndarray
+    delta_rad: np.ndarray
+    vy_mps: np.ndarray
+    r_radps: np.ndarray
+    lap_time_s: float
+
+    def columns(self) -> np.ndarray:
+        return np.column_stack([getattr(self, c) for c in COLUMNS])
+
+
+@dataclass(frozen=True)
+class SolveReport:
+    """How a solve went.
+
+    Attributes:
+      stations: number of collocation stations.
+      ds_m: station spacing.
+      iterations: IPOPT iterations.
+      solve_s: wall time of IPOPT.
+      build_s: wall time of building the problem.
+      status: IPOPT's return status.
+      qss_lap_time_s: the quasi-steady-state lap time along the optimised line.
+      cached: True if the line came from the cache.
+    """
+
+    stations: int
+    ds_m: float
+    iterations: int
+    solve_s: float
+    build_s: float
+    status: str
+    qss_lap_time_s: float
+    cached: bool = False
+
+
+@dataclass(frozen=True)
+class RacelineSettings:
+    """Settings of a solve.
+
+    Attributes:
+      ds_m: station spacing asked for (the lap is divided into whole stations).
+      margin_m: distance kept from the track edges beyond half the car's width.
+      steer_rate_weight: penalty on the change of steering between stations (smoothness).
+      force_rate_weight: penalty on the change of drive and brake forces.
+      max_iter: IPOPT iteration limit.
+    """
+
+    ds_m: float = 2.5
+    margin_m: float = 0.3
+    steer_rate_weight: float = 20.0
+    force_rate_weight: float = 1e-3
+    max_iter: int = 3000
+
+
+def _line_geometry(track: Track, s: np.ndarray, n: np.ndarray, ds: float):
+    xy = track.to_xy(s, n)
+    d = (np.roll(xy, -1, axis=0) - np.roll(xy, 1, axis=0)) / (2 * ds)
+    dd = (np.roll(xy, -1, axis=0) - 2 * xy + np.roll(xy, 1, axis=0)) / ds ** 2
+    psi = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    kappa = (d[:, 0] * dd[:, 1] - d[:, 1] * dd[:, 0]) / np.linalg.norm(d, axis=1) ** 3
+    return xy, psi, kappa
+
+
+def solve_raceline(track: Track, params: VehicleParams,
+                   settings: RacelineSettings = RacelineSettings(),
+                   verbose: bool = False) -> tuple[RacingLine, SolveReport]:
+    """Solve the minimum-time lap of ``track`` for the vehicle ``params`` from a cold start."""
+    t_build = time.perf_counter()
+    v = OcpVehicle.from_params(params)
+    n_st = int(round(track.length_m / settings.ds_m))
+    ds = track.length_m / n_st
+    s = np.arange(n_st) * ds
+    kappa = track.curvature(s)
+    wl, wr = track.widths(s)
+    half = v.width_m / 2 + settings.margin_m
+    n_max, n_min = wl - half, -(wr - half)
+    if np.any(n_max <= n_min):
+        k = int(np.argmax(n_min - n_max))
+        raise RacelineError(f"{track.name}: track is {wl[k] + wr[k]:.2f} m wide at s = {s[k]:.0f} m,"
+                            f" narrower than the car's {2 * half:.2f} m with its margin")
+
+    x_scale, u_scale = scales()
+    f = dynamics(v)
+    fmap = f.map(n_st)
+    X = ca.SX.sym("X", NX, n_st)
+    U = ca.SX.sym("U", NU, n_st)
+    Xs = X * x_scale[:, None]
+    Us = U * u_scale[:, None]
+    dx, dt, g = fmap(Xs, Us, kappa[None, :])
+    nxt = np.roll(np.arange(n_st), -1)
+    defects = (Xs[:, nxt] - Xs - ds / 2 * (dx + dx[:, nxt])) / x_scale[:, None]
+    d_u = Us[:, nxt] - Us
+    lap_time = ca.sum2(ds / 2 * (dt + dt[:, nxt]))
+    cost = lap_time + settings.steer_rate_weight * ca.sumsqr(d_u[0, :]) + \
+        settings.force_rate_weight * ca.sumsqr(d_u[1:, :])
+    # drive and brake together waste energy: a small product penalty keeps them apart
+    cost += 1e-2 * ca.sum2(Us[1, :] * (-Us[2, :]))
+    w = ca.veccat(X, U)
+    constraints = ca.veccat(defects, g)
+    nlp = {"x": w, "f": cost, "g": constraints}
+
+    # bounds, in scaled units
+    lbx_x = np.tile(np.array([2.0, -10.0, -3.0, 0.0, -1.0])[:, None], (1, n_st))
+    ubx_x = np.tile(np.array([v.top_speed_mps, 10.0, 3.0, 0.0, 1.0])[:, None], (1, n_st))
+    lbx_x[3], ubx_x[3] = n_min, n_max
+    lbx_u = np.tile(np.array([-v.max_steer_rad, 0.0, -v.brake_force_n / KN])[:, None], (1, n_st))
+    ubx_u = np.tile(np.array([v.max_steer_rad, v.drive_force_n / KN, 0.0])[:, None], (1, n_st))
+    lbx = np.concatenate([(lbx_x / x_scale[:, None]).ravel(order="F"),
+                          (lbx_u / u_scale[:, None]).ravel(order="F")])
+    ubx = np.concatenate([(ubx_x / x_scale[:, None]).ravel(order="F"),
+                          (ubx_u / u_scale[:, None]).ravel(order="F")])
+    lbg_path = np.tile(np.array([-np.inf, -np.inf, -np.inf, -1.0, -1.0]), n_st)
+    lbg = np.concatenate([np.zeros(NX * n_st), lbg_path])
+    ubg = np.concatenate([np.zeros(NX * n_st), np.ones(NG * n_st)])
+
+    # cold start: the quasi-steady-state lap on the centre line
+    q = qss_lap(v, ds, kappa)
+    speed = np.clip(q.speed_mps, 3.0, v.top_speed_mps)
+    x0 = np.vstack([speed, np.zeros(n_st), speed * kappa, np.zeros(n_st), np.zeros(n_st)])
+    force = v.mass_kg * q.ax_mps2 + v.drag_npm2s2 * speed ** 2 + v.rolling_n
+    u0 = np.vstack([np.clip(v.wheelbase_m * kappa, -v.max_steer_rad, v.max_steer_rad),
+                    np.clip(force, 0.0, None) / KN, np.clip(force, None, 0.0) / KN])
+    w0 = np.concatenate([(x0 / x_scale[:, None]).ravel(order="F"),
+                         (u0 / u_scale[:, None]).ravel(order="F")])
+    w0 = np.clip(w0, lbx, ubx)
+    solver = ca.nlpsol("raceline", "ipopt", nlp, {
+        "ipopt.print_level": 5 if verbose else 0, "print_time": False, "ipopt.max_iter": settings.max_iter,
+        "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.mu_strategy": "adaptive",
+        "ipopt.linear_solver": "mumps", "ipopt.sb": "yes"})
+    build_s = time.perf_counter() - t_build
+    t_solve = time.perf_counter()
+    sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    solve_s = time.perf_counter() - t_solve
+    stats = solver.stats()
+    status = stats["return_status"]
+    if not stats["success"] and status != "Solved_To_Acceptable_Level":
+        raise RacelineError(f"{track.name}: the racing-line solver did not converge ({status}, "
+                            f"{stats['iter_count']} iterations)")
+    wsol = np.asarray(sol["x"]).ravel()
+    xs = wsol[:NX * n_st].reshape(n_st, NX).T * x_scale[:, None]
+    us = wsol[NX * n_st:].reshape(n_st, NU).T * u_scale[:, None]
+    dt_ds = np.asarray(f.map(n_st)(xs, us, kappa[None, :])[1]).ravel()
+    t = np.concatenate([[0.0], np.cumsum(ds / 2 * (dt_ds + np.roll(dt_ds, -1)))])
+    lap = float(t[-1])
+    xy, psi, k_line = _line_geometry(track, s, xs[3], ds)
+    vx = xs[0]
+    ax = (np.roll(vx, -1) - vx) / np.diff(t)
+    line = RacingLine(s_m=s, x_m=xy[:, 0], y_m=xy[:, 1], psi_rad=psi, kappa_radpm=k_line,
+                      vx_mps=vx, ax_mps2=ax, n_m=xs[3], t_s=t[:-1], delta_rad=us[0],
+                      vy_mps=xs[1], r_radps=xs[2], lap_time_s=lap)
+    # the independent check: a point mass along the optimised line's own curvature and length
+    seg = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]), axis=0), axis=1)
+    check = qss_lap(v, float(seg.mean()), k_line)
+    report = SolveReport(stations=n_st, ds_m=ds, iterations=int(stats["iter_count"]),
+                         solve_s=solve_s, build_s=build_s, status=status,
+                         qss_lap_time_s=check.lap_time_s)
+    return line, report
+
+
+# ------------------------------------------------------------------------------- files
+def write_raceline_csv(line: RacingLine, path: str | Path, meta: dict[str, str] | None = None) -> None:
+    """Write the line as the DESIGN.md racing-line CSV (atomic), with ``#``-comment metadata."""
+    lines = [f"# {k}: {v}" for k, v in (meta or {}).items()]
+    lines.append(f"# lap_time_s: {line.lap_time_s:.4f}")
+    lines.append(HEADER)
+    lines += ["; ".join(f"{v:.6f}" for v in row) for row in line.columns()]
+    atomic_write_text(Path(path), "\n".join(lines) + "\n")
+
+
+def read_raceline_csv(path: str | Path) -> RacingLine:
+    """Read a racing-line CSV written by ``write_raceline_csv`` (or any file with its columns)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RacelineError(f"{path}: cannot read racing line ({exc.__class__.__name__})") from None
+    header = None
+    lap_time = None
+    rows = []
+    for number, raw in enumerate(text.splitlines(), start=1):
+        if raw.startswith("# lap_time_s:"):
+            lap_time = float(raw.split(":", 1)[1])
+        elif raw.startswith("# s_m"):
+            header = [c.strip() for c in raw[2:].split(";")]
+        elif raw.strip() and not raw.startswith("#"):
+            try:
+                rows.append([float(c) for c in raw.split(";")])
+            except ValueError:
+                raise RacelineError(f"{path}: row {number}: not a number") from None
+    if header is None or header[:7] != COLUMNS[:7]:
+        raise RacelineError(f"{path}: header: expected '{HEADER[:62]}...'")
+    data = np.array(rows)
+    if data.ndim != 2 or data.shape[1] != len(header) or len(data) < 10:
+        raise RacelineError(f"{path}: rows: need at least 10 rows of {len(header)} fields")
+    cols = {name: data[:, i] for i, name in enumerate(header)}
+    for name in COLUMNS:
+        cols.setdefault(name, np.zeros(len(data)))
+    if lap_time is None:
+        dt = np.diff(np.append(cols["t_s"], np.nan))
+        lap_time = float(cols["t_s"][-1] + np.nanmean(dt))
+    return RacingLine(lap_time_s=lap_time, **{c: cols[c] for c in COLUMNS})
+
+
+def shipped_path(track_name: str, vehicle_name: str) -> Path:
+    """Where the shipped racing line of a track and vehicle lives in ``assets/racelines``."""
+    from importlib import resources
+
+    return Path(str(resources.files("assets"))) / "racelines" / f"{track_name}_{vehicle_name}.csv"
+
+
+def read_meta(path: str | Path) -> dict[str, str]:
+    """The ``# key: value`` lines at the top of a racing-line CSV."""
+    meta = {}
+    for raw in Path(path).read_text(encoding="utf-8").splitlines():
+        if not raw.startswith("# ") or raw.startswith("# s_m"):
+            break
+        key, _, value = raw[2:].partition(":")
+        meta[key.strip()] = value.strip()
+    return meta
+
+
+def cache_key(track: Track, params: VehicleParams, settings: RacelineSettings) -> str:
+    blob = json.dumps({"track": tum_csv_text(track), "vehicle": params.digest,
+                       "settings": settings.__dict__, "version": SOLVER_VERSION}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def cached_raceline(track: Track, params: VehicleParams, cache_dir: Path,
+                    settings: RacelineSettings = RacelineSettings()) -> tuple[RacingLine, SolveReport | None, Path]:
+    """The racing line from ``cache_dir`` if a line for these inputs is there, else a fresh solve."""
+    key = cache_key(track, params, settings)
+    path = Path(cache_dir) / f"{track.name}_{params.name}_{key}.csv"
+    if path.exists():
+        return read_raceline_csv(path), None, path
+    line, report = solve_raceline(track, params, settings)
+    write_raceline_csv(line, path, {"track": track.name, "vehicle": params.name, "key": key})
+    return line, report, path
