@@ -1,0 +1,277 @@
+"""The expert: a nonlinear MPC that drives the simulator's car along the minimum-time racing line.
+
+Every control period (20 Hz by default) it solves, warm-started from its previous solution, a
+2 s horizon of the single-track model of ``drivers.ocp_vehicle`` in the time domain, tracking
+the racing line's lateral offset, heading and speed at the stations the car is predicted to
+reach, inside the track's bounds, the axles' friction ellipses, the engine's power and the
+steering's rate limit. FATROP solves it (a structure-exploiting interior-point method, through
+CasADi). The first control of the solution drives the car: road-wheel angle directly, drive and
+brake forces through the powertrain's full-throttle force in the engaged gear and the brakes'
+force per pedal. A solve that fails falls back to the previous solution shifted by one period,
+then to a pure-pursuit controller; every fallback is counted.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from drivers.ocp_vehicle import KN, NU, OcpVehicle, dynamics
+from drivers.raceline import RacingLine
+from sim.cars import Controls
+from sim.run import Observation
+from tracks.geometry import Track
+from vehicles.params import VehicleParams
+
+NS = 6  # NMPC state: [s, n, xi, vx, vy, r]
+
+
+@dataclass(frozen=True)
+class ExpertSettings:
+    """How the expert plans.
+
+    Attributes:
+      horizon_steps: stages of the horizon.
+      step_s: time per stage (also the re-planning period).
+      substeps: RK4 steps per stage (keeps slow-speed lateral dynamics stable).
+      speed_scale: fraction of the racing line's speed asked for (margin for model error).
+      w_n, w_xi, w_v: tracking weights on lateral offset (1/m^2), heading (1/rad^2), speed.
+      w_steer_rate, w_force_rate: weights on control changes between stages.
+      bound_margin_m: how far beyond the racing line's bounds the car may plan (soft edge).
+      min_speed_mps: below this the pure-pursuit starter drives (the model's slips are singular
+        at standstill).
+    """
+
+    horizon_steps: int = 20
+    step_s: float = 0.1
+    substeps: int = 2
+    speed_scale: float = 1.0
+    w_n: float = 2.0
+    w_xi: float = 20.0
+    w_v: float = 0.5
+    w_steer_rate: float = 50.0
+    w_force_rate: float = 0.02
+    bound_margin_m: float = 0.2
+    min_speed_mps: float = 4.0
+
+
+def _time_model(v: OcpVehicle, substeps: int, dt: float) -> ca.Function:
+    """Discrete step of the time-domain model, (x, u, kappa) -> x_next, from the spatial one."""
+    spatial = dynamics(v)
+    x = ca.SX.sym("x", NS)
+    u = ca.SX.sym("u", NU)
+    kappa = ca.SX.sym("kappa")
+
+    def rate(xx):
+        dx_ds, dt_ds, _ = spatial(xx[[3, 4, 5, 1, 2]], u, kappa)
+        s_dot = 1.0 / dt_ds
+        d = dx_ds * s_dot  # back to time derivatives of [vx, vy, r, n, xi]
+        return ca.vertcat(s_dot, d[3], d[4], d[0], d[1], d[2])
+
+    h = dt / substeps
+    xk = x
+    for _ in range(substeps):
+        k1 = rate(xk)
+        k2 = rate(xk + h / 2 * k1)
+        k3 = rate(xk + h / 2 * k2)
+        k4 = rate(xk + h * k3)
+        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    _, _, g = spatial(x[[3, 4, 5, 1, 2]], u, kappa)
+    return ca.Function("step", [x, u, kappa], [xk, g])
+
+
+@dataclass
+class ExpertStats:
+    """Solve statistics.
+
+    Attributes:
+      solve_ms: wall time of each solve.
+      fallbacks: solves that failed and fell back.
+      starter_steps: periods driven by the low-speed starter.
+    """
+
+    solve_ms: list[float] = field(default_factory=list)
+    fallbacks: int = 0
+    starter_steps: int = 0
+
+
+class ExpertDriver:
+    """NMPC driver for one car (the first car of an observation)."""
+
+    name = "expert"
+
+    def __init__(self, track: Track, line: RacingLine, params: VehicleParams,
+                 settings: ExpertSettings = ExpertSettings(), margin_m: float = 0.3) -> None:
+        self.track, self.line, self.params, self.cfg = track, line, params, settings
+        self.vehicle = v = OcpVehicle.from_params(params)
+        self.stats = ExpertStats()
+        n, dt = settings.horizon_steps, settings.step_s
+        step = _time_model(v, settings.substeps, dt)
+        half = v.width_m / 2 + margin_m - settings.bound_margin_m
+
+        opti = ca.Opti()
+        x0 = opti.parameter(NS)
+        u_prev = opti.parameter(NU)
+        kap = opti.parameter(n)
+        n_ref = opti.parameter(n + 1)
+        xi_ref = opti.parameter(n + 1)
+        v_ref = opti.parameter(n + 1)
+        n_lo = opti.parameter(n + 1)
+        n_hi = opti.parameter(n + 1)
+        steer_step = params.steering.rate_limit_radps * dt
+        # FATROP reads the optimal-control structure from the order of declaration: variables
+        # x0, u0, x1, u1, ..., then per stage the gap closing x_{k+1} == F(x_k, u_k) and
+        # constraints on that stage's (x, u) only. The previous control therefore rides along as
+        # state (for the steering rate limit and the control-change costs).
+        X, U = [], []
+        for k in range(n):
+            X.append(opti.variable(NS + NU))
+            U.append(opti.variable(NU))
+        X.append(opti.variable(NS + NU))
+        cost = 0
+        for k in range(n):
+            xk, uk = X[k], U[k]
+            x_next, g = step(xk[:NS], uk, kap[k])
+            opti.subject_to(X[k + 1] == ca.vertcat(x_next, uk))
+            if k == 0:
+                opti.subject_to(xk == ca.vertcat(x0, u_prev))
+            else:
+                opti.subject_to(opti.bounded(n_lo[k], xk[1], n_hi[k]))
+                opti.subject_to(xk[3] >= 1.0)
+            du = uk - xk[NS:]
+            opti.subject_to(opti.bounded(-steer_step, du[0], steer_step))
+            opti.subject_to(opti.bounded(-v.max_steer_rad, uk[0], v.max_steer_rad))
+            opti.subject_to(opti.bounded(0.0, uk[1], v.drive_force_n / KN))
+            opti.subject_to(opti.bounded(-v.brake_force_n / KN, uk[2], 0.0))
+            opti.subject_to(g[0] <= 1.0)
+            opti.subject_to(g[1] <= 1.0)
+            opti.subject_to(g[2] <= 1.0)
+            cost += settings.w_steer_rate * du[0] ** 2 + settings.w_force_rate * ca.sumsqr(du[1:])
+            cost += 0.05 * uk[1] * (-uk[2])
+        for k in range(1, n + 1):
+            xk = X[k]
+            cost += settings.w_n * (xk[1] - n_ref[k]) ** 2
+            cost += settings.w_xi * (xk[2] - xi_ref[k]) ** 2
+            cost += settings.w_v * (xk[3] - v_ref[k]) ** 2
+        opti.subject_to(opti.bounded(n_lo[n], X[n][1], n_hi[n]))
+        opti.minimize(cost)
+        opti.solver("fatrop", {"expand": True, "structure_detection": "auto", "debug": False,
+                               "print_time": False, "fatrop.print_level": 0,
+                               "fatrop.max_iter": 60, "fatrop.tol": 1e-5})
+        self._inputs = [x0, u_prev, kap, n_ref, xi_ref, v_ref, n_lo, n_hi]
+        xs = ca.horzcat(*X)[:NS, :]
+        us = ca.horzcat(*U)
+        x_all, u_all = ca.horzcat(*X), ca.horzcat(*U)
+        self._solve = opti.to_function("expert_nmpc", self._inputs + [x_all, u_all], [xs, us],
+                                       ["x0", "u_prev", "kappa", "n_ref", "xi_ref", "v_ref",
+                                        "n_lo", "n_hi", "x_guess", "u_guess"], ["x", "u"])
+        self._half = half
+        self._n = n
+        # racing line as periodic functions of s
+        self._s_line = np.append(line.s_m, track.length_m)
+        self._n_line = np.append(line.n_m, line.n_m[0])
+        self._v_line = np.append(line.vx_mps, line.vx_mps[0]) * settings.speed_scale
+        psi_track = np.unwrap(track.heading(line.s_m))
+        xi = np.angle(np.exp(1j * (line.psi_rad - psi_track)))
+        self._xi_line = np.append(xi, xi[0])
+        self._x_guess = None
+        self._u_guess = None
+        self._u_prev = np.zeros(NU)
+        self._period_s = None
+        self._last_plan_t = -np.inf
+        self._controls = None
+        gb, e = params.gearbox, params.engine
+        self._ratios = np.array((np.nan,) + gb.ratios) * gb.final_drive * gb.efficiency
+        self._curve = (np.array(e.torque_curve_rpm), np.array(e.torque_curve_nm))
+        self._radius = params.tyres.radius_rear_m
+
+    def _along(self, values: np.ndarray, s: np.ndarray) -> np.ndarray:
+        return np.interp(np.mod(s, self.track.length_m), self._s_line, values)
+
+    def _references(self, s_pred: np.ndarray):
+        wl, wr = self.track.widths(np.mod(s_pred, self.track.length_m))
+        return (self.track.curvature(np.mod(s_pred[:-1], self.track.length_m)),
+                self._along(self._n_line, s_pred), self._along(self._xi_line, s_pred),
+                self._along(self._v_line, s_pred), -(wr - self._half), wl - self._half)
+
+    def _state(self, obs: Observation) -> np.ndarray:
+        st, pos = obs.state, obs.position
+        s = float(pos.distance[0]) if self._x_guess is None else \
+            self._x_guess[0, 0] + _wrap(float(pos.s[0]) - self._x_guess[0, 0], self.track.length_m)
+        heading = float(self.track.heading(np.array([pos.s[0]]))[0])
+        xi = float(np.angle(np.exp(1j * (st.yaw[0] - heading))))
+        return np.array([s, pos.n[0], xi, st.vx[0], st.vy[0], st.yaw_rate[0]])
+
+    def _to_pedals(self, u: np.ndarray, obs: Observation) -> tuple[float, float]:
+        st = obs.state
+        gear = int(st.gear[0])
+        rpm = float(st.engine_rpm[0])
+        full = np.interp(rpm, *self._curve) * self._ratios[gear] / self._radius
+        throttle = float(np.clip(u[1] * KN / max(full, 1.0), 0.0, 1.0))
+        brake = float(np.clip(-u[2] * KN / self.vehicle.brake_force_n, 0.0, 1.0))
+        return throttle, brake
+
+    def _starter(self, obs: Observation) -> Controls:
+        """Pure pursuit of the racing line with full throttle: gets the car rolling."""
+        st, pos = obs.state, obs.position
+        ahead = pos.s + 8.0
+        goal = self.track.to_xy(ahead, self._along(self._n_line, ahead))
+        dx, dy = goal[:, 0] - st.x, goal[:, 1] - st.y
+        lx = np.cos(st.yaw) * dx + np.sin(st.yaw) * dy
+        ly = -np.sin(st.yaw) * dx + np.cos(st.yaw) * dy
+        steer = np.arctan(self.vehicle.wheelbase_m * 2 * ly / np.maximum(lx * lx + ly * ly, 1))
+        return Controls(steer, np.ones(1), np.zeros(1))
+
+    def act(self, obs: Observation) -> Controls:
+        t = float(obs.state.t[0])
+        if self._controls is not None and t < self._last_plan_t + self.cfg.step_s - 1e-9:
+            return self._controls  # hold between plans (the simulator samples at 50 Hz)
+        self._last_plan_t = t
+        if obs.state.vx[0] < self.cfg.min_speed_mps:
+            self.stats.starter_steps += 1
+            self._x_guess = None
+            self._controls = self._starter(obs)
+            self._u_prev = np.array([self._controls.steer_rad[0], 0.0, 0.0])
+            return self._controls
+        x0 = self._state(obs)
+        n = self._n
+        if self._x_guess is None:
+            ds = np.maximum(x0[3], 1.0) * self.cfg.step_s * np.arange(n + 1)
+            s_pred = x0[0] + ds
+            kap, n_ref, xi_ref, v_ref, lo, hi = self._references(s_pred)
+            xg = np.vstack([s_pred, np.full(n + 1, x0[1]), np.full(n + 1, x0[2]),
+                            np.full(n + 1, x0[3]), np.zeros(n + 1), np.zeros(n + 1)])
+            ug = np.tile(self._u_prev[:, None], (1, n))
+        else:
+            xg = np.hstack([self._x_guess[:, 1:], self._x_guess[:, -1:]])
+            ug = np.hstack([self._u_guess[:, 1:], self._u_guess[:, -1:]])
+            xg[0] += x0[0] - xg[0, 0]
+            s_pred = xg[0]
+            kap, n_ref, xi_ref, v_ref, lo, hi = self._references(s_pred)
+        xg[:, 0] = x0
+        u_rows = np.hstack([self._u_prev[:, None], ug])  # the previous control of each stage
+        start = time.perf_counter()
+        try:
+            xs, us = self._solve(x0, self._u_prev, kap, n_ref, xi_ref, v_ref, lo, hi,
+                                 np.vstack([xg, u_rows]), ug)
+            xs, us = np.asarray(xs), np.asarray(us)
+            ok = np.all(np.isfinite(us)) and np.all(np.isfinite(xs))
+        except RuntimeError:
+            ok = False
+        self.stats.solve_ms.append((time.perf_counter() - start) * 1e3)
+        if not ok:
+            self.stats.fallbacks += 1
+            xs, us = xg, ug
+        self._x_guess, self._u_guess = xs, us
+        u = us[:, 0]
+        self._u_prev = u
+        throttle, brake = self._to_pedals(u, obs)
+        self._controls = Controls(np.array([u[0]]), np.array([throttle]), np.array([brake]))
+        return self._controls
+
+
+def _wrap(ds: float, length: float) -> float:
+    return (ds + length / 2) % length - length / 2
