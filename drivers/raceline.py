@@ -285,7 +285,8 @@ def read_meta(path: str | Path) -> dict[str, str]:
 
 
 def cache_key(track: Track, params: VehicleParams, settings: RacelineSettings) -> str:
-    blob = json.dumps({"track": tum_csv_text(track), "vehicle": params.digest,
+    # the parameter values, not the file's bytes: a reworded note does not call for a new line
+    blob = json.dumps({"track": tum_csv_text(track), "vehicle": repr(params),
                        "settings": settings.__dict__, "version": SOLVER_VERSION}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 

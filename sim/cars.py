@@ -149,7 +149,6 @@ class Cars:
         self._ctrl, self._xfrc, self._qfrc = b.bind("ctrl"), b.bind("xfrc_applied"), b.bind("qfrc_applied")
         self._xpos, self._xmat, self._xipos = b.bind("xpos"), b.bind("xmat"), b.bind("xipos")
         self._cvel, self._com = b.bind("cvel"), b.bind("subtree_com")
-        self._time = b.bind("time")
         self._frictionloss = b.expand("dof_frictionloss")
         self._armature = b.expand("dof_armature")
 
@@ -259,6 +258,7 @@ class Cars:
         self.valid = np.ones(n, dtype=bool)
         self.active = np.arange(n, dtype=np.int32)
         self._resets = np.zeros(n, dtype=np.int64)  # MuJoCo's bad-state resets seen so far
+        self._steps = np.zeros(n, dtype=np.int64)  # physics steps each car has run
         self.batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
         # until the first step computes them, the patches lie under the wheel centres (so track
         # limits hold from the first sample)
@@ -305,6 +305,8 @@ class Cars:
         for _ in range(nstep):
             apply_forces(*args)
             batch_step(ids=ids, stage=_STAGE_VEL)
+        # the cars' own clock: MuJoCo restarts the time of a simulation it resets for a bad state
+        self._steps[self.active] += nstep
         self._check_divergence()
 
     def _check_divergence(self) -> None:
@@ -315,6 +317,7 @@ class Cars:
             # park a diverged car where it started so its numbers stay finite for the others' logs
             self._qpos[bad] = self.world.start_qpos
             self._qvel[bad] = 0.0
+            self.batch.forward(ids=np.flatnonzero(bad).astype(np.int32), stage=_STAGE_VEL)
 
     # ----------------------------------------------------------------------------------------
     def state(self) -> CarState:
@@ -325,7 +328,7 @@ class Cars:
         pitch = -np.arcsin(np.clip(rot[:, 2, 0], -1.0, 1.0))
         roll = np.arctan2(rot[:, 2, 1], rot[:, 2, 2])
         return CarState(
-            t=self._time.copy().reshape(self.n), x=pos[:, 0].copy(), y=pos[:, 1].copy(),
+            t=self._steps * self.dt_s, x=pos[:, 0].copy(), y=pos[:, 1].copy(),
             z=pos[:, 2].copy(), roll=roll, pitch=pitch, yaw=yaw, vx=v_body[:, 0],
             vy=v_body[:, 1], yaw_rate=w_body[:, 2], speed=np.linalg.norm(v_world, axis=1),
             quat=quat, gear=self.pt_state.gear.copy(), engine_rpm=self.engine_rpm.copy(),

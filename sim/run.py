@@ -2,8 +2,9 @@
 
 Each control period the driver sees an ``Observation`` (car state and track position), returns
 controls, and the cars step; every sample goes to the in-memory result and, when log paths are
-given, to one MCAP log per car, flushed every second of simulation so a killed run keeps all but
-its last second.
+given, to one MCAP log per car, flushed (a chunk ended) every second of simulation so a killed
+run keeps all but its last second. A car whose run diverges logs its first invalid sample and an
+invalid /lap record, then nothing more.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from sim.world import World
 from tracks.tum_csv import tum_csv_text
 
 FLUSH_SAMPLES = 50
+SCENE_POINTS = 2000
 STATE_FIELDS = ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "yaw_rate", "speed")
 
 
@@ -99,7 +101,11 @@ class _Logs:
             meta.update(extra)
             self.writers.append(LogWriter(path, meta, {"track.csv": ("text/csv", track_csv)}))
         left, right = world.track.edges()
-        s = world.track.s_m
+        # a scene of a few thousand points per line: enough to draw, small enough that a killed
+        # run's first chunk is state, not scenery
+        thin = max(1, int(np.ceil(left.shape[0] / SCENE_POINTS)))
+        left, right = left[::thin], right[::thin]
+        s = world.track.s_m[::thin]
         lines = {"left": np.column_stack([left, world.track.elevation(s)]),
                  "right": np.column_stack([right, world.track.elevation(s)]),
                  "centre": np.column_stack([world.track.position(s), world.track.elevation(s)])}
@@ -109,9 +115,21 @@ class _Logs:
         for w in self.writers:
             w.write(TOPIC_SCENE, 0, scene)
         self.pending: list[dict] = []
+        self.alive = np.ones(len(self.writers), dtype=bool)
 
     def add(self, cols: dict) -> None:
+        """Queue one sample; a car's log ends with its first invalid sample and a /lap record
+        that marks the unfinished lap invalid."""
+        cols = dict(cols, _keep=self.alive.copy())
+        ended = self.alive & ~cols["valid"].astype(bool)
+        self.alive &= ~ended
         self.pending.append(cols)
+        if np.any(ended):
+            self.flush()
+            for car in np.flatnonzero(ended):
+                self.writers[car].write(TOPIC_LAP, int(round(cols["t"][car] * 1e9)), {
+                    "lap": int(cols["lap"][car]), "lap_time": float("nan"),
+                    "out_of_bounds_fraction": float("nan"), "valid": False})
         if len(self.pending) >= FLUSH_SAMPLES:
             self.flush()
 
@@ -122,20 +140,29 @@ class _Logs:
         self.pending = []
         t_ns = np.round(block["t"] * 1e9).astype(np.int64)
         for car, w in enumerate(self.writers):
-            state = {k: block[k][:, car] for k in (
-                "t", *STATE_FIELDS, "ax", "ay", "s", "n", "lap", "wheels_off", "gear",
-                "engine_rpm", "distance", "valid")}
-            state["wheel_load"] = np.stack([block[f"wheel_load_{k}"][:, car] for k in range(4)], 1)
-            state["kappa"] = np.stack([block[f"kappa_{k}"][:, car] for k in range(4)], 1)
-            state["alpha"] = np.stack([block[f"alpha_{k}"][:, car] for k in range(4)], 1)
-            w.write_many(TOPIC_STATE, t_ns[:, car], state)
-            w.write_many(TOPIC_CONTROLS, t_ns[:, car], {
-                "t": block["t"][:, car], "steer": block["steer"][:, car],
-                "throttle": block["throttle"][:, car], "brake": block["brake"][:, car],
-                "gear": block["gear"][:, car]})
-            w.write_many(TOPIC_TF, t_ns[:, car], frame_transform_columns(
-                t_ns[:, car], block["x"][:, car], block["y"][:, car], block["z"][:, car],
-                block["quat"][:, car]))
+            keep = block["_keep"][:, car]
+            if not np.any(keep):
+                continue
+            rows = {k: v[keep] for k, v in block.items()}
+            self._write_block(w, rows, t_ns[keep], car)
+            # every flush ends a chunk: a killed run keeps all but its last second
+            w.flush()
+
+    def _write_block(self, w: LogWriter, block: dict, t_ns: np.ndarray, car: int) -> None:
+        """Write one car's column of a block of samples to its log."""
+        t = t_ns[:, car]
+        state = {k: block[k][:, car] for k in (
+            "t", *STATE_FIELDS, "ax", "ay", "s", "n", "lap", "wheels_off", "gear",
+            "engine_rpm", "distance", "valid")}
+        for name in ("wheel_load", "kappa", "alpha"):
+            state[name] = np.stack([block[f"{name}_{k}"][:, car] for k in range(4)], 1)
+        w.write_many(TOPIC_STATE, t, state)
+        w.write_many(TOPIC_CONTROLS, t, {
+            "t": block["t"][:, car], "steer": block["steer"][:, car],
+            "throttle": block["throttle"][:, car], "brake": block["brake"][:, car],
+            "gear": block["gear"][:, car]})
+        w.write_many(TOPIC_TF, t, frame_transform_columns(
+            t, block["x"][:, car], block["y"][:, car], block["z"][:, car], block["quat"][:, car]))
 
     def lap(self, event: LapEvent) -> None:
         self.flush()

@@ -17,6 +17,7 @@ from vehicles.params import load_vehicle
 BUDGET_RATIO = 1.6
 BUDGET_RT_ONE = 50.0
 BUDGET_RT_BATCH = 250.0
+REPEATS = 5
 
 
 def machine() -> str:
@@ -59,11 +60,15 @@ def bench_sim(seconds: float = 5.0, batch: int = 64) -> str:
     full_s = (time.perf_counter() - start) / steps
 
     many = Cars(world, batch, nthread=2)
-    _rolling(many)
     batch_steps = max(steps // 4, 50)
-    start = time.perf_counter()
-    many.step(batch_steps)
-    batch_s = (time.perf_counter() - start) / batch_steps
+    runs = []
+    for _ in range(REPEATS):  # a shared machine is noisy: the median of a few runs, and the spread
+        _rolling(many)
+        start = time.perf_counter()
+        many.step(batch_steps)
+        runs.append((time.perf_counter() - start) / batch_steps)
+    batch_s = float(np.median(runs))
+    spread = batch * dt / max(runs), batch * dt / min(runs)
 
     ratio = full_s / bare_s
     rt_one = dt / full_s
@@ -80,7 +85,7 @@ def bench_sim(seconds: float = 5.0, batch: int = 64) -> str:
         f"{BUDGET_RATIO:g}, {verdict(ratio <= BUDGET_RATIO)})",
         f"one car    {rt_one:8.1f} x real time on one core (budget >= {BUDGET_RT_ONE:g}, "
         f"{verdict(rt_one >= BUDGET_RT_ONE)})",
-        f"{batch:3d} cars    {rt_batch:8.1f} x real time in total on two threads "
-        f"({batch_s * 1e6 / batch:.1f} us per car step; budget >= {BUDGET_RT_BATCH:g}, "
-        f"{verdict(rt_batch >= BUDGET_RT_BATCH)})",
+        f"{batch:3d} cars    {rt_batch:8.1f} x real time in total on two threads, median of "
+        f"{REPEATS} (range {spread[0]:.0f} to {spread[1]:.0f}; {batch_s * 1e6 / batch:.1f} us per "
+        f"car step; budget >= {BUDGET_RT_BATCH:g}, {verdict(rt_batch >= BUDGET_RT_BATCH)})",
     ])

@@ -10,6 +10,7 @@ import numpy as np
 
 from drivers.raceline import RacelineError
 from sim.recording import LogFileError
+from study.validate import ScenarioLogError
 from tracks.catalog import DEFAULT_TRACK, bundled_dir, list_tracks, load_track, write_track
 from tracks.errors import TrackFileError
 from tracks.geometry import Track
@@ -90,8 +91,7 @@ def _track_build(args: argparse.Namespace) -> int:
 
 
 def _validate_vehicle(args: argparse.Namespace) -> int:
-    from sim.recording import read_log
-    from study.validate import SCENARIOS, run_scenario, table
+    from study.validate import SCENARIOS, measure_log, run_scenario, table
 
     params = load_vehicle(args.vehicle)
     names = args.only or list(SCENARIOS)
@@ -101,8 +101,7 @@ def _validate_vehicle(args: argparse.Namespace) -> int:
     figures = []
     for name in names:
         if args.source:
-            path = Path(args.source) / f"{name}.mcap"
-            figures += SCENARIOS[name].measure(read_log(path), params)
+            figures += measure_log(name, Path(args.source) / f"{name}.mcap", params)
         else:
             print(f"running {name} ...", file=sys.stderr, flush=True)
             figures += run_scenario(name, params, Path(args.out))
@@ -116,6 +115,18 @@ def _drive(args: argparse.Namespace) -> int:
     from sim.world import build_world
 
     params = load_vehicle(args.vehicle)
+    out = Path(args.out)
+    if out.is_dir() or not out.parent.is_dir() and out.parent.exists():
+        raise CliError(f"{out}: --out must be a file path, not a folder")
+    if args.scenario:
+        from study.validate import SCENARIOS, measure_log, table
+
+        if args.scenario not in SCENARIOS:
+            raise CliError(f"unknown scenario {args.scenario!r}; known: {', '.join(SCENARIOS)}")
+        SCENARIOS[args.scenario].run(params, out)
+        print(table(measure_log(args.scenario, out, params)))
+        print(f"log {out}")
+        return 0
     track = load_track(args.track)
     if args.duration <= 0:
         raise CliError(f"--duration must be positive, got {args.duration:g}")
@@ -201,6 +212,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--track", default=DEFAULT_TRACK, help="bundled track or track file")
     p.add_argument("--vehicle", default="lc500", help="bundled vehicle or parameter file")
     p.add_argument("--driver", choices=DRIVERS, default="path_follower")
+    p.add_argument("--scenario", help="drive a validation scenario instead (accel, top_speed, "
+                   "skidpad, braking, step_steer, rest, lap), on its own ground, and measure it")
     p.add_argument("--speed", type=float, default=25.0,
                    help="speed for the driver, m/s (path follower cap, braking entry, step steer)")
     p.add_argument("--duration", type=float, default=300.0, help="longest run, s")
@@ -246,8 +259,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (TrackFileError, ParameterError, LogFileError, RacelineError, CliError) as exc:
+    except (TrackFileError, ParameterError, LogFileError, RacelineError, ScenarioLogError,
+            CliError) as exc:
         print(f"trackcoach: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:  # a path that cannot be written or read: the file and the reason
+        print(f"trackcoach: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
 

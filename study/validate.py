@@ -27,7 +27,7 @@ KPH = 1.0 / 3.6
 MPH = 0.44704
 SETTLE_S = 1.0  # standing time before a run starts, brakes on, for the suspension to settle
 STEP_SPEED_MPS = 80.0 * KPH
-STEP_STEER_RAD = 0.03
+STEP_STEER_RAD = 0.012  # about 0.2 g at 80 km/h: the linear range
 STEP_AT_S = 8.0
 SKIDPAD_RADIUS_M = 60.0
 SKIDPAD_LANE_M = 2.0  # the car counts as on the circle within this of its centre line
@@ -117,17 +117,18 @@ def measure_braking(log: RunLog) -> list[Figure]:
     st, ct = _state(log), _controls(log)
     t, v = st["t"], st["speed"]
     t_on = ct["t"][np.flatnonzero(ct["brake"] > 0.5)[0]]
-    after = t >= t_on
-    i0 = np.flatnonzero(after & (v <= 100 * KPH))[0]
-    stopped = np.flatnonzero(after & (v < 0.05))
+    i_on = int(np.searchsorted(t, t_on))
+    stopped = np.flatnonzero((t >= t_on) & (v < 0.05))
     i1 = stopped[0] if stopped.size else len(t) - 1
-    # distance travelled (path length) from the 100 km/h sample, interpolated to 100 exactly
+    # distance travelled (path length) from where the speed crossed 100 km/h, just before the
+    # brakes went on, interpolated between samples
     xy = np.column_stack([st["x"], st["y"]])
     path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
-    frac = (v[i0 - 1] - 100 * KPH) / max(v[i0 - 1] - v[i0], 1e-9)
-    start = path[i0 - 1] + frac * (path[i0] - path[i0 - 1])
+    i0 = int(np.flatnonzero(v[:i_on + 1] < 100 * KPH)[-1])
+    frac = (100 * KPH - v[i0]) / max(v[i0 + 1] - v[i0], 1e-9)
+    start = path[i0] + frac * (path[i0 + 1] - path[i0])
     distance = float(path[i1] - start) if stopped.size else float("nan")
-    yaw = np.unwrap(st["yaw"][i0:i1 + 1])
+    yaw = np.unwrap(st["yaw"][i_on:i1 + 1])
     yaw_change = float(np.degrees(np.max(np.abs(yaw - yaw[0]))))
     return [Figure("braking", "100 to 0 km/h", "m", 32.0, 38.0, distance),
             Figure("braking", "yaw change while braking", "deg", 0.0, 2.0, yaw_change)]
@@ -170,9 +171,10 @@ def measure_lap(log: RunLog) -> list[Figure]:
     laps = log.topics.get("/lap", {})
     st = _state(log)
     lap_time = float(laps["lap_time"][0]) if laps and len(laps["lap_time"]) else float("nan")
-    has_off = float("wheels_off" in st and st["wheels_off"].size > 0)
+    lap0 = st["lap"] == 0
+    out = float(np.mean(st["wheels_off"][lap0] >= 2) * 100.0)
     return [Figure("lap", "lap time, path follower", "s", 60.0, 400.0, lap_time),
-            Figure("lap", "wheels_off logged", "yes", 1.0, 1.0, has_off)]
+            Figure("lap", "time out of bounds (2+ wheels off)", "%", 0.0, 5.0, out)]
 
 
 # --------------------------------------------------------------------------- scenarios
@@ -183,6 +185,7 @@ class Scenario:
     name: str
     run: Callable[[VehicleParams, Path], None]
     measure: Callable[[RunLog, VehicleParams], list[Figure]]
+    driver: str
 
 
 def _settle_then(throttle_from_s: float):
@@ -215,7 +218,7 @@ def _run_skidpad(params: VehicleParams, path: Path) -> None:
 
 def _run_braking(params: VehicleParams, path: Path) -> None:
     world = build_world(straight_loop(), params, heightfield=FlatGround())
-    drive(world, BrakeFromSpeed(entry_mps=105 * KPH), 20.0, log_paths=[path],
+    drive(world, BrakeFromSpeed(entry_mps=100 * KPH), 20.0, log_paths=[path],
           stop=lambda obs: (obs.state.speed < 0.02) & (obs.state.t > 3.0))
 
 
@@ -240,15 +243,36 @@ def _run_lap(params: VehicleParams, path: Path) -> None:
 
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
-    Scenario("accel", _run_accel, lambda log, p: measure_accel(log)),
-    Scenario("top_speed", _run_top_speed, lambda log, p: measure_top_speed(log)),
-    Scenario("skidpad", _run_skidpad, lambda log, p: measure_skidpad(log)),
-    Scenario("braking", _run_braking, lambda log, p: measure_braking(log)),
+    Scenario("accel", _run_accel, lambda log, p: measure_accel(log), "accel"),
+    Scenario("top_speed", _run_top_speed, lambda log, p: measure_top_speed(log), "top_speed"),
+    Scenario("skidpad", _run_skidpad, lambda log, p: measure_skidpad(log), "skidpad"),
+    Scenario("braking", _run_braking, lambda log, p: measure_braking(log), "brake_from_speed"),
     Scenario("step_steer", _run_step_steer,
-             lambda log, p: measure_step_steer(log, p.chassis.wheelbase_m)),
-    Scenario("rest", _run_rest, lambda log, p: measure_rest(log, p.chassis.mass_kg)),
-    Scenario("lap", _run_lap, lambda log, p: measure_lap(log)),
+             lambda log, p: measure_step_steer(log, p.chassis.wheelbase_m), "step_steer"),
+    Scenario("rest", _run_rest, lambda log, p: measure_rest(log, p.chassis.mass_kg), "rest"),
+    Scenario("lap", _run_lap, lambda log, p: measure_lap(log), "path_follower"),
 )}
+
+
+class ScenarioLogError(ValueError):
+    """A log that cannot be measured as the scenario asked for; ``str()`` names the file."""
+
+
+def measure_log(name: str, path: Path, params: VehicleParams) -> list[Figure]:
+    """Measure an existing scenario log, refusing one that is cut short or of another scenario."""
+    scenario = SCENARIOS[name]
+    log = read_log(path)
+    if log.truncated:
+        raise ScenarioLogError(f"{path}: truncated log (a run that did not finish)")
+    driver = log.metadata.get("driver")
+    if driver != scenario.driver:
+        raise ScenarioLogError(f"{path}: metadata: driver {driver!r} is not the {name} "
+                               f"scenario's {scenario.driver!r}")
+    try:
+        return scenario.measure(log, params)
+    except (KeyError, IndexError, ValueError) as exc:
+        raise ScenarioLogError(f"{path}: not a complete {name} log ({type(exc).__name__}: "
+                               f"{exc})") from None
 
 
 def run_scenario(name: str, params: VehicleParams, out_dir: Path) -> list[Figure]:
@@ -256,7 +280,7 @@ def run_scenario(name: str, params: VehicleParams, out_dir: Path) -> list[Figure
     scenario = SCENARIOS[name]
     path = Path(out_dir) / f"{name}.mcap"
     scenario.run(params, path)
-    return scenario.measure(read_log(path), params)
+    return measure_log(name, path, params)
 
 
 def table(figures: list[Figure]) -> str:

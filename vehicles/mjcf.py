@@ -18,9 +18,10 @@ from vehicles.params import VehicleParams
 
 GRAVITY_MPS2 = 9.81
 CORNERS = ("fl", "fr", "rl", "rr")
-# Tyre vertical contact: time constant of MuJoCo's soft contact for a corner's unsprung mass on a
-# 250 kN/m tyre, sqrt(45 / 250e3) ~ 13 ms (it must stay above two time steps).
-CONTACT_TIMECONST_S = 0.013
+# The tyre's vertical compliance is MuJoCo's soft contact, with the time constant of the wheel's
+# hop on the tyre: sqrt(unsprung mass / radial stiffness), about 13 ms (above two time steps).
+# MuJoCo's contact holds the corner with only about a millimetre of penetration, so the wheels are
+# placed a full radius above the ground and the car rests at its centre-of-gravity height.
 CONTACT_DAMPRATIO = 0.7
 # Hard travel limits, a backstop a little beyond the modelled bump stops.
 HARD_LIMIT_MARGIN_M = 0.06
@@ -69,15 +70,13 @@ def vehicle_layout(params: VehicleParams, name: str = "car") -> VehicleLayout:
     unsprung = np.array([s.unsprung_mass_front_kg] * 2 + [s.unsprung_mass_rear_kg] * 2)
     axle_load = c.mass_kg * GRAVITY_MPS2 * np.array(
         [c.front_weight_fraction] * 2 + [1.0 - c.front_weight_fraction] * 2) / 2.0
-    # the tyre squats under its load; the wheel centre sits that much lower than the radius
-    squat = axle_load / t.vertical_stiffness_npm
     return VehicleLayout(
         name=name, cg_to_front_m=a, cg_to_rear_m=b,
         corner_xy_m=np.array([[a, c.track_front_m / 2], [a, -c.track_front_m / 2],
                               [-b, c.track_rear_m / 2], [-b, -c.track_rear_m / 2]]),
         wheel_radius_m=radius, unsprung_mass_kg=unsprung,
         static_spring_load_n=axle_load - unsprung * GRAVITY_MPS2,
-        wheel_centre_z_m=radius - squat - c.cg_height_m,
+        wheel_centre_z_m=radius - c.cg_height_m,
         ride_height_m=c.cg_height_m, total_mass_kg=c.mass_kg)
 
 
@@ -213,7 +212,8 @@ def add_vehicle(spec: mujoco.MjSpec, params: VehicleParams, pos_m=(0.0, 0.0, 0.0
         tyre.size = [radius, 0.0, 0.0]
         tyre.condim = 1  # normal force only: the tyre model owns friction
         tyre.priority = 1  # so the terrain's own contact dimension does not override it
-        tyre.solref = [CONTACT_TIMECONST_S, CONTACT_DAMPRATIO]
+        hop_s = float(np.sqrt(layout.unsprung_mass_kg[k] / t.vertical_stiffness_npm))
+        tyre.solref = [hop_s, CONTACT_DAMPRATIO]
         tyre.group = 3
         tyre.mass = 0.0
         tyre.density = 0.0

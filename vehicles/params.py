@@ -341,6 +341,8 @@ def load_vehicle_file(path: str | Path) -> VehicleParams:
         doc = tomllib.loads(blob.decode("utf-8"))
     except FileNotFoundError:
         raise ParameterError(path, None, "file not found") from None
+    except OSError as exc:  # a folder, no permission
+        raise ParameterError(path, None, f"cannot read: {exc.strerror or exc}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ParameterError(path, None, f"not valid TOML: {exc}") from None
     for key in ("name", "description"):

@@ -66,3 +66,68 @@ def test_failed_run_leaves_a_readable_partial(world, tmp_path: Path) -> None:
     log = read_log(Path(str(path) + ".partial"))
     assert log.truncated and log.metadata["track"] == "thunderhill_west"
     assert len(log.topics["/vehicle/state"]["t"]) >= 50  # every flushed second survives
+
+
+class _Saboteur:
+    """Drives two cars; at 1 s it blows up car 1's state (a stand-in for a numerical blow-up)."""
+
+    name = "saboteur"
+
+    def __init__(self, world, cars) -> None:
+        self.inner, self.cars = _follower(world), cars
+
+    def act(self, obs):
+        if obs.state.t[0] >= 1.0 and self.cars.valid[1]:
+            self.cars._qvel[1, 0] = np.nan
+        return self.inner.act(obs)
+
+
+def test_a_diverged_car_ends_its_log_invalid_and_the_other_drives_on(world, tmp_path) -> None:
+    from sim.cars import Cars
+
+    cars = Cars(world, 2)
+    paths = [tmp_path / "ok.mcap", tmp_path / "bad.mcap"]
+    result = drive(world, _Saboteur(world, cars), 3.0, cars=cars, log_paths=paths)
+    assert result.valid.tolist() == [True, False]
+    good, bad = read_log(paths[0]), read_log(paths[1])
+    t_bad = bad.topics["/vehicle/state"]["t"]
+    assert np.all(np.diff(t_bad) > 0)
+    assert not bad.topics["/vehicle/state"]["valid"][-1]
+    assert np.all(bad.topics["/vehicle/state"]["valid"][:-1])
+    assert 1.0 <= t_bad[-1] <= 1.1
+    assert bad.topics["/lap"]["valid"].tolist() == [False]
+    assert good.topics["/vehicle/state"]["t"][-1] == pytest.approx(3.0, abs=0.03)
+    assert np.all(good.topics["/vehicle/state"]["valid"])
+
+
+KILLED_RUN = """
+import os, signal, sys
+from drivers.scripted import PathFollower
+from sim.run import drive
+from sim.world import build_world
+from tracks.catalog import load_track
+from vehicles.params import load_vehicle
+world = build_world(load_track("thunderhill_west"), load_vehicle())
+inner = PathFollower(world.track, speed_mps=15.0, lateral_g=0.5)
+class Killer:
+    name = "killer"
+    def act(self, obs):
+        if obs.state.t[0] >= 5.0:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return inner.act(obs)
+drive(world, Killer(), 20.0, log_paths=[sys.argv[1]])
+"""
+
+
+def test_a_killed_run_keeps_all_but_its_last_second(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    path = tmp_path / "killed.mcap"
+    run = subprocess.run([sys.executable, "-c", KILLED_RUN, str(path)], capture_output=True,
+                         timeout=300)
+    assert run.returncode != 0 and not path.exists()
+    log = read_log(Path(str(path) + ".partial"))
+    assert log.truncated and log.metadata["driver"] == "killer"
+    t = log.topics["/vehicle/state"]["t"]
+    assert t[-1] >= 3.9  # killed at 5 s of simulation

@@ -120,3 +120,32 @@ def test_a_log_that_is_not_mcap_gives_one_line(tmp_path: Path, content: bytes) -
 def test_missing_log_gives_one_line(tmp_path: Path) -> None:
     out = run("validate", "vehicle", "--from", str(tmp_path), "--only", "accel")
     assert out.returncode == 2 and "accel.mcap" in out.stderr
+
+
+def test_truncated_or_foreign_logs_are_refused_in_one_line(tmp_path: Path) -> None:
+    src = tmp_path / "src"
+    out = run("drive", "--scenario", "rest", "--out", str(src / "rest.mcap"))
+    assert out.returncode == 0, out.stderr
+    assert "movement over 10 s at rest" in out.stdout
+    data = (src / "rest.mcap").read_bytes()
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    (cut / "rest.mcap").write_bytes(data[: len(data) // 2])
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "accel.mcap").write_bytes(data)  # a rest log where an accel log should be
+    for folder, name, reason in ((cut, "rest", "truncated"), (foreign, "accel", "driver")):
+        res = run("validate", "vehicle", "--from", str(folder), "--only", name)
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1, res.stderr
+        assert f"{name}.mcap" in lines[0] and reason in lines[0]
+
+
+def test_paths_that_are_folders_are_refused(tmp_path: Path) -> None:
+    res = run("drive", "--vehicle", str(tmp_path), "--duration", "1", "--out",
+              str(tmp_path / "x.mcap"))
+    assert res.returncode == 2 and str(tmp_path) in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    res = run("drive", "--driver", "rest", "--duration", "1", "--out", str(tmp_path))
+    assert res.returncode == 2 and "folder" in res.stderr
+    assert not Path(str(tmp_path) + ".partial").exists()

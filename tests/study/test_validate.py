@@ -96,6 +96,12 @@ def test_rest_on_thunderhill(logs: Path) -> None:
     assert _value(figs, "wheel loads") < 1.0  # % of the weight
     st = log.topics["/vehicle/state"]
     assert np.all(st["wheel_load"][-1] > 3000.0)  # all four wheels carry load
+    # the car rests at its centre-of-gravity height over the terrain
+    from tracks.catalog import load_track
+    from tracks.heightfield import build_heightfield
+
+    ground = build_heightfield(load_track("thunderhill_west")).height_at(st["x"][-1], st["y"][-1])
+    assert st["z"][-1] - ground == pytest.approx(load_vehicle().chassis.cg_height_m, abs=0.01)
 
 
 def test_lap_of_thunderhill_completes(logs: Path) -> None:
