@@ -168,11 +168,11 @@ def pack_constants(params: VehicleParams, tyre: TyreModel, suspension: Suspensio
         efficiency=gb.efficiency, lsd_locking=gb.lsd_locking,
         top_speed_mps=powertrain.top_speed_mps, n_gears=powertrain.n_gears,
         base_armature_kgm2=base_armature_kgm2,
-        rpm_per_radps=powertrain_ref.RPM_PER_RADPS, stall_rpm=powertrain_ref.STALL_RPM,
-        stall_torque_ratio=powertrain_ref.STALL_TORQUE_RATIO,
+        rpm_per_radps=powertrain_ref.RPM_PER_RADPS, stall_rpm=gb.converter_stall_rpm,
+        stall_torque_ratio=gb.converter_torque_ratio,
         rev_limit_band_rpm=powertrain_ref.REV_LIMIT_BAND_RPM,
         speed_limit_band_mps=powertrain_ref.SPEED_LIMIT_BAND_MPS,
-        lsd_preload_nm=powertrain_ref.LSD_PRELOAD_NM,
+        lsd_preload_nm=gb.lsd_preload_nm,
         lsd_gain_nmsprad=powertrain_ref.LSD_GAIN_NMSPRAD,
         **ground_fields(ground))
     if set(values) != set(CONSTANTS_DTYPE.names):

@@ -183,6 +183,9 @@ class Gearbox:
       downshift_rpm: engine speed below which the box shifts down.
       efficiency: driveline efficiency.
       lsd_locking: limited-slip differential locking coefficient (0 open, 1 locked).
+      lsd_preload_nm: locking torque of the differential with no drive torque.
+      converter_stall_rpm: torque-converter stall speed at full throttle.
+      converter_torque_ratio: torque multiplication of the converter at stall.
       top_speed_limit_kph: electronic speed limit.
     """
 
@@ -193,6 +196,9 @@ class Gearbox:
     downshift_rpm: float = _param(800.0, 15000.0)
     efficiency: float = _param(0.7, 1.0)
     lsd_locking: float = _param(0.0, 1.0)
+    lsd_preload_nm: float = _param(0.0, 500.0)
+    converter_stall_rpm: float = _param(800.0, 6000.0)
+    converter_torque_ratio: float = _param(1.0, 3.0)
     top_speed_limit_kph: float = _param(100.0, 500.0)
 
 
@@ -309,6 +315,11 @@ def _value(path: Path, key: str, spec: dataclasses.Field, entry: Any) -> Any:
 
 
 def _consistency(path: Path, p: VehicleParams) -> None:
+    c = p.chassis
+    i_roll, i_pitch, i_yaw = c.roll_inertia_kgm2, c.pitch_inertia_kgm2, c.yaw_inertia_kgm2
+    if i_roll + i_pitch < i_yaw or i_roll + i_yaw < i_pitch or i_pitch + i_yaw < i_roll:
+        raise ParameterError(path, "chassis.yaw_inertia_kgm2", "principal inertias must satisfy "
+                             "the triangle inequality (each at most the sum of the other two)")
     e, g = p.engine, p.gearbox
     rpm, nm = e.torque_curve_rpm, e.torque_curve_nm
     if len(rpm) != len(nm):

@@ -18,11 +18,8 @@ import numpy as np
 from vehicles.params import VehicleParams
 
 RPM_PER_RADPS = 30.0 / np.pi
-STALL_RPM = 2800.0  # converter stall speed at full throttle
-STALL_TORQUE_RATIO = 1.8  # converter torque multiplication at stall
 REV_LIMIT_BAND_RPM = 150.0
 SPEED_LIMIT_BAND_MPS = 1.0
-LSD_PRELOAD_NM = 40.0
 LSD_GAIN_NMSPRAD = 40.0  # locking torque per unit wheel-speed difference, before its bound
 
 
@@ -112,10 +109,10 @@ class Powertrain:
         ratio = self.ratios[state.gear] * gb.final_drive
         pedal = np.clip(throttle, 0.0, 1.0)
         locked_rpm = wheel_radps * ratio * RPM_PER_RADPS
-        stall_rpm = e.idle_rpm + (STALL_RPM - e.idle_rpm) * pedal
+        stall_rpm = e.idle_rpm + (gb.converter_stall_rpm - e.idle_rpm) * pedal
         coupled = (locked_rpm >= stall_rpm).astype(float)
         rpm = np.maximum(locked_rpm, stall_rpm)
-        converter = 1.0 + (STALL_TORQUE_RATIO - 1.0) * np.clip(1.0 - locked_rpm / stall_rpm, 0.0, 1.0)
+        converter = 1.0 + (gb.converter_torque_ratio - 1.0) * np.clip(1.0 - locked_rpm / stall_rpm, 0.0, 1.0)
         limiter = np.clip((e.rev_limit_rpm - rpm) / REV_LIMIT_BAND_RPM, 0.0, 1.0)
         limiter = limiter * np.clip((self.top_speed_mps - speed_mps) / SPEED_LIMIT_BAND_MPS, 0.0, 1.0)
         full = np.interp(rpm, self.curve_rpm, self.curve_nm)
@@ -126,8 +123,8 @@ class Powertrain:
         total = engine_torque * converter * ratio * np.where(engine_torque > 0, gb.efficiency, 1.0)
         total = np.where(speed_mps < -0.5, np.minimum(total, 0.0), total)  # no drive in reverse
         lock = np.clip(LSD_GAIN_NMSPRAD * 0.5 * (rear_omega_radps[..., 0] - rear_omega_radps[..., 1]),
-                       -(gb.lsd_locking * 0.5 * np.abs(total) + LSD_PRELOAD_NM),
-                       gb.lsd_locking * 0.5 * np.abs(total) + LSD_PRELOAD_NM)
+                       -(gb.lsd_locking * 0.5 * np.abs(total) + gb.lsd_preload_nm),
+                       gb.lsd_locking * 0.5 * np.abs(total) + gb.lsd_preload_nm)
         torque = np.stack([0.5 * total - lock, 0.5 * total + lock], axis=-1)
         return state, PowertrainOutput(wheel_torque_nm=torque, engine_rpm=rpm,
                                        engine_torque_nm=engine_torque, coupled=coupled,

@@ -90,3 +90,25 @@ def test_state_has_one_row_per_car(world) -> None:
     state.kappa = state.kappa[:2]
     with pytest.raises(ValueError, match="kappa"):
         state.validate()
+
+
+def test_a_second_vehicle_is_a_parameter_file_that_drives(tmp_path) -> None:
+    import re
+
+    from vehicles.params import bundled_vehicles_dir, load_vehicle
+
+    text = (bundled_vehicles_dir() / "lc500.toml").read_text()
+    text = text.replace('name = "lc500"', 'name = "lc500_heavy"')
+    text = re.sub(r"mass_kg = \{ value = [0-9.]+", "mass_kg = { value = 2600.0", text)
+    text = re.sub(r"yaw_inertia_kgm2 = \{ value = [0-9.]+", "yaw_inertia_kgm2 = { value = 4400.0", text)
+    path = tmp_path / "heavy.toml"
+    path.write_text(text)
+    speeds = {}
+    for params in (load_vehicle("lc500"), load_vehicle(path)):
+        w = build_world(straight_loop(), params, heightfield=FlatGround())
+        cars = Cars(w, 1)
+        cars.set_controls(Controls(np.zeros(1), np.ones(1), np.zeros(1)))
+        cars.step(int(3.0 / w.config.timestep_s))
+        speeds[params.name] = cars.state().speed[0]
+        assert w.model.body_mass.sum() == pytest.approx(params.chassis.mass_kg)
+    assert 0.7 * speeds["lc500"] < speeds["lc500_heavy"] < 0.95 * speeds["lc500"]

@@ -93,6 +93,8 @@ def test_drive_writes_a_log_and_validate_rechecks_it(tmp_path: Path) -> None:
      "aero.spoiler_m: unknown key"),
     (lambda t: t.replace("wheelbase_m = { value = 2.870", "wheelbase_m = { value = 9.870"),
      "chassis.wheelbase_m"),
+    (lambda t: t.replace("yaw_inertia_kgm2 = { value = 4000.0", "yaw_inertia_kgm2 = { value = 9000.0"),
+     "chassis.yaw_inertia_kgm2: principal inertias"),
 ])
 def test_bad_parameter_file_gives_one_line(tmp_path: Path, edit, key: str) -> None:
     from vehicles.params import bundled_vehicles_dir
