@@ -46,18 +46,20 @@ def bench_sim(seconds: float = 5.0, batch: int = 64) -> str:
     steps = max(int(seconds / dt), 100)
 
     cars = Cars(world, 1, nthread=1)
-    _rolling(cars)
-    data = cars.batch.get_data(0)
     model = world.model
-    start = time.perf_counter()
-    for _ in range(steps):
-        mujoco.mj_step(model, data)
-    bare_s = (time.perf_counter() - start) / steps
-
-    _rolling(cars)
-    start = time.perf_counter()
-    cars.step(steps)
-    full_s = (time.perf_counter() - start) / steps
+    bare, full = [], []
+    for _ in range(REPEATS):  # interleaved, so a busy spell of the machine hits both alike
+        _rolling(cars)
+        data = cars.batch.get_data(0)
+        start = time.perf_counter()
+        for _ in range(steps):
+            mujoco.mj_step(model, data)
+        bare.append((time.perf_counter() - start) / steps)
+        _rolling(cars)
+        start = time.perf_counter()
+        cars.step(steps)
+        full.append((time.perf_counter() - start) / steps)
+    bare_s, full_s = float(np.median(bare)), float(np.median(full))
 
     many = Cars(world, batch, nthread=2)
     batch_steps = max(steps // 4, 50)
@@ -80,7 +82,7 @@ def bench_sim(seconds: float = 5.0, batch: int = 64) -> str:
     return "\n".join([
         machine(),
         f"model      {world.model.nv} dof, time step {dt * 1000:g} ms, Thunderhill West",
-        f"bare       mj_step {bare_s * 1e6:8.1f} us",
+        f"bare       mj_step {bare_s * 1e6:8.1f} us (medians of {REPEATS} runs)",
         f"full       step    {full_s * 1e6:8.1f} us  ratio {ratio:5.2f} (budget <= "
         f"{BUDGET_RATIO:g}, {verdict(ratio <= BUDGET_RATIO)})",
         f"one car    {rt_one:8.1f} x real time on one core (budget >= {BUDGET_RT_ONE:g}, "
