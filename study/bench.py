@@ -91,3 +91,26 @@ def bench_sim(seconds: float = 5.0, batch: int = 64) -> str:
         f"{REPEATS} (range {spread[0]:.0f} to {spread[1]:.0f}; {batch_s * 1e6 / batch:.1f} us per "
         f"car step; budget >= {BUDGET_RT_BATCH:g}, {verdict(rt_batch >= BUDGET_RT_BATCH)})",
     ])
+
+
+BUDGET_RACELINE_S = 30.0
+
+
+def bench_raceline(track_name: str = "thunderhill_west", ds_m: float = 2.5) -> str:
+    """Cold-start minimum-time solve of a track: model building and IPOPT, against the budget."""
+    from drivers.raceline import RacelineSettings, solve_raceline
+
+    start = time.perf_counter()
+    track = load_track(track_name)
+    line, report = solve_raceline(track, load_vehicle(), RacelineSettings(ds_m=ds_m))
+    total_s = time.perf_counter() - start
+    ok = total_s <= BUDGET_RACELINE_S
+    return "\n".join([
+        machine(),
+        f"track      {track.name}, {report.stations} stations of {report.ds_m:.2f} m, cold start",
+        f"build      {report.build_s:6.1f} s (CasADi model, QSS start)",
+        f"solve      {report.solve_s:6.1f} s, {report.iterations} IPOPT iterations ({report.status})",
+        f"total      {total_s:6.1f} s wall (budget <= {BUDGET_RACELINE_S:g} s, "
+        f"{'within budget' if ok else 'OVER BUDGET'}; no compiled-code cache is used)",
+        f"lap        {line.lap_time_s:.2f} s; quasi-steady-state check {report.qss_lap_time_s:.2f} s",
+    ])

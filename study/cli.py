@@ -185,6 +185,13 @@ def _bench_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_raceline(args: argparse.Namespace) -> int:
+    from study.bench import bench_raceline
+
+    print(bench_raceline(args.track, args.ds))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="trackcoach",
@@ -251,6 +258,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seconds", type=float, default=5.0, help="simulated time per measurement")
     p.add_argument("--batch", type=int, default=64, help="cars in the batch measurement")
     p.set_defaults(func=_bench_sim)
+    p = bench_sub.add_parser("raceline", help="cold-start racing-line solve time")
+    p.add_argument("--track", default=DEFAULT_TRACK, help="bundled track or track file")
+    p.add_argument("--ds", type=float, default=2.5, help="station spacing, m")
+    p.set_defaults(func=_bench_raceline)
     return parser
 
 

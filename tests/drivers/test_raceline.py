@@ -102,3 +102,16 @@ def test_bad_raceline_file(tmp_path: Path) -> None:
     bad.write_text("# s_m; x_m\n1; 2\n")
     with pytest.raises(RacelineError, match="bad.csv: header"):
         read_raceline_csv(bad)
+
+
+def test_a_public_track_solves_and_checks() -> None:
+    from tests.conftest import tum_csv
+
+    track = load_track(tum_csv("Norisring"))
+    params = load_vehicle()
+    line, report = solve_raceline(track, params)
+    assert abs(report.qss_lap_time_s / line.lap_time_s - 1.0) < 0.03
+    wl, wr = track.widths(line.s_m)
+    half = params.chassis.width_m / 2 + RacelineSettings().margin_m
+    assert np.all(line.n_m <= wl - half + 1e-6) and np.all(line.n_m >= -(wr - half) - 1e-6)
+    assert 50.0 < line.lap_time_s < 75.0  # 2.3 km of street circuit
