@@ -82,6 +82,9 @@ CONSTANTS_DTYPE = np.dtype([
     ("rpm_per_radps", "f8"), ("stall_rpm", "f8"), ("stall_torque_ratio", "f8"),
     ("rev_limit_band_rpm", "f8"), ("speed_limit_band_mps", "f8"), ("lsd_preload_nm", "f8"),
     ("lsd_gain_nmsprad", "f8"),
+    ("kickdown_pedal", "f8"),
+    ("gear_hold_s", "f8"),
+    ("kickdown_rpm_fraction", "f8"),
     # ground: flat (z = 0, normal up) or the height field's grid; edge distance where no grid
     ("flat", "i8"), ("x0_m", "f8"), ("y0_m", "f8"), ("cell_m", "f8"), ("edge_default_m", "f8"),
 ])
@@ -174,6 +177,9 @@ def pack_constants(params: VehicleParams, tyre: TyreModel, suspension: Suspensio
         speed_limit_band_mps=powertrain_ref.SPEED_LIMIT_BAND_MPS,
         lsd_preload_nm=gb.lsd_preload_nm,
         lsd_gain_nmsprad=powertrain_ref.LSD_GAIN_NMSPRAD,
+        kickdown_pedal=powertrain_ref.KICKDOWN_PEDAL,
+        gear_hold_s=powertrain_ref.GEAR_HOLD_S,
+        kickdown_rpm_fraction=powertrain_ref.KICKDOWN_RPM_FRACTION,
         **ground_fields(ground))
     if set(values) != set(CONSTANTS_DTYPE.names):
         raise RuntimeError(f"constants left unset: {set(CONSTANTS_DTYPE.names) ^ set(values)}")
@@ -350,16 +356,18 @@ def powertrain_step(k, ratios, curve_rpm, curve_nm, gear, shift_timer_s, throttl
     wheel_radps = _max((omega_rl + omega_rr) / 2.0, 0.0)
     # Powertrain._shift
     wheel_rpm = wheel_radps * k.rpm_per_radps
-    timer = _max(shift_timer_s - dt, 0.0)
-    ready = timer <= 0.0
+    timer = _max(shift_timer_s - dt, -k.gear_hold_s)
     rpm = wheel_rpm * ratios[gear] * fd
+    ready = timer <= -k.gear_hold_s or (timer <= 0.0 and rpm > 0.97 * k.rev_limit_rpm)
     pedal = _clip(throttle, 0.0, 1.0)
     up_rpm = k.upshift_rpm * (0.45 + 0.55 * pedal)
     down_rpm = k.downshift_rpm * (0.4 + 0.6 * pedal)
     up = ready and rpm > up_rpm and gear < k.n_gears
     lower = max(gear - 1, 1)
     rpm_lower = wheel_rpm * ratios[lower] * fd
-    down = ready and not up and rpm < down_rpm and gear > 1 and rpm_lower < 0.92 * up_rpm
+    lugging = rpm < down_rpm and rpm_lower < 0.92 * up_rpm
+    kickdown = pedal > k.kickdown_pedal and rpm_lower < k.kickdown_rpm_fraction * up_rpm
+    down = ready and not up and gear > 1 and (lugging or kickdown)
     if up:
         gear += 1
     if down:

@@ -4,8 +4,9 @@ The engine's torque follows its full-load curve, scaled by the pedal, cut at the
 the top-speed limiter. Below the converter's coupling point the engine runs at a throttle-dependent
 stall speed and the converter multiplies torque; once coupled, engine speed follows the rear
 wheels through the gear, and the engine's inertia is felt at the wheels (the simulation adds it to
-the rear spin joints as armature). Shifts follow a throttle-dependent schedule and cut drive torque
-for the shift time. The differential splits torque evenly plus a locking torque that moves torque
+the rear spin joints as armature). Shifts follow a throttle-dependent schedule, with kickdown at
+full pedal to the lowest gear that stays clear of the upshift speed, and cut drive torque for the
+shift time. The differential splits torque evenly plus a locking torque that moves torque
 to the slower wheel, bounded by the locking fraction of the input torque.
 """
 
@@ -20,6 +21,9 @@ from vehicles.params import VehicleParams
 RPM_PER_RADPS = 30.0 / np.pi
 REV_LIMIT_BAND_RPM = 150.0
 SPEED_LIMIT_BAND_MPS = 1.0
+GEAR_HOLD_S = 0.8  # least time in a gear after a shift (no hunting), unless the engine nears its limit
+KICKDOWN_PEDAL = 0.9  # pedal beyond which the box shifts down for power
+KICKDOWN_RPM_FRACTION = 0.85  # ... while the lower gear keeps the engine below this share of the upshift speed
 LSD_GAIN_NMSPRAD = 40.0  # locking torque per unit wheel-speed difference, before its bound
 
 
@@ -29,7 +33,8 @@ class PowertrainState:
 
     Attributes:
       gear: [cars] engaged gear, 1-based.
-      shift_timer_s: [cars] time left in the shift under way (drive torque is cut), 0 if none.
+      shift_timer_s: [cars] time left in the shift under way (drive torque is cut while it is
+        positive); it runs on below zero to -GEAR_HOLD_S, the least time in a gear.
     """
 
     gear: np.ndarray
@@ -37,7 +42,7 @@ class PowertrainState:
 
     @classmethod
     def initial(cls, n: int) -> PowertrainState:
-        return cls(gear=np.ones(n, dtype=np.int64), shift_timer_s=np.zeros(n))
+        return cls(gear=np.ones(n, dtype=np.int64), shift_timer_s=np.full(n, -GEAR_HOLD_S))
 
     def validate(self) -> None:
         if self.gear.shape != self.shift_timer_s.shape or np.any(self.gear < 1):
@@ -82,16 +87,19 @@ class Powertrain:
     def _shift(self, state: PowertrainState, wheel_rpm, throttle, dt_s):
         gb = self.gearbox
         gear = state.gear
-        timer = np.maximum(state.shift_timer_s - dt_s, 0.0)
-        ready = timer <= 0.0
+        # the timer runs from the shift time (torque cut while positive) down to -GEAR_HOLD_S
+        timer = np.maximum(state.shift_timer_s - dt_s, -GEAR_HOLD_S)
         rpm = wheel_rpm * self.ratios[gear] * gb.final_drive
+        ready = (timer <= -GEAR_HOLD_S) | ((timer <= 0.0) & (rpm > 0.97 * self.engine.rev_limit_rpm))
         pedal = np.clip(throttle, 0.0, 1.0)
         up_rpm = gb.upshift_rpm * (0.45 + 0.55 * pedal)
         down_rpm = gb.downshift_rpm * (0.4 + 0.6 * pedal)
         up = ready & (rpm > up_rpm) & (gear < self.n_gears)
         lower = np.maximum(gear - 1, 1)
         rpm_lower = wheel_rpm * self.ratios[lower] * gb.final_drive
-        down = ready & ~up & (rpm < down_rpm) & (gear > 1) & (rpm_lower < 0.92 * up_rpm)
+        lugging = (rpm < down_rpm) & (rpm_lower < 0.92 * up_rpm)
+        kickdown = (pedal > KICKDOWN_PEDAL) & (rpm_lower < KICKDOWN_RPM_FRACTION * up_rpm)
+        down = ready & ~up & (gear > 1) & (lugging | kickdown)
         new_gear = gear + up.astype(np.int64) - down.astype(np.int64)
         timer = np.where(up | down, gb.shift_time_s, timer)
         return PowertrainState(gear=new_gear, shift_timer_s=timer)

@@ -188,7 +188,8 @@ def test_powertrain_matches_reference(flat) -> None:
     rng = np.random.default_rng(5)
     m = 4000
     gear = rng.integers(1, pt.n_gears + 1, m)
-    timer = rng.choice([0.0, 0.0, 0.001, 0.002, 0.1], m)
+    # ready to shift (past the least time in gear), holding, just shifted
+    timer = rng.choice([-0.8, -0.8, -0.3, 0.0, 0.001, 0.002, 0.1], m)
     throttle = rng.choice([-0.1, 0.0, 0.2, 0.7, 1.0, 1.3], m)
     # wheel speeds from standstill past the rev limiter in every gear, and backwards
     omega = rng.uniform(-20.0, 260.0, (m, 2)) * rng.choice([1.0, 0.1, 0.01], (m, 1))
