@@ -43,6 +43,9 @@ class ExpertSettings:
       bound_margin_m: how far beyond the racing line's bounds the car may plan (soft edge).
       min_speed_mps: below this the pure-pursuit starter drives (the model's slips are singular
         at standstill).
+      grip_scale: the optimiser model's friction scale (as ``RacelineSettings.grip_scale``).
+      max_iter: solver iterations per plan (a real-time cap; the warm start carries on).
+      tol: solver tolerance.
     """
 
     horizon_steps: int = 20
@@ -56,11 +59,14 @@ class ExpertSettings:
     w_force_rate: float = 0.02
     bound_margin_m: float = 0.2
     min_speed_mps: float = 4.0
+    grip_scale: float = 0.91
+    max_iter: int = 60
+    tol: float = 1e-5
 
 
-def _time_model(v: OcpVehicle, substeps: int, dt: float) -> ca.Function:
+def _time_model(v: OcpVehicle, substeps: int, dt: float, grip_scale: float) -> ca.Function:
     """Discrete step of the time-domain model, (x, u, kappa) -> x_next, from the spatial one."""
-    spatial = dynamics(v)
+    spatial = dynamics(v, grip_scale)
     x = ca.SX.sym("x", NS)
     u = ca.SX.sym("u", NU)
     kappa = ca.SX.sym("kappa")
@@ -109,7 +115,7 @@ class ExpertDriver:
         self.vehicle = v = OcpVehicle.from_params(params)
         self.stats = ExpertStats()
         n, dt = settings.horizon_steps, settings.step_s
-        step = _time_model(v, settings.substeps, dt)
+        step = _time_model(v, settings.substeps, dt, settings.grip_scale)
         half = v.width_m / 2 + margin_m - settings.bound_margin_m
 
         opti = ca.Opti()
@@ -160,7 +166,8 @@ class ExpertDriver:
         opti.minimize(cost)
         opti.solver("fatrop", {"expand": True, "structure_detection": "auto", "debug": False,
                                "print_time": False, "fatrop.print_level": 0,
-                               "fatrop.max_iter": 60, "fatrop.tol": 1e-5})
+                               "fatrop.max_iter": settings.max_iter,
+                               "fatrop.tol": settings.tol})
         self._inputs = [x0, u_prev, kap, n_ref, xi_ref, v_ref, n_lo, n_hi]
         xs = ca.horzcat(*X)[:NS, :]
         us = ca.horzcat(*U)

@@ -190,3 +190,26 @@ def dynamics(v: OcpVehicle, mu_scale: float = 1.0) -> ca.Function:
 def scales() -> tuple[np.ndarray, np.ndarray]:
     """Typical magnitudes of the state and control, for the optimiser's variable scaling."""
     return np.array([30.0, 1.0, 0.5, 3.0, 0.1]), np.array([0.1, 5.0, 10.0])
+
+
+def steady_skidpad_g(v: OcpVehicle, radius_m: float, mu_scale: float = 1.0) -> float:
+    """Highest steady lateral acceleration (g) of the model on a circle of ``radius_m``.
+
+    The steady state holds speed, slip and yaw rate constant on the circle (n = 0, heading error
+    0) within the friction ellipses and the engine's power: the calibration figure against the
+    simulator's skidpad.
+    """
+    f = dynamics(v, mu_scale)
+    x = ca.MX.sym("x", NX)
+    u = ca.MX.sym("u", NU)
+    dx, _, g = f(x, u, 1.0 / radius_m)
+    solver = ca.nlpsol("skidpad", "ipopt", {"x": ca.vertcat(x, u), "f": -x[0],
+                                             "g": ca.vertcat(dx, g[:3])},
+                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
+    lbx = [5.0, -5.0, -2.0, 0.0, -0.5, -v.max_steer_rad, 0.0, 0.0]
+    ubx = [v.top_speed_mps, 5.0, 2.0, 0.0, 0.5, v.max_steer_rad, v.drive_force_n / KN, 0.0]
+    sol = solver(x0=[20.0, 0.0, 0.3, 0.0, 0.0, 0.05, 0.5, 0.0], lbx=lbx, ubx=ubx,
+                 lbg=[0.0] * NX + [-np.inf] * 3, ubg=[0.0] * NX + [1.0] * 3)
+    speed = float(np.asarray(sol["x"]).ravel()[0])
+    return speed ** 2 / radius_m / GRAVITY_MPS2
+

@@ -108,6 +108,10 @@ class RacelineSettings:
       steer_rate_weight: penalty on the change of steering between stations (smoothness).
       force_rate_weight: penalty on the change of drive and brake forces.
       max_iter: IPOPT iteration limit.
+      grip_scale: friction of the optimiser's tyres relative to the parameter file's. The
+        single-track model holds 1.02 g steady state on a 60 m skidpad where the simulated car
+        holds 0.93 g (its four tyres' combined slip and load transfer cost more than the axle
+        model's), so the line the simulator's car can drive asks for 0.91 of the grip.
     """
 
     ds_m: float = 2.5
@@ -115,6 +119,7 @@ class RacelineSettings:
     steer_rate_weight: float = 20.0
     force_rate_weight: float = 1e-3
     max_iter: int = 3000
+    grip_scale: float = 0.91
 
 
 def _line_geometry(track: Track, s: np.ndarray, n: np.ndarray, ds: float):
@@ -145,7 +150,7 @@ def solve_raceline(track: Track, params: VehicleParams,
                             f" narrower than the car's {2 * half:.2f} m with its margin")
 
     x_scale, u_scale = scales()
-    f = dynamics(v)
+    f = dynamics(v, settings.grip_scale)
     fmap = f.map(n_st)
     X = ca.SX.sym("X", NX, n_st)
     U = ca.SX.sym("U", NU, n_st)
@@ -179,7 +184,7 @@ def solve_raceline(track: Track, params: VehicleParams,
     ubg = np.concatenate([np.zeros(NX * n_st), np.ones(NG * n_st)])
 
     # cold start: the quasi-steady-state lap on the centre line
-    q = qss_lap(v, ds, kappa)
+    q = qss_lap(v, ds, kappa, settings.grip_scale)
     speed = np.clip(q.speed_mps, 3.0, v.top_speed_mps)
     x0 = np.vstack([speed, np.zeros(n_st), speed * kappa, np.zeros(n_st), np.zeros(n_st)])
     force = v.mass_kg * q.ax_mps2 + v.drag_npm2s2 * speed ** 2 + v.rolling_n
@@ -215,7 +220,7 @@ def solve_raceline(track: Track, params: VehicleParams,
                       vy_mps=xs[1], r_radps=xs[2], lap_time_s=lap)
     # the independent check: a point mass along the optimised line's own curvature and length
     seg = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]), axis=0), axis=1)
-    check = qss_lap(v, float(seg.mean()), k_line)
+    check = qss_lap(v, float(seg.mean()), k_line, settings.grip_scale)
     report = SolveReport(stations=n_st, ds_m=ds, iterations=int(stats["iter_count"]),
                          solve_s=solve_s, build_s=build_s, status=status,
                          qss_lap_time_s=check.lap_time_s)

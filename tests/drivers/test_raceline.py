@@ -115,3 +115,17 @@ def test_a_public_track_solves_and_checks() -> None:
     half = params.chassis.width_m / 2 + RacelineSettings().margin_m
     assert np.all(line.n_m <= wl - half + 1e-6) and np.all(line.n_m >= -(wr - half) - 1e-6)
     assert 50.0 < line.lap_time_s < 75.0  # 2.3 km of street circuit
+
+
+def test_grip_scale_matches_the_simulator_skidpad(tmp_path: Path) -> None:
+    # the optimiser's steady skidpad, scaled, is the simulated car's (read from its log)
+    from drivers.ocp_vehicle import steady_skidpad_g
+    from sim.recording import read_log
+    from study.validate import SCENARIOS, measure_skidpad
+
+    params = load_vehicle()
+    SCENARIOS["skidpad"].run(params, tmp_path / "skidpad.mcap")
+    plant_g = measure_skidpad(read_log(tmp_path / "skidpad.mcap"))[0].value
+    v = OcpVehicle.from_params(params)
+    model_g = steady_skidpad_g(v, 60.0, RacelineSettings().grip_scale)
+    assert model_g == pytest.approx(plant_g, rel=0.03)
