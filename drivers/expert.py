@@ -13,8 +13,11 @@ then to a pure-pursuit controller; every fallback is counted.
 
 from __future__ import annotations
 
+import hashlib
+import os
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -46,11 +49,14 @@ class ExpertSettings:
       grip_scale: the optimiser model's friction scale (as ``RacelineSettings.grip_scale``).
       max_iter: solver iterations per plan (a real-time cap; the warm start carries on).
       tol: solver tolerance.
+      compiled: compile the solver's functions to machine code (cached on disk per vehicle and
+        settings: the first build compiles for about 30 s, later ones load in a fraction of a
+        second; a solve then takes about a third of the time).
     """
 
-    horizon_steps: int = 20
-    step_s: float = 0.1
-    substeps: int = 2
+    horizon_steps: int = 15
+    step_s: float = 0.12
+    substeps: int = 1
     speed_scale: float = 1.0
     w_n: float = 2.0
     w_xi: float = 20.0
@@ -60,8 +66,9 @@ class ExpertSettings:
     bound_margin_m: float = 0.2
     min_speed_mps: float = 4.0
     grip_scale: float = 0.91
-    max_iter: int = 60
-    tol: float = 1e-5
+    max_iter: int = 8
+    tol: float = 1e-3
+    compiled: bool = True
 
 
 def _time_model(v: OcpVehicle, substeps: int, dt: float, grip_scale: float) -> ca.Function:
@@ -164,17 +171,9 @@ class ExpertDriver:
             cost += settings.w_v * (xk[3] - v_ref[k]) ** 2
         opti.subject_to(opti.bounded(n_lo[n], X[n][1], n_hi[n]))
         opti.minimize(cost)
-        opti.solver("fatrop", {"expand": True, "structure_detection": "auto", "debug": False,
-                               "print_time": False, "fatrop.print_level": 0,
-                               "fatrop.max_iter": settings.max_iter,
-                               "fatrop.tol": settings.tol})
-        self._inputs = [x0, u_prev, kap, n_ref, xi_ref, v_ref, n_lo, n_hi]
-        xs = ca.horzcat(*X)[:NS, :]
-        us = ca.horzcat(*U)
-        x_all, u_all = ca.horzcat(*X), ca.horzcat(*U)
-        self._solve = opti.to_function("expert_nmpc", self._inputs + [x_all, u_all], [xs, us],
-                                       ["x0", "u_prev", "kappa", "n_ref", "xi_ref", "v_ref",
-                                        "n_lo", "n_hi", "x_guess", "u_guess"], ["x", "u"])
+        inputs = [x0, u_prev, kap, n_ref, xi_ref, v_ref, n_lo, n_hi]
+        self._solve = _cached_solver(opti, inputs, X, U, settings,
+                                     _cache_key(params, settings, margin_m))
         self._half = half
         self._n = n
         # racing line as periodic functions of s
@@ -282,3 +281,43 @@ class ExpertDriver:
 
 def _wrap(ds: float, length: float) -> float:
     return (ds + length / 2) % length - length / 2
+
+
+def _cache_key(params: VehicleParams, settings: ExpertSettings, margin_m: float) -> str:
+    blob = repr((params, settings, margin_m, ca.__version__)).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    """Where compiled solvers are kept: $TRACKCOACH_CACHE, else ~/.cache/trackcoach."""
+    root = os.environ.get("TRACKCOACH_CACHE") or Path.home() / ".cache" / "trackcoach"
+    return Path(root) / "expert"
+
+
+def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: ExpertSettings,
+                   key: str) -> ca.Function:
+    """The NMPC as one CasADi Function, compiled and cached on disk when ``settings.compiled``."""
+    path = cache_dir() / f"expert_nmpc_{key}.casadi"
+    if settings.compiled and path.exists():
+        try:
+            return ca.Function.load(str(path))
+        except RuntimeError:
+            path.unlink(missing_ok=True)  # a damaged cache entry: build afresh
+    options = {"expand": True, "structure_detection": "auto", "debug": False,
+               "print_time": False, "fatrop.print_level": 0, "fatrop.max_iter": settings.max_iter,
+               "fatrop.tol": settings.tol}
+    if settings.compiled:
+        options.update({"jit": True, "compiler": "shell", "jit_serialize": "embed",
+                        "jit_options": {"flags": ["-O1"], "verbose": False}})
+    opti.solver("fatrop", options)
+    x_all, u_all = ca.horzcat(*X), ca.horzcat(*U)
+    solve = opti.to_function("expert_nmpc", inputs + [x_all, u_all], [x_all[:NS, :], u_all],
+                             ["x0", "u_prev", "kappa", "n_ref", "xi_ref", "v_ref", "n_lo",
+                              "n_hi", "x_guess", "u_guess"], ["x", "u"])
+    if settings.compiled:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        solve.save(str(tmp))
+        os.replace(tmp, path)  # never a half-written cache entry
+    return solve
+
