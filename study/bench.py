@@ -114,3 +114,35 @@ def bench_raceline(track_name: str = "thunderhill_west", ds_m: float = 2.5) -> s
         f"{'within budget' if ok else 'OVER BUDGET'}; no compiled-code cache is used)",
         f"lap        {line.lap_time_s:.2f} s; quasi-steady-state check {report.qss_lap_time_s:.2f} s",
     ])
+
+
+BUDGET_NMPC_MEDIAN_MS = 5.0
+BUDGET_NMPC_P99_MS = 20.0
+
+
+def bench_expert(track_name: str = "thunderhill_west", seconds: float = 40.0) -> str:
+    """Closed-loop NMPC solve times of the expert on the simulator, with its fallback count."""
+    from drivers.expert import ExpertDriver
+    from drivers.raceline import read_raceline_csv, shipped_path
+    from sim.run import drive
+
+    track, params = load_track(track_name), load_vehicle()
+    line = read_raceline_csv(shipped_path(track.name, params.name))
+    start = time.perf_counter()
+    expert = ExpertDriver(track, line, params)
+    build_s = time.perf_counter() - start
+    drive(build_world(track, params), expert, seconds)
+    ms = np.array(expert.stats.solve_ms)
+    median, p99 = float(np.median(ms)), float(np.percentile(ms, 99))
+    ok = median <= BUDGET_NMPC_MEDIAN_MS and p99 <= BUDGET_NMPC_P99_MS
+    return "\n".join([
+        machine(),
+        f"expert     {track.name}, {seconds:g} s from a standing start, {ms.size} solves "
+        f"({1000 * expert.cfg.step_s:.0f} ms period, {expert.cfg.horizon_steps} stages)",
+        f"build      {build_s:.1f} s (compiling on the first run, then loaded from the cache)",
+        f"solve      median {median:.1f} ms, 99th percentile {p99:.1f} ms, max {ms.max():.1f} ms "
+        f"(budget {BUDGET_NMPC_MEDIAN_MS:g} / {BUDGET_NMPC_P99_MS:g} ms, "
+        f"{'within budget' if ok else 'OVER BUDGET'})",
+        f"fallbacks  {expert.stats.fallbacks} failed solves; {expert.stats.starter_steps} "
+        f"low-speed starter periods",
+    ])

@@ -185,6 +185,13 @@ def _bench_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_expert(args: argparse.Namespace) -> int:
+    from study.bench import bench_expert
+
+    print(bench_expert(args.track, args.seconds))
+    return 0
+
+
 def _bench_raceline(args: argparse.Namespace) -> int:
     from study.bench import bench_raceline
 
@@ -262,6 +269,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--track", default=DEFAULT_TRACK, help="bundled track or track file")
     p.add_argument("--ds", type=float, default=2.5, help="station spacing, m")
     p.set_defaults(func=_bench_raceline)
+    p = bench_sub.add_parser("expert", help="closed-loop NMPC solve times")
+    p.add_argument("--track", default=DEFAULT_TRACK, help="bundled track with a shipped line")
+    p.add_argument("--seconds", type=float, default=40.0, help="simulated time")
+    p.set_defaults(func=_bench_expert)
     return parser
 
 
