@@ -38,7 +38,9 @@ class ExpertSettings:
 
     Attributes:
       horizon_steps: stages of the horizon.
-      step_s: time per stage (also the re-planning period).
+      step_s: time per stage after the first.
+      plan_period_s: re-planning period, also the first stage's length (the control it plans is
+        the one applied until the next plan).
       substeps: RK4 steps per stage (keeps slow-speed lateral dynamics stable).
       speed_scale: fraction of the racing line's speed asked for (margin for model error).
       w_n, w_xi, w_v: tracking weights on lateral offset (1/m^2), heading (1/rad^2), speed.
@@ -56,6 +58,7 @@ class ExpertSettings:
 
     horizon_steps: int = 15
     step_s: float = 0.12
+    plan_period_s: float = 0.05
     substeps: int = 1
     speed_scale: float = 1.0
     w_n: float = 2.0
@@ -123,6 +126,9 @@ class ExpertDriver:
         self.stats = ExpertStats()
         n, dt = settings.horizon_steps, settings.step_s
         step = _time_model(v, settings.substeps, dt, settings.grip_scale)
+        first = _time_model(v, settings.substeps, settings.plan_period_s, settings.grip_scale)
+        # stage start times: a short first stage (the plan period), then uniform stages
+        self._tau = np.concatenate([[0.0], settings.plan_period_s + dt * np.arange(n)])
         half = v.width_m / 2 + margin_m - settings.bound_margin_m
 
         opti = ca.Opti()
@@ -134,7 +140,7 @@ class ExpertDriver:
         v_ref = opti.parameter(n + 1)
         n_lo = opti.parameter(n + 1)
         n_hi = opti.parameter(n + 1)
-        steer_step = params.steering.rate_limit_radps * dt
+        steer_rate = params.steering.rate_limit_radps
         # FATROP reads the optimal-control structure from the order of declaration: variables
         # x0, u0, x1, u1, ..., then per stage the gap closing x_{k+1} == F(x_k, u_k) and
         # constraints on that stage's (x, u) only. The previous control therefore rides along as
@@ -147,7 +153,8 @@ class ExpertDriver:
         cost = 0
         for k in range(n):
             xk, uk = X[k], U[k]
-            x_next, g = step(xk[:NS], uk, kap[k])
+            x_next, g = (first if k == 0 else step)(xk[:NS], uk, kap[k])
+            steer_step = steer_rate * (settings.plan_period_s if k == 0 else dt)
             opti.subject_to(X[k + 1] == ca.vertcat(x_next, uk))
             if k == 0:
                 opti.subject_to(xk == ca.vertcat(x0, u_prev))
@@ -233,7 +240,7 @@ class ExpertDriver:
 
     def act(self, obs: Observation) -> Controls:
         t = float(obs.state.t[0])
-        if self._controls is not None and t < self._last_plan_t + self.cfg.step_s - 1e-9:
+        if self._controls is not None and t < self._last_plan_t + self.cfg.plan_period_s - 1e-9:
             return self._controls  # hold between plans (the simulator samples at 50 Hz)
         self._last_plan_t = t
         if obs.state.vx[0] < self.cfg.min_speed_mps:
@@ -245,15 +252,17 @@ class ExpertDriver:
         x0 = self._state(obs)
         n = self._n
         if self._x_guess is None:
-            ds = np.maximum(x0[3], 1.0) * self.cfg.step_s * np.arange(n + 1)
-            s_pred = x0[0] + ds
+            s_pred = x0[0] + np.maximum(x0[3], 1.0) * self._tau
             kap, n_ref, xi_ref, v_ref, lo, hi = self._references(s_pred)
             xg = np.vstack([s_pred, np.full(n + 1, x0[1]), np.full(n + 1, x0[2]),
                             np.full(n + 1, x0[3]), np.zeros(n + 1), np.zeros(n + 1)])
             ug = np.tile(self._u_prev[:, None], (1, n))
         else:
-            xg = np.hstack([self._x_guess[:, 1:], self._x_guess[:, -1:]])
-            ug = np.hstack([self._u_guess[:, 1:], self._u_guess[:, -1:]])
+            # the previous plan, one plan period on: states interpolated in time, controls held
+            later = self._tau + self.cfg.plan_period_s
+            xg = np.vstack([np.interp(later, self._tau, row) for row in self._x_guess])
+            stage = np.minimum(np.searchsorted(self._tau, later[:-1], side="right") - 1, n - 1)
+            ug = self._u_guess[:, stage]
             xg[0] += x0[0] - xg[0, 0]
             s_pred = xg[0]
             kap, n_ref, xi_ref, v_ref, lo, hi = self._references(s_pred)
