@@ -90,7 +90,7 @@ class _Logs:
     """One MCAP writer per car, fed in blocks of samples."""
 
     def __init__(self, world: World, paths: list[Path], driver: str, seed: int,
-                 extra: dict[str, str]) -> None:
+                 extra: dict[str, str], attachments: dict[str, tuple[str, bytes]]) -> None:
         track_csv = tum_csv_text(world.track).encode()
         self.writers = []
         for path in paths:
@@ -99,7 +99,8 @@ class _Logs:
                     "seed": str(seed), "software_version": software_version(),
                     "timestep_s": repr(world.config.timestep_s)}
             meta.update(extra)
-            self.writers.append(LogWriter(path, meta, {"track.csv": ("text/csv", track_csv)}))
+            files = {"track.csv": ("text/csv", track_csv), **attachments}
+            self.writers.append(LogWriter(path, meta, files))
         left, right = world.track.edges()
         # a scene of a few thousand points per line: enough to draw, small enough that a killed
         # run's first chunk is state, not scenery
@@ -182,15 +183,16 @@ class _Logs:
 def drive(world: World, driver: Driver, duration_s: float, *, n_cars: int = 1,
           cars: Cars | None = None, log_paths: list[Path] | None = None, seed: int = 0,
           stop: Callable[[Observation], np.ndarray] | None = None,
-          metadata: dict[str, str] | None = None, laps: int | None = None) -> RunResult:
+          metadata: dict[str, str] | None = None, laps: int | None = None,
+          attachments: dict[str, tuple[str, bytes]] | None = None) -> RunResult:
     """Run ``driver`` for ``duration_s`` of simulation (or until ``stop`` is true for every car,
     or every car has completed ``laps`` laps) and return the samples; log if paths are given."""
     cars = cars if cars is not None else Cars(world, n_cars)
     n = cars.n
     timer = LapTimer(world.track, n)
     dt = world.config.control_dt_s
-    logs = _Logs(world, [Path(p) for p in log_paths], driver.name, seed, metadata or {}) \
-        if log_paths else None
+    logs = _Logs(world, [Path(p) for p in log_paths], driver.name, seed, metadata or {},
+                 attachments or {}) if log_paths else None
     rows: list[dict] = []
     events: list[LapEvent] = []
     ok = False

@@ -16,7 +16,7 @@ from tracks.errors import TrackFileError
 from tracks.geometry import Track
 from vehicles.params import ParameterError, load_vehicle
 
-DRIVERS = ("path_follower", "accel", "braking", "step_steer", "rest")
+DRIVERS = ("path_follower", "accel", "braking", "step_steer", "rest", "expert")
 
 EXIT_BAD_INPUT = 2
 
@@ -138,9 +138,18 @@ def _drive(args: argparse.Namespace) -> int:
         "braking": lambda: BrakeFromSpeed(entry_mps=args.speed),
         "step_steer": lambda: StepSteer(args.speed, 0.03, 5.0),
         "rest": lambda: PedalSchedule(lambda t: 0.0 * t, lambda t: 0.3 + 0.0 * t, name="rest"),
+        "expert": lambda: _expert(track, params),
     }
-    result = drive(world, drivers[args.driver](), args.duration, log_paths=[Path(args.out)],
-                   laps=args.laps, seed=args.seed)
+    driver = drivers[args.driver]()
+    attachments = {}
+    if args.driver == "expert":
+        attachments["raceline.csv"] = ("text/csv", driver.line_csv)
+    result = drive(world, driver, args.duration, log_paths=[Path(args.out)], laps=args.laps,
+                   seed=args.seed, attachments=attachments)
+    if args.driver == "expert":
+        ms = np.array(driver.stats.solve_ms)
+        print(f"expert     {ms.size} solves, median {np.median(ms):.1f} ms, 99th percentile "
+              f"{np.percentile(ms, 99):.1f} ms, {driver.stats.fallbacks} fallbacks")
     for lap in result.laps:
         print(f"lap {lap.lap}: {lap.lap_time:.2f} s, out of bounds {lap.out_of_bounds_fraction:.1%}"
               f"{'' if lap.valid else ' (invalid)'}")
@@ -176,6 +185,25 @@ def _raceline(args: argparse.Namespace) -> int:
           f"({gap:+.1%})")
     print(f"written    {out}, {png}")
     return 0
+
+
+def _expert(track: Track, params):
+    """The expert on the track's racing line: the shipped one, else a cached or fresh solve."""
+    from drivers.expert import ExpertDriver, cache_dir
+    from drivers.raceline import (RacelineSettings, cache_key, cached_raceline, read_meta,
+                                  read_raceline_csv, shipped_path)
+
+    shipped = shipped_path(track.name, params.name)
+    if shipped.exists() and read_meta(shipped).get("key") == cache_key(track, params,
+                                                                       RacelineSettings()):
+        path = shipped
+        line = read_raceline_csv(path)
+    else:
+        print(f"solving the racing line of {track.name} ...", file=sys.stderr, flush=True)
+        line, _, path = cached_raceline(track, params, cache_dir().parent / "racelines")
+    driver = ExpertDriver(track, line, params)
+    driver.line_csv = path.read_bytes()
+    return driver
 
 
 def _bench_sim(args: argparse.Namespace) -> int:

@@ -24,3 +24,19 @@ def survey_dir() -> Path:
     if not THUNDERHILL_SURVEY.is_dir():
         pytest.skip(f"survey data {THUNDERHILL_SURVEY} is absent (../shared not beside the repo)")
     return THUNDERHILL_SURVEY
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_cache(tmp_path_factory):
+    """One cache of compiled solvers for the whole session (and the commands it runs), never
+    the user's own."""
+    import os
+
+    path = tmp_path_factory.mktemp("trackcoach_cache")
+    old = os.environ.get("TRACKCOACH_CACHE")
+    os.environ["TRACKCOACH_CACHE"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("TRACKCOACH_CACHE", None)
+    else:
+        os.environ["TRACKCOACH_CACHE"] = old

@@ -6,8 +6,6 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -20,13 +18,11 @@ from vehicles.params import load_vehicle
 
 
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("TRACKCOACH_CACHE", str(tmp_path_factory.mktemp("cache")))
+def setup():
+    # the session's compiled-solver cache (tests/conftest.py), not the user's
     track, params = load_track("thunderhill_west"), load_vehicle()
     line = read_raceline_csv(shipped_path("thunderhill_west", "lc500"))
-    yield track, params, line
-    mp.undo()
+    return track, params, line
 
 
 def test_compiled_solver_is_cached(setup) -> None:
@@ -36,6 +32,23 @@ def test_compiled_solver_is_cached(setup) -> None:
     start = time.perf_counter()
     ExpertDriver(track, line, params)
     assert time.perf_counter() - start < 5.0  # loaded, not compiled again
+
+
+def test_drive_with_the_expert_attaches_its_line(setup, tmp_path) -> None:
+    import subprocess
+    import sys
+
+    from sim.recording import read_log
+
+    out = tmp_path / "expert.mcap"
+    run = subprocess.run([sys.executable, "-m", "study.cli", "drive", "--driver", "expert",
+                          "--duration", "8", "--out", str(out)], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert "fallbacks" in run.stdout
+    log = read_log(out)
+    assert log.metadata["driver"] == "expert"
+    assert log.attachments["raceline.csv"].startswith(b"# track: thunderhill_west")
 
 
 def test_expert_holds_the_line_from_a_standing_start(setup) -> None:
