@@ -193,7 +193,6 @@ class ExpertDriver:
         self._x_guess = None
         self._u_guess = None
         self._u_prev = np.zeros(NU)
-        self._period_s = None
         self._last_plan_t = -np.inf
         self._controls = None
         gb, e = params.gearbox, params.engine

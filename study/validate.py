@@ -16,7 +16,7 @@ import numpy as np
 from drivers.scripted import BrakeFromSpeed, PathFollower, PedalSchedule, StepSteer
 from sim.recording import RunLog, read_log
 from sim.run import drive
-from sim.world import World, build_world
+from sim.world import build_world
 from tracks.catalog import load_track
 from tracks.heightfield import FlatGround
 from tracks.proving import skidpad, straight_loop
@@ -290,11 +290,3 @@ def table(figures: list[Figure]) -> str:
         rows.append(f"{f.scenario:11s} {f.name:44s} {band:>17s} {f.value:9.3f}  "
                     f"{'yes' if f.passed else 'NO'}")
     return "\n".join(rows)
-
-
-def world_for(name: str, params: VehicleParams) -> World:
-    """The world a scenario drives in (for benchmarks and the viewer)."""
-    if name in ("rest", "lap"):
-        return build_world(load_track("thunderhill_west"), params)
-    return build_world(skidpad(SKIDPAD_RADIUS_M) if name == "skidpad" else straight_loop(),
-                       params, heightfield=FlatGround())

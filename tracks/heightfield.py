@@ -74,17 +74,7 @@ class Heightfield:
 
     def height_at(self, x_m, y_m) -> np.ndarray:
         """Height under (x, y) on MuJoCo's triangulation of the grid (clamped at the border)."""
-        rows, cols = self.heights_m.shape
-        fx = np.clip((np.asarray(x_m, dtype=float) - self.x0_m) / self.cell_m, 0, cols - 1 - 1e-9)
-        fy = np.clip((np.asarray(y_m, dtype=float) - self.y0_m) / self.cell_m, 0, rows - 1 - 1e-9)
-        j, i = fx.astype(int), fy.astype(int)
-        u, v = fx - j, fy - i
-        h = self.heights_m
-        h00, h10, h01, h11 = h[i, j], h[i, j + 1], h[i + 1, j], h[i + 1, j + 1]
-        # each cell is two triangles split along its (0,0)-(1,1) diagonal
-        lower = h00 + u * (h10 - h00) + v * (h11 - h10)
-        upper = h00 + v * (h01 - h00) + u * (h11 - h01)
-        return np.where(u >= v, lower, upper)
+        return self._triangle(*self._cell(x_m, y_m))[0]
 
     def _cell(self, x_m, y_m):
         rows, cols = self.heights_m.shape
@@ -93,19 +83,24 @@ class Heightfield:
         j, i = fx.astype(np.intp), fy.astype(np.intp)
         return i, j, fx - j, fy - i
 
+    def _triangle(self, i, j, u, v):
+        """(height, dz/dx, dz/dy) on the triangle of cell (i, j) at in-cell coordinates (u, v)."""
+        h = self.heights_m
+        h00, h10, h01, h11 = h[i, j], h[i, j + 1], h[i + 1, j], h[i + 1, j + 1]
+        lower = u >= v  # each cell is two triangles split along its (0,0)-(1,1) diagonal
+        z = np.where(lower, h00 + u * (h10 - h00) + v * (h11 - h10),
+                     h00 + v * (h01 - h00) + u * (h11 - h01))
+        dzdx = np.where(lower, h10 - h00, h11 - h01) / self.cell_m
+        dzdy = np.where(lower, h11 - h10, h01 - h00) / self.cell_m
+        return z, dzdx, dzdy
+
     def surface_at(self, x_m, y_m):
         """(height, unit normal [..., 3], edge distance) under (x, y) on MuJoCo's triangulation.
 
         The edge distance is bilinear in the node values (+inf where the field has none).
         """
         i, j, u, v = self._cell(x_m, y_m)
-        h = self.heights_m
-        h00, h10, h01, h11 = h[i, j], h[i, j + 1], h[i + 1, j], h[i + 1, j + 1]
-        lower = u >= v
-        z = np.where(lower, h00 + u * (h10 - h00) + v * (h11 - h10),
-                     h00 + v * (h01 - h00) + u * (h11 - h01))
-        dzdx = np.where(lower, h10 - h00, h11 - h01) / self.cell_m
-        dzdy = np.where(lower, h11 - h10, h01 - h00) / self.cell_m
+        z, dzdx, dzdy = self._triangle(i, j, u, v)
         inv = 1.0 / np.sqrt(1.0 + dzdx * dzdx + dzdy * dzdy)
         normal = np.stack([-dzdx * inv, -dzdy * inv, inv], axis=-1)
         if self.edge_distance_m is None:
