@@ -3,7 +3,8 @@
 Built from the same parameter file as the simulator. Tyres are the simulator's Magic Formula
 family per axle: the lateral force of an axle is the pure-slip curve at the axle's slip (tan of the
 slip angle, as the simulator defines it), and each axle's longitudinal and lateral forces stay
-inside a friction ellipse. Longitudinal load transfer follows the longitudinal force, lateral load
+inside a friction ellipse. The road's grade pulls along it and its vertical curvature loads or
+unloads the tyres (a crest taken at speed lightens the car). Longitudinal load transfer follows the longitudinal force, lateral load
 transfer the lateral force, split between the axles by roll stiffness; with the tyres' load
 sensitivity it costs the more loaded axle grip, which is what makes the real car understeer at the
 limit. Distance along the track is the independent variable: d(state)/ds = f / (ds/dt).
@@ -27,6 +28,7 @@ from vehicles.tyre import TyreModel
 KN = 1000.0
 NX, NU = 5, 3
 NG = 5  # path constraints per station: two ellipses, power, two slips
+NR = 2  # road profile per station: grade dz/ds, vertical curvature d2z/ds2
 
 
 @dataclass(frozen=True)
@@ -121,8 +123,8 @@ def _magic(x, b, c, d, e):
 
 
 def dynamics(v: OcpVehicle, mu_scale: float = 1.0) -> ca.Function:
-    """Function (x, u, kappa) -> (dx/ds, dt/ds, g), g = [front ellipse, rear ellipse, power,
-    front slip, rear slip].
+    """Function (x, u, kappa, road) -> (dx/ds, dt/ds, g), g = [front ellipse, rear ellipse,
+    power, front slip, rear slip]; road = [grade, vertical curvature] (``Track.road_profile``).
 
     The ellipse entries are <= 1 when the axle's forces are within grip; power is drive power
     over the engine's; the slips are in units of the lateral peak slip, kept within +-1: beyond
@@ -132,6 +134,7 @@ def dynamics(v: OcpVehicle, mu_scale: float = 1.0) -> ca.Function:
     x = ca.SX.sym("x", NX)
     u = ca.SX.sym("u", NU)
     kappa = ca.SX.sym("kappa")
+    road = ca.SX.sym("road", NR)
     vx, vy, r, n, xi = x[0], x[1], x[2], x[3], x[4]
     delta, f_drive, f_brake = u[0], u[1] * KN, u[2] * KN
     m, a, b, h, L = v.mass_kg, v.cg_to_front_m, v.cg_to_rear_m, v.cg_height_m, v.wheelbase_m
@@ -141,10 +144,15 @@ def dynamics(v: OcpVehicle, mu_scale: float = 1.0) -> ca.Function:
     fx_front = v.brake_front_share * f_brake
     fx_rear = f_drive + (1 - v.brake_front_share) * f_brake
     drag = v.drag_npm2s2 * vx * vx
+    s_dot = (vx * ca.cos(xi) - vy * ca.sin(xi)) / (1 - n * kappa)
+    # the road: gravity along the slope, and the normal acceleration of following its vertical
+    # curvature at the car's speed along the lap (small slopes: cos = 1, sin = dz/ds)
+    grade_force = m * g * road[0]
+    g_normal = g + road[1] * s_dot * s_dot
     # quasi-static load transfer from the longitudinal force (no algebraic loop through ax)
-    ax_approx = (fx_front + fx_rear - drag) / m
-    fz_front = m * g * b / L - m * ax_approx * h / L - v.lift_front_npm2s2 * vx * vx
-    fz_rear = m * g * a / L + m * ax_approx * h / L - v.lift_rear_npm2s2 * vx * vx
+    ax_approx = (fx_front + fx_rear - drag - grade_force) / m
+    fz_front = m * g_normal * b / L - m * ax_approx * h / L - v.lift_front_npm2s2 * vx * vx
+    fz_rear = m * g_normal * a / L + m * ax_approx * h / L - v.lift_rear_npm2s2 * vx * vx
 
     # axle slips, signed as the simulator's: positive gives leftward force
     vy_front = vy + a * r
@@ -166,14 +174,15 @@ def dynamics(v: OcpVehicle, mu_scale: float = 1.0) -> ca.Function:
     fy_front = _magic(alpha_front, t.by, t.cy, 1.0, t.ey) * grip_y_front
     fy_rear = _magic(alpha_rear, t.by, t.cy, 1.0, t.ey) * grip_y_rear
 
-    fx_body = fx_front * ca.cos(delta) - fy_front * ca.sin(delta) + fx_rear - drag - v.rolling_n
-    fy_body = fx_front * ca.sin(delta) + fy_front * ca.cos(delta) + fy_rear
+    fx_body = (fx_front * ca.cos(delta) - fy_front * ca.sin(delta) + fx_rear - drag
+               - v.rolling_n - grade_force * ca.cos(xi))
+    fy_body = fx_front * ca.sin(delta) + fy_front * ca.cos(delta) + fy_rear \
+        + grade_force * ca.sin(xi)
     mz = a * (fx_front * ca.sin(delta) + fy_front * ca.cos(delta)) - b * fy_rear
 
     dvx = fx_body / m + vy * r
     dvy = fy_body / m - vx * r
     dr = mz / v.yaw_inertia_kgm2
-    s_dot = (vx * ca.cos(xi) - vy * ca.sin(xi)) / (1 - n * kappa)
     dn = vx * ca.sin(xi) + vy * ca.cos(xi)
     dxi = r - kappa * s_dot
     dt_ds = 1 / s_dot
@@ -182,9 +191,9 @@ def dynamics(v: OcpVehicle, mu_scale: float = 1.0) -> ca.Function:
     ellipse_rear = (fx_rear / grip_x_rear) ** 2 + (fy_rear / grip_y_rear) ** 2
     power = f_drive * vx / v.power_w
     slips = ca.vertcat(alpha_front, alpha_rear) / t.alpha_peak
-    return ca.Function("spatial_dynamics", [x, u, kappa],
+    return ca.Function("spatial_dynamics", [x, u, kappa, road],
                        [dx_ds, dt_ds, ca.vertcat(ellipse_front, ellipse_rear, power, slips)],
-                       ["x", "u", "kappa"], ["dx_ds", "dt_ds", "g"])
+                       ["x", "u", "kappa", "road"], ["dx_ds", "dt_ds", "g"])
 
 
 def scales() -> tuple[np.ndarray, np.ndarray]:
@@ -202,7 +211,7 @@ def steady_skidpad_g(v: OcpVehicle, radius_m: float, mu_scale: float = 1.0) -> f
     f = dynamics(v, mu_scale)
     x = ca.MX.sym("x", NX)
     u = ca.MX.sym("u", NU)
-    dx, _, g = f(x, u, 1.0 / radius_m)
+    dx, _, g = f(x, u, 1.0 / radius_m, ca.DM.zeros(NR))
     solver = ca.nlpsol("skidpad", "ipopt", {"x": ca.vertcat(x, u), "f": -x[0],
                                              "g": ca.vertcat(dx, g[:3])},
                        {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})

@@ -4,7 +4,8 @@ The independent check of the optimiser (and its cold start): at each station the
 by the lateral grip the path's curvature asks for; a forward pass accelerates within the grip
 left over and the engine's power, a backward pass brakes within the grip left over; the lap's
 speed is the lower of the two. The envelope is an ellipse in (ax, ay) whose sizes depend on speed
-through aero lift and drag and engine power.
+through aero lift and drag and engine power, and on the road: its vertical curvature loads or
+unloads the tyres at speed, its grade helps or hinders.
 """
 
 from __future__ import annotations
@@ -36,30 +37,36 @@ class QssLap:
     lap_time_s: float
 
 
-def _grip(v: OcpVehicle, speed_mps, mu: float):
-    """Peak acceleration the tyres give at ``speed_mps`` (lift unloads them)."""
+def _grip(v: OcpVehicle, speed_mps, mu: float, bend=0.0):
+    """Peak acceleration the tyres give at ``speed_mps`` (lift unloads them, and so does a road
+    bending down by ``bend`` 1/m)."""
     lift = (v.lift_front_npm2s2 + v.lift_rear_npm2s2) * speed_mps ** 2
-    return mu * np.maximum(v.mass_kg * GRAVITY_MPS2 - lift, 0.0) / v.mass_kg
+    normal = v.mass_kg * (GRAVITY_MPS2 + bend * speed_mps ** 2)
+    return mu * np.maximum(normal - lift, 0.0) / v.mass_kg
 
 
-def qss_lap(v: OcpVehicle, ds_m: float, curvature_radpm: np.ndarray, mu_scale: float = 1.0) -> QssLap:
-    """Lap over ``curvature_radpm`` sampled every ``ds_m`` along a closed path."""
+def qss_lap(v: OcpVehicle, ds_m: float, curvature_radpm: np.ndarray, mu_scale: float = 1.0,
+            road: np.ndarray | None = None) -> QssLap:
+    """Lap over ``curvature_radpm`` sampled every ``ds_m`` along a closed path, on the road
+    profile ``road`` ([stations, 2] grade and vertical curvature; flat if None)."""
     t = v.tyre
     k = np.abs(np.asarray(curvature_radpm, dtype=float))
     n = k.size
+    road = np.zeros((n, 2)) if road is None else np.asarray(road, dtype=float)
+    grade, bend = road[:, 0], road[:, 1]
     mu_y, mu_x = t.mu_y * mu_scale, t.mu_x * mu_scale
     # the lateral cap: v^2 k = grip_y(v), solved by fixed point (lift makes grip fall with v)
     v_cap = np.full(n, v.top_speed_mps)
     for _ in range(30):
-        ay = _grip(v, v_cap, mu_y)
+        ay = _grip(v, v_cap, mu_y, bend)
         v_cap = np.minimum(np.sqrt(ay / np.maximum(k, 1e-9)), v.top_speed_mps)
     rear_share = v.cg_to_front_m / v.wheelbase_m
 
     def ax_room(speed, i, mu):
         ay_need = speed ** 2 * k[i]
-        ay_max = _grip(v, speed, mu_y)
+        ay_max = _grip(v, speed, mu_y, bend[i])
         room = np.sqrt(np.clip(1.0 - (ay_need / np.maximum(ay_max, 1e-9)) ** 2, 0.0, 1.0))
-        return room * _grip(v, speed, mu)
+        return room * _grip(v, speed, mu, bend[i])
 
     speed = v_cap.copy()
     drag = lambda s: (v.drag_npm2s2 * s ** 2 + v.rolling_n) / v.mass_kg  # noqa: E731
@@ -69,12 +76,13 @@ def qss_lap(v: OcpVehicle, ds_m: float, curvature_radpm: np.ndarray, mu_scale: f
             s0 = speed[i]
             traction = ax_room(s0, i, mu_x) * rear_share
             engine = min(v.power_w / max(s0, 1.0), v.drive_force_n) / v.mass_kg
-            ax = min(traction, engine) - drag(s0)
+            ax = min(traction, engine) - drag(s0) - GRAVITY_MPS2 * grade[i]
             speed[j] = min(speed[j], np.sqrt(max(s0 ** 2 + 2 * ax * ds_m, 0.0)))
         for i in range(n - 1, -1, -1):  # backward: brake from i + 1 down to i
             j = (i + 1) % n
             s1 = speed[j]
-            brake = min(ax_room(s1, j, mu_x), v.brake_force_n / v.mass_kg) + drag(s1)
+            brake = min(ax_room(s1, j, mu_x), v.brake_force_n / v.mass_kg) + drag(s1) \
+                + GRAVITY_MPS2 * grade[j]
             speed[i] = min(speed[i], np.sqrt(s1 ** 2 + 2 * brake * ds_m))
     nxt = np.roll(speed, -1)
     ax = (nxt ** 2 - speed ** 2) / (2 * ds_m)

@@ -3,7 +3,7 @@
 Direct collocation (trapezoidal) of the single-track model of ``drivers.ocp_vehicle`` on uniform
 stations in s: the lap time is the integral of dt/ds; the car stays inside the track edges less
 half its width and a margin, its axles within their friction ellipses and its drive within the
-engine's power. The cold start is the quasi-steady-state speed profile on the centre line. The
+engine's power, over the road's grades and crests. The cold start is the quasi-steady-state speed profile on the centre line. The
 whole NLP is built from one mapped CasADi function (SX, so IPOPT gets exact sparse derivatives).
 
 A solved line is written as the racing-line CSV of DESIGN.md and cached per track and vehicle
@@ -29,7 +29,7 @@ from vehicles.params import VehicleParams
 
 HEADER = "# s_m; x_m; y_m; psi_rad; kappa_radpm; vx_mps; ax_mps2; n_m; t_s; delta_rad; vy_mps; r_radps"
 COLUMNS = [c.strip() for c in HEADER[2:].split(";")]
-SOLVER_VERSION = 1  # bump when the formulation changes: cached lines then solve afresh
+SOLVER_VERSION = 2  # bump when the formulation changes: cached lines then solve afresh
 
 
 class RacelineError(ValueError):
@@ -141,6 +141,7 @@ def solve_raceline(track: Track, params: VehicleParams,
     ds = track.length_m / n_st
     s = np.arange(n_st) * ds
     kappa = track.curvature(s)
+    road = track.road_profile(s)
     wl, wr = track.widths(s)
     half = v.width_m / 2 + settings.margin_m
     n_max, n_min = wl - half, -(wr - half)
@@ -156,7 +157,7 @@ def solve_raceline(track: Track, params: VehicleParams,
     U = ca.SX.sym("U", NU, n_st)
     Xs = X * x_scale[:, None]
     Us = U * u_scale[:, None]
-    dx, dt, g = fmap(Xs, Us, kappa[None, :])
+    dx, dt, g = fmap(Xs, Us, kappa[None, :], road.T)
     nxt = np.roll(np.arange(n_st), -1)
     defects = (Xs[:, nxt] - Xs - ds / 2 * (dx + dx[:, nxt])) / x_scale[:, None]
     d_u = Us[:, nxt] - Us
@@ -184,7 +185,7 @@ def solve_raceline(track: Track, params: VehicleParams,
     ubg = np.concatenate([np.zeros(NX * n_st), np.ones(NG * n_st)])
 
     # cold start: the quasi-steady-state lap on the centre line
-    q = qss_lap(v, ds, kappa, settings.grip_scale)
+    q = qss_lap(v, ds, kappa, settings.grip_scale, road)
     speed = np.clip(q.speed_mps, 3.0, v.top_speed_mps)
     x0 = np.vstack([speed, np.zeros(n_st), speed * kappa, np.zeros(n_st), np.zeros(n_st)])
     force = v.mass_kg * q.ax_mps2 + v.drag_npm2s2 * speed ** 2 + v.rolling_n
@@ -209,7 +210,7 @@ def solve_raceline(track: Track, params: VehicleParams,
     wsol = np.asarray(sol["x"]).ravel()
     xs = wsol[:NX * n_st].reshape(n_st, NX).T * x_scale[:, None]
     us = wsol[NX * n_st:].reshape(n_st, NU).T * u_scale[:, None]
-    dt_ds = np.asarray(f.map(n_st)(xs, us, kappa[None, :])[1]).ravel()
+    dt_ds = np.asarray(f.map(n_st)(xs, us, kappa[None, :], road.T)[1]).ravel()
     t = np.concatenate([[0.0], np.cumsum(ds / 2 * (dt_ds + np.roll(dt_ds, -1)))])
     lap = float(t[-1])
     xy, psi, k_line = _line_geometry(track, s, xs[3], ds)
@@ -220,7 +221,7 @@ def solve_raceline(track: Track, params: VehicleParams,
                       vy_mps=xs[1], r_radps=xs[2], lap_time_s=lap)
     # the independent check: a point mass along the optimised line's own curvature and length
     seg = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]), axis=0), axis=1)
-    check = qss_lap(v, float(seg.mean()), k_line, settings.grip_scale)
+    check = qss_lap(v, float(seg.mean()), k_line, settings.grip_scale, road)
     report = SolveReport(stations=n_st, ds_m=ds, iterations=int(stats["iter_count"]),
                          solve_s=solve_s, build_s=build_s, status=status,
                          qss_lap_time_s=check.lap_time_s)

@@ -20,6 +20,8 @@ from scipy.spatial import cKDTree
 # Default friction coefficients (scaling of the tyre's nominal grip) for dry asphalt and grass.
 DEFAULT_MU_TRACK = 1.0
 DEFAULT_MU_OFFTRACK = 0.5
+# Gaussian sigma (m) of the road profile's low-pass: about a wheelbase and a half
+ROAD_PROFILE_SMOOTHING_M = 4.0
 
 
 class PeriodicCubic:
@@ -108,6 +110,7 @@ class Track:
     _xy: PeriodicCubic = field(init=False, repr=False, compare=False)
     _z: PeriodicCubic = field(init=False, repr=False, compare=False)
     _w: PeriodicCubic = field(init=False, repr=False, compare=False)
+    _road: PeriodicCubic = field(init=False, repr=False, compare=False)
     _tree: cKDTree = field(init=False, repr=False, compare=False)
     _s_dense: np.ndarray = field(init=False, repr=False, compare=False)
 
@@ -121,6 +124,12 @@ class Track:
         object.__setattr__(self, "_z", PeriodicCubic(self.length_m, self.z_m))
         widths = np.stack([self.w_left_m, self.w_right_m], axis=-1)
         object.__setattr__(self, "_w", PeriodicCubic(self.length_m, widths))
+        # the road's grade and bending as a car feels them: its wheelbase and suspension average
+        # the surface over a few metres, and the survey's elevations are only smooth to about that
+        sigma = ROAD_PROFILE_SMOOTHING_M / self.ds_m
+        road = np.stack([self._z(self.s_m, 1), self._z(self.s_m, 2)], axis=-1)
+        road = gaussian_filter1d(road, sigma, axis=0, mode="wrap")
+        object.__setattr__(self, "_road", PeriodicCubic(self.length_m, road))
         # dense samples for the global projection's first guess
         s_dense = np.arange(0.0, self.length_m, min(0.5, self.ds_m))
         object.__setattr__(self, "_s_dense", s_dense)
@@ -161,6 +170,12 @@ class Track:
 
     def elevation(self, s_m) -> np.ndarray:
         return self._z(s_m)
+
+    def road_profile(self, s_m) -> np.ndarray:
+        """Grade dz/ds and vertical curvature d2z/ds2 (1/m, negative over a crest) at ``s_m``;
+        shape [..., 2]. The surface follows the centre line's elevation across its width, so
+        these hold at any lateral offset. Low-passed over ``ROAD_PROFILE_SMOOTHING_M``."""
+        return self._road(s_m)
 
     def widths(self, s_m) -> tuple[np.ndarray, np.ndarray]:
         """(left, right) widths at ``s_m``."""

@@ -54,7 +54,8 @@ def test_cross_check_within_3_percent(fresh) -> None:
     # and the optimum beats driving the centre line by the same quasi-steady model
     v = OcpVehicle.from_params(load_vehicle())
     track = load_track("thunderhill_west")
-    centre = qss_lap(v, report.ds_m, track.curvature(line.s_m))
+    centre = qss_lap(v, report.ds_m, track.curvature(line.s_m), RacelineSettings().grip_scale,
+                     track.road_profile(line.s_m))
     assert line.lap_time_s < centre.lap_time_s
 
 

@@ -127,3 +127,16 @@ def test_curvature_matches_a_circle() -> None:
     assert track.length_m == pytest.approx(2 * np.pi * r, rel=1e-6)
     assert np.allclose(track.curvature(s), 1.0 / r, rtol=1e-4)
     assert np.allclose(np.linalg.norm(track.position(s), axis=-1), r, atol=1e-4)
+
+
+def test_road_profile_of_a_sine_hill() -> None:
+    # a circle whose road rises and falls once per lap by +-2 m: z = 2 sin(s / r)
+    a = np.linspace(0.0, 2.0 * np.pi, 400, endpoint=False)
+    r = 100.0
+    track = Track.from_points("hill", "test", r * np.cos(a), r * np.sin(a), np.full(400, 5.0),
+                              np.full(400, 5.0), z_m=2.0 * np.sin(a))
+    s = np.linspace(0.0, track.length_m, 700, endpoint=False)
+    grade, bend = track.road_profile(s).T
+    k = 2.0 * np.pi / track.length_m  # the polygon's lap is a little shorter than the circle's
+    assert np.allclose(grade, 2.0 * k * np.cos(k * s), atol=2e-5)
+    assert np.allclose(bend, -2.0 * k ** 2 * np.sin(k * s), atol=2e-6)  # the crest: a quarter on
