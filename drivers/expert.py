@@ -5,10 +5,12 @@ Every control period (20 Hz by default) it solves, warm-started from its previou
 the racing line's lateral offset, heading and speed at the stations the car is predicted to
 reach, inside the track's bounds, the axles' friction ellipses, the engine's power and the
 steering's rate limit. FATROP solves it (a structure-exploiting interior-point method, through
-CasADi). The first control of the solution drives the car: road-wheel angle directly, drive and
-brake forces through the powertrain's full-throttle force in the engaged gear and the brakes'
-force per pedal. A solve that fails falls back to the previous solution shifted by one period,
-then to a pure-pursuit controller; every fallback is counted.
+CasADi). The model rides the road's grades and crests as the racing line's does. The first
+control of the solution drives the car: road-wheel angle directly, and one longitudinal force,
+split smoothly into drive (through the powertrain's full-throttle force in the engaged gear) or
+brake (through the brakes' force per pedal), never both. A solve that fails falls back to the
+previous solution shifted by one period; every fallback is counted. Below walking pace, or well
+off the track or turned across it, a pure-pursuit controller drives instead (counted too).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from drivers.ocp_vehicle import KN, NU, OcpVehicle, dynamics
+from drivers.ocp_vehicle import KN, NR, OcpVehicle, dynamics
 from drivers.raceline import RacingLine
 from sim.cars import Controls
 from sim.run import Observation
@@ -30,6 +32,20 @@ from tracks.geometry import Track
 from vehicles.params import VehicleParams
 
 NS = 6  # NMPC state: [s, n, xi, vx, vy, r]
+NC = 2  # NMPC control: [road-wheel angle, longitudinal force kN (drive > 0, brake < 0)]
+LOST_OFF_TRACK_M = 1.5  # beyond an edge by this much, or
+LOST_HEADING_RAD = 0.8  # turned this far from the track's direction: recover, do not plan
+RECOVERY_THROTTLE = 0.25
+SPLIT_KN = 0.05  # smoothing of the drive / brake split of the longitudinal force
+
+
+def _split(fx_kn):
+    """(drive, brake) of one longitudinal force, smoothly: drive >= 0 at the rear wheels, brake
+    <= 0 through the brakes, never both at once (beyond the smoothing). Two free forces let the
+    optimiser brake the front against rear drive, a yaw moment that the real car's powertrain
+    and brakes do not deliver."""
+    drive = 0.5 * (fx_kn + ca.sqrt(fx_kn * fx_kn + SPLIT_KN ** 2)) - 0.5 * SPLIT_KN
+    return drive, fx_kn - drive
 
 
 @dataclass(frozen=True)
@@ -75,14 +91,17 @@ class ExpertSettings:
 
 
 def _time_model(v: OcpVehicle, substeps: int, dt: float, grip_scale: float) -> ca.Function:
-    """Discrete step of the time-domain model, (x, u, kappa) -> x_next, from the spatial one."""
+    """Discrete step of the time-domain model, (x, u, kappa, road) -> (x_next, g), from the
+    spatial one."""
     spatial = dynamics(v, grip_scale)
     x = ca.SX.sym("x", NS)
-    u = ca.SX.sym("u", NU)
+    uc = ca.SX.sym("u", NC)
+    u = ca.vertcat(uc[0], *_split(uc[1]))
     kappa = ca.SX.sym("kappa")
+    road = ca.SX.sym("road", NR)
 
     def rate(xx):
-        dx_ds, dt_ds, _ = spatial(xx[[3, 4, 5, 1, 2]], u, kappa)
+        dx_ds, dt_ds, _ = spatial(xx[[3, 4, 5, 1, 2]], u, kappa, road)
         s_dot = 1.0 / dt_ds
         d = dx_ds * s_dot  # back to time derivatives of [vx, vy, r, n, xi]
         return ca.vertcat(s_dot, d[3], d[4], d[0], d[1], d[2])
@@ -95,8 +114,8 @@ def _time_model(v: OcpVehicle, substeps: int, dt: float, grip_scale: float) -> c
         k3 = rate(xk + h / 2 * k2)
         k4 = rate(xk + h * k3)
         xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    _, _, g = spatial(x[[3, 4, 5, 1, 2]], u, kappa)
-    return ca.Function("step", [x, u, kappa], [xk, g])
+    _, _, g = spatial(x[[3, 4, 5, 1, 2]], u, kappa, road)
+    return ca.Function("step", [x, uc, kappa, road], [xk, g])
 
 
 @dataclass
@@ -107,11 +126,13 @@ class ExpertStats:
       solve_ms: wall time of each solve.
       fallbacks: solves that failed and fell back.
       starter_steps: periods driven by the low-speed starter.
+      recoveries: periods driven back toward the line from off the track or a spin.
     """
 
     solve_ms: list[float] = field(default_factory=list)
     fallbacks: int = 0
     starter_steps: int = 0
+    recoveries: int = 0
 
 
 class ExpertDriver:
@@ -133,8 +154,9 @@ class ExpertDriver:
 
         opti = ca.Opti()
         x0 = opti.parameter(NS)
-        u_prev = opti.parameter(NU)
+        u_prev = opti.parameter(NC)
         kap = opti.parameter(n)
+        road = opti.parameter(NR, n)
         n_ref = opti.parameter(n + 1)
         xi_ref = opti.parameter(n + 1)
         v_ref = opti.parameter(n + 1)
@@ -147,13 +169,13 @@ class ExpertDriver:
         # state (for the steering rate limit and the control-change costs).
         X, U = [], []
         for k in range(n):
-            X.append(opti.variable(NS + NU))
-            U.append(opti.variable(NU))
-        X.append(opti.variable(NS + NU))
+            X.append(opti.variable(NS + NC))
+            U.append(opti.variable(NC))
+        X.append(opti.variable(NS + NC))
         cost = 0
         for k in range(n):
             xk, uk = X[k], U[k]
-            x_next, g = (first if k == 0 else step)(xk[:NS], uk, kap[k])
+            x_next, g = (first if k == 0 else step)(xk[:NS], uk, kap[k], road[:, k])
             steer_step = steer_rate * (settings.plan_period_s if k == 0 else dt)
             opti.subject_to(X[k + 1] == ca.vertcat(x_next, uk))
             if k == 0:
@@ -164,13 +186,11 @@ class ExpertDriver:
             du = uk - xk[NS:]
             opti.subject_to(opti.bounded(-steer_step, du[0], steer_step))
             opti.subject_to(opti.bounded(-v.max_steer_rad, uk[0], v.max_steer_rad))
-            opti.subject_to(opti.bounded(0.0, uk[1], v.drive_force_n / KN))
-            opti.subject_to(opti.bounded(-v.brake_force_n / KN, uk[2], 0.0))
+            opti.subject_to(opti.bounded(-v.brake_force_n / KN, uk[1], v.drive_force_n / KN))
             opti.subject_to(g[0] <= 1.0)
             opti.subject_to(g[1] <= 1.0)
             opti.subject_to(g[2] <= 1.0)
             cost += settings.w_steer_rate * du[0] ** 2 + settings.w_force_rate * ca.sumsqr(du[1:])
-            cost += 0.05 * uk[1] * (-uk[2])
         for k in range(1, n + 1):
             xk = X[k]
             cost += settings.w_n * (xk[1] - n_ref[k]) ** 2
@@ -178,7 +198,7 @@ class ExpertDriver:
             cost += settings.w_v * (xk[3] - v_ref[k]) ** 2
         opti.subject_to(opti.bounded(n_lo[n], X[n][1], n_hi[n]))
         opti.minimize(cost)
-        inputs = [x0, u_prev, kap, n_ref, xi_ref, v_ref, n_lo, n_hi]
+        inputs = [x0, u_prev, kap, road, n_ref, xi_ref, v_ref, n_lo, n_hi]
         self._solve = _cached_solver(opti, inputs, X, U, settings,
                                      _cache_key(params, settings, margin_m))
         self._half = half
@@ -192,7 +212,7 @@ class ExpertDriver:
         self._xi_line = np.append(xi, xi[0])
         self._x_guess = None
         self._u_guess = None
-        self._u_prev = np.zeros(NU)
+        self._u_prev = np.zeros(NC)
         self._last_plan_t = -np.inf
         self._controls = None
         gb, e = params.gearbox, params.engine
@@ -205,7 +225,8 @@ class ExpertDriver:
 
     def _references(self, s_pred: np.ndarray):
         wl, wr = self.track.widths(np.mod(s_pred, self.track.length_m))
-        return (self.track.curvature(np.mod(s_pred[:-1], self.track.length_m)),
+        stages = np.mod(s_pred[:-1], self.track.length_m)
+        return (self.track.curvature(stages), self.track.road_profile(stages).T,
                 self._along(self._n_line, s_pred), self._along(self._xi_line, s_pred),
                 self._along(self._v_line, s_pred), -(wr - self._half), wl - self._half)
 
@@ -222,12 +243,14 @@ class ExpertDriver:
         gear = int(st.gear[0])
         rpm = float(st.engine_rpm[0])
         full = np.interp(rpm, *self._curve) * self._ratios[gear] / self._radius
-        throttle = float(np.clip(u[1] * KN / max(full, 1.0), 0.0, 1.0))
-        brake = float(np.clip(-u[2] * KN / self.vehicle.brake_force_n, 0.0, 1.0))
+        drive_kn, brake_kn = (float(f) for f in _split(float(u[1])))
+        throttle = float(np.clip(drive_kn * KN / max(full, 1.0), 0.0, 1.0))
+        brake = float(np.clip(-brake_kn * KN / self.vehicle.brake_force_n, 0.0, 1.0))
         return throttle, brake
 
-    def _starter(self, obs: Observation) -> Controls:
-        """Pure pursuit of the racing line with full throttle: gets the car rolling."""
+    def _starter(self, obs: Observation, throttle: float = 1.0) -> Controls:
+        """Pure pursuit of the racing line: full throttle gets the car rolling; a light one
+        brings a car that left the track back to it."""
         st, pos = obs.state, obs.position
         ahead = pos.s + 8.0
         goal = self.track.to_xy(ahead, self._along(self._n_line, ahead))
@@ -235,24 +258,37 @@ class ExpertDriver:
         lx = np.cos(st.yaw) * dx + np.sin(st.yaw) * dy
         ly = -np.sin(st.yaw) * dx + np.cos(st.yaw) * dy
         steer = np.arctan(self.vehicle.wheelbase_m * 2 * ly / np.maximum(lx * lx + ly * ly, 1))
-        return Controls(steer, np.ones(1), np.zeros(1))
+        steer = np.clip(steer, -self.vehicle.max_steer_rad, self.vehicle.max_steer_rad)
+        return Controls(steer, np.full(1, throttle), np.zeros(1))
+
+    def _lost(self, obs: Observation) -> bool:
+        """Is the car where the plan cannot start: well off the track or turned across it? (The
+        solver's iterations there are wasted, and its line search can stall.)"""
+        pos = obs.position
+        wl, wr = self.track.widths(pos.s)
+        off_m = max(float(pos.n[0] - wl[0]), float(-wr[0] - pos.n[0]))
+        heading = float(self.track.heading(pos.s)[0])
+        xi = float(np.angle(np.exp(1j * (obs.state.yaw[0] - heading))))
+        return off_m > LOST_OFF_TRACK_M or abs(xi) > LOST_HEADING_RAD
 
     def act(self, obs: Observation) -> Controls:
         t = float(obs.state.t[0])
         if self._controls is not None and t < self._last_plan_t + self.cfg.plan_period_s - 1e-9:
             return self._controls  # hold between plans (the simulator samples at 50 Hz)
         self._last_plan_t = t
-        if obs.state.vx[0] < self.cfg.min_speed_mps:
-            self.stats.starter_steps += 1
+        lost = self._lost(obs)
+        if lost or obs.state.vx[0] < self.cfg.min_speed_mps:
+            self.stats.starter_steps += not lost
+            self.stats.recoveries += lost
             self._x_guess = None
-            self._controls = self._starter(obs)
-            self._u_prev = np.array([self._controls.steer_rad[0], 0.0, 0.0])
+            self._controls = self._starter(obs, RECOVERY_THROTTLE if lost else 1.0)
+            self._u_prev = np.array([self._controls.steer_rad[0], 0.0])
             return self._controls
         x0 = self._state(obs)
         n = self._n
         if self._x_guess is None:
             s_pred = x0[0] + np.maximum(x0[3], 1.0) * self._tau
-            kap, n_ref, xi_ref, v_ref, lo, hi = self._references(s_pred)
+            kap, road, n_ref, xi_ref, v_ref, lo, hi = self._references(s_pred)
             xg = np.vstack([s_pred, np.full(n + 1, x0[1]), np.full(n + 1, x0[2]),
                             np.full(n + 1, x0[3]), np.zeros(n + 1), np.zeros(n + 1)])
             ug = np.tile(self._u_prev[:, None], (1, n))
@@ -264,12 +300,12 @@ class ExpertDriver:
             ug = self._u_guess[:, stage]
             xg[0] += x0[0] - xg[0, 0]
             s_pred = xg[0]
-            kap, n_ref, xi_ref, v_ref, lo, hi = self._references(s_pred)
+            kap, road, n_ref, xi_ref, v_ref, lo, hi = self._references(s_pred)
         xg[:, 0] = x0
         u_rows = np.hstack([self._u_prev[:, None], ug])  # the previous control of each stage
         start = time.perf_counter()
         try:
-            xs, us = self._solve(x0, self._u_prev, kap, n_ref, xi_ref, v_ref, lo, hi,
+            xs, us = self._solve(x0, self._u_prev, kap, road, n_ref, xi_ref, v_ref, lo, hi,
                                  np.vstack([xg, u_rows]), ug)
             xs, us = np.asarray(xs), np.asarray(us)
             ok = np.all(np.isfinite(us)) and np.all(np.isfinite(xs))
@@ -315,12 +351,16 @@ def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: Expe
                "print_time": False, "fatrop.print_level": 0, "fatrop.max_iter": settings.max_iter,
                "fatrop.tol": settings.tol}
     if settings.compiled:
+        # the compiler's scratch files go to the cache, not the working directory
+        scratch = cache_dir() / "jit"
+        scratch.mkdir(parents=True, exist_ok=True)
         options.update({"jit": True, "compiler": "shell", "jit_serialize": "embed",
-                        "jit_options": {"flags": ["-O1"], "verbose": False}})
+                        "jit_options": {"flags": ["-O1"], "verbose": False,
+                                        "directory": str(scratch) + os.sep}})
     opti.solver("fatrop", options)
     x_all, u_all = ca.horzcat(*X), ca.horzcat(*U)
     solve = opti.to_function("expert_nmpc", inputs + [x_all, u_all], [x_all[:NS, :], u_all],
-                             ["x0", "u_prev", "kappa", "n_ref", "xi_ref", "v_ref", "n_lo",
+                             ["x0", "u_prev", "kappa", "road", "n_ref", "xi_ref", "v_ref", "n_lo",
                               "n_hi", "x_guess", "u_guess"], ["x", "u"])
     if settings.compiled:
         path.parent.mkdir(parents=True, exist_ok=True)

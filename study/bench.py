@@ -144,5 +144,5 @@ def bench_expert(track_name: str = "thunderhill_west", seconds: float = 40.0) ->
         f"(budget {BUDGET_NMPC_MEDIAN_MS:g} / {BUDGET_NMPC_P99_MS:g} ms, "
         f"{'within budget' if ok else 'OVER BUDGET'})",
         f"fallbacks  {expert.stats.fallbacks} failed solves; {expert.stats.starter_steps} "
-        f"low-speed starter periods",
+        f"low-speed starter periods; {expert.stats.recoveries} recovery periods (off the track)",
     ])

@@ -149,7 +149,8 @@ def _drive(args: argparse.Namespace) -> int:
     if args.driver == "expert":
         ms = np.array(driver.stats.solve_ms)
         print(f"expert     {ms.size} solves, median {np.median(ms):.1f} ms, 99th percentile "
-              f"{np.percentile(ms, 99):.1f} ms, {driver.stats.fallbacks} fallbacks")
+              f"{np.percentile(ms, 99):.1f} ms, {driver.stats.fallbacks} fallbacks, "
+              f"{driver.stats.recoveries} recovery periods")
     for lap in result.laps:
         print(f"lap {lap.lap}: {lap.lap_time:.2f} s, out of bounds {lap.out_of_bounds_fraction:.1%}"
               f"{'' if lap.valid else ' (invalid)'}")

@@ -64,3 +64,24 @@ def test_expert_holds_the_line_from_a_standing_start(setup) -> None:
     assert s["s"][-1, 0] > 700.0  # well on its way round the lap
     ms = np.array(expert.stats.solve_ms)
     assert np.all(np.isfinite(ms)) and len(ms) > 200
+
+
+def test_a_car_off_the_track_is_driven_back_not_planned(setup) -> None:
+    # well beyond the edge the plan cannot start; the expert steers back instead of solving
+    from sim.cars import Cars
+    from sim.laps import LapTimer
+    from sim.run import Observation
+
+    track, params, line = setup
+    world = build_world(track, params)
+    wl, _ = track.widths(np.array([300.0]))
+    cars = Cars(world, 1)
+    cars.reset(world.pose_qpos(300.0, float(wl[0]) + 4.0), speed_mps=15.0)
+    state = cars.state()
+    pos, _ = LapTimer(track, 1).update(state.t, np.column_stack([state.x, state.y]),
+                                       state.patch_xy, state.valid)
+    expert = ExpertDriver(track, line, params)
+    controls = expert.act(Observation(state, pos))
+    assert expert.stats.recoveries == 1 and not expert.stats.solve_ms
+    assert controls.steer_rad[0] < 0.0  # back to the right, toward the track
+    assert controls.throttle[0] < 0.5 and controls.brake[0] == 0.0
