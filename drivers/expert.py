@@ -67,6 +67,10 @@ class ExpertSettings:
       grip_scale: the optimiser model's friction scale (as ``RacelineSettings.grip_scale``).
       max_iter: solver iterations per plan (a real-time cap; the warm start carries on).
       tol: solver tolerance.
+      slip_limit: most slip planned on either axle, in units of the tyre's peak slip (beyond
+        the peak a tyre only loses force; the racing line keeps its own margin below this).
+      w_slack: price of the slack that softens the bounds and slip limits (linear; ten times it
+        on the square).
       compiled: compile the solver's functions to machine code (cached on disk per vehicle and
         settings: the first build compiles for about 30 s, later ones load in a fraction of a
         second; a solve then takes about a third of the time).
@@ -88,6 +92,8 @@ class ExpertSettings:
     max_iter: int = 8
     tol: float = 1e-3
     compiled: bool = True
+    slip_limit: float = 1.0
+    w_slack: float = 10.0
 
 
 def _time_model(v: OcpVehicle, substeps: int, dt: float, grip_scale: float) -> ca.Function:
@@ -167,22 +173,32 @@ class ExpertDriver:
         # x0, u0, x1, u1, ..., then per stage the gap closing x_{k+1} == F(x_k, u_k) and
         # constraints on that stage's (x, u) only. The previous control therefore rides along as
         # state (for the steering rate limit and the control-change costs).
+        # Each stage's control ends with a slack that softens the track bounds and the slip
+        # limits: a car already beyond them (a slide, a kerb) still gets a plan, the cheapest
+        # way back, instead of an infeasible problem.
         X, U = [], []
         for k in range(n):
             X.append(opti.variable(NS + NC))
-            U.append(opti.variable(NC))
+            U.append(opti.variable(NC + 1))
         X.append(opti.variable(NS + NC))
         cost = 0
+        lim = settings.slip_limit
         for k in range(n):
-            xk, uk = X[k], U[k]
+            xk, uk, slack = X[k], U[k][:NC], U[k][NC]
             x_next, g = (first if k == 0 else step)(xk[:NS], uk, kap[k], road[:, k])
             steer_step = steer_rate * (settings.plan_period_s if k == 0 else dt)
             opti.subject_to(X[k + 1] == ca.vertcat(x_next, uk))
             if k == 0:
                 opti.subject_to(xk == ca.vertcat(x0, u_prev))
             else:
-                opti.subject_to(opti.bounded(n_lo[k], xk[1], n_hi[k]))
+                opti.subject_to(xk[1] + slack >= n_lo[k])
+                opti.subject_to(xk[1] - slack <= n_hi[k])
                 opti.subject_to(xk[3] >= 1.0)
+            opti.subject_to(slack >= 0.0)
+            for j in (3, 4):  # front and rear slip, in units of the peak slip
+                opti.subject_to(g[j] - slack <= lim)
+                opti.subject_to(g[j] + slack >= -lim)
+            cost += settings.w_slack * slack + 10 * settings.w_slack * slack ** 2
             du = uk - xk[NS:]
             opti.subject_to(opti.bounded(-steer_step, du[0], steer_step))
             opti.subject_to(opti.bounded(-v.max_steer_rad, uk[0], v.max_steer_rad))
@@ -196,7 +212,6 @@ class ExpertDriver:
             cost += settings.w_n * (xk[1] - n_ref[k]) ** 2
             cost += settings.w_xi * (xk[2] - xi_ref[k]) ** 2
             cost += settings.w_v * (xk[3] - v_ref[k]) ** 2
-        opti.subject_to(opti.bounded(n_lo[n], X[n][1], n_hi[n]))
         opti.minimize(cost)
         inputs = [x0, u_prev, kap, road, n_ref, xi_ref, v_ref, n_lo, n_hi]
         self._solve = _cached_solver(opti, inputs, X, U, settings,
@@ -306,8 +321,8 @@ class ExpertDriver:
         start = time.perf_counter()
         try:
             xs, us = self._solve(x0, self._u_prev, kap, road, n_ref, xi_ref, v_ref, lo, hi,
-                                 np.vstack([xg, u_rows]), ug)
-            xs, us = np.asarray(xs), np.asarray(us)
+                                 np.vstack([xg, u_rows]), np.vstack([ug, np.zeros((1, n))]))
+            xs, us = np.asarray(xs), np.asarray(us)[:NC]  # the slacks are the solver's own
             ok = np.all(np.isfinite(us)) and np.all(np.isfinite(xs))
         except RuntimeError:
             ok = False

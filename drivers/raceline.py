@@ -112,6 +112,9 @@ class RacelineSettings:
         single-track model holds 1.02 g steady state on a 60 m skidpad where the simulated car
         holds 0.93 g (its four tyres' combined slip and load transfer cost more than the axle
         model's), so the line the simulator's car can drive asks for 0.91 of the grip.
+      slip_limit: most slip on either axle, in units of the tyre's peak slip. At the peak a
+        tyre has no force left to give a correction; 0.85 of it keeps nearly all the force
+        (about 98% of the peak) and leaves the car a margin that a driver can use.
     """
 
     ds_m: float = 2.5
@@ -120,6 +123,7 @@ class RacelineSettings:
     force_rate_weight: float = 1e-3
     max_iter: int = 3000
     grip_scale: float = 0.91
+    slip_limit: float = 0.85
 
 
 def _line_geometry(track: Track, s: np.ndarray, n: np.ndarray, ds: float):
@@ -180,9 +184,10 @@ def solve_raceline(track: Track, params: VehicleParams,
                           (lbx_u / u_scale[:, None]).ravel(order="F")])
     ubx = np.concatenate([(ubx_x / x_scale[:, None]).ravel(order="F"),
                           (ubx_u / u_scale[:, None]).ravel(order="F")])
-    lbg_path = np.tile(np.array([-np.inf, -np.inf, -np.inf, -1.0, -1.0]), n_st)
+    lim = settings.slip_limit
+    lbg_path = np.tile(np.array([-np.inf, -np.inf, -np.inf, -lim, -lim]), n_st)
     lbg = np.concatenate([np.zeros(NX * n_st), lbg_path])
-    ubg = np.concatenate([np.zeros(NX * n_st), np.ones(NG * n_st)])
+    ubg = np.concatenate([np.zeros(NX * n_st), np.tile(np.array([1.0, 1.0, 1.0, lim, lim]), n_st)])
 
     # cold start: the quasi-steady-state lap on the centre line
     q = qss_lap(v, ds, kappa, settings.grip_scale, road)

@@ -67,6 +67,12 @@ def test_line_respects_the_car(fresh) -> None:
     assert ay.max() < 1.3 * params.tyres.mu_y * g
     assert line.ax_mps2.min() > -1.4 * params.tyres.mu_x * g
     assert np.all(np.diff(line.t_s) > 0)
+    # the rear axle keeps its margin below the tyre's peak slip
+    v = OcpVehicle.from_params(params)
+    alpha_rear = -(line.vy_mps - v.cg_to_rear_m * line.r_radps) / line.vx_mps
+    limit = RacelineSettings().slip_limit * v.tyre.alpha_peak
+    assert np.abs(alpha_rear).max() <= limit * 1.001
+    assert np.abs(alpha_rear).max() > 0.9 * limit  # and uses it: a racing line is at the limit
 
 
 def test_csv_round_trip(fresh, tmp_path: Path) -> None:
