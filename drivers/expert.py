@@ -223,7 +223,9 @@ class ExpertDriver:
         self._n_line = np.append(line.n_m, line.n_m[0])
         self._v_line = np.append(line.vx_mps, line.vx_mps[0]) * settings.speed_scale
         psi_track = np.unwrap(track.heading(line.s_m))
-        xi = np.angle(np.exp(1j * (line.psi_rad - psi_track)))
+        # the line's heading is its velocity's; the car's body points off it by the sideslip
+        # angle (a car at the limit runs several degrees of it), and the plan's heading is the body's
+        xi = np.angle(np.exp(1j * (line.psi_rad - psi_track))) - np.arctan2(line.vy_mps, line.vx_mps)
         self._xi_line = np.append(xi, xi[0])
         self._x_guess = None
         self._u_guess = None
