@@ -138,7 +138,8 @@ def bench_expert(track_name: str = "thunderhill_west", seconds: float = 40.0) ->
     return "\n".join([
         machine(),
         f"expert     {track.name}, {seconds:g} s from a standing start, {ms.size} solves "
-        f"({1000 * expert.cfg.step_s:.0f} ms period, {expert.cfg.horizon_steps} stages)",
+        f"(planned every {1000 * expert.cfg.plan_period_s:.0f} ms over {expert.cfg.horizon_steps} "
+        f"stages, {1000 * expert.cfg.step_s:.0f} ms each after the first)",
         f"build      {build_s:.1f} s (compiling on the first run, then loaded from the cache)",
         f"solve      median {median:.1f} ms, 99th percentile {p99:.1f} ms, max {ms.max():.1f} ms "
         f"(budget {BUDGET_NMPC_MEDIAN_MS:g} / {BUDGET_NMPC_P99_MS:g} ms, "
