@@ -15,6 +15,7 @@ off the track or turned across it, a pure-pursuit controller drives instead (cou
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import time
@@ -352,16 +353,20 @@ def _cache_key(params: VehicleParams, settings: ExpertSettings, margin_m: float)
 def cache_dir() -> Path:
     """Where compiled solvers are kept: $TRACKCOACH_CACHE, else ~/.cache/trackcoach."""
     root = os.environ.get("TRACKCOACH_CACHE") or Path.home() / ".cache" / "trackcoach"
-    return Path(root) / "expert"
+    return Path(root).resolve() / "expert"  # absolute: loading runs in its scratch folder
 
 
 def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: ExpertSettings,
                    key: str) -> ca.Function:
     """The NMPC as one CasADi Function, compiled and cached on disk when ``settings.compiled``."""
     path = cache_dir() / f"expert_nmpc_{key}.casadi"
+    scratch = cache_dir() / "jit"
     if settings.compiled and path.exists():
         try:
-            return ca.Function.load(str(path))
+            # loading unpacks the compiled code through a scratch file in the working directory
+            scratch.mkdir(parents=True, exist_ok=True)
+            with contextlib.chdir(scratch):
+                return ca.Function.load(str(path))
         except RuntimeError:
             path.unlink(missing_ok=True)  # a damaged cache entry: build afresh
     options = {"expand": True, "structure_detection": "auto", "debug": False,
@@ -369,7 +374,6 @@ def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: Expe
                "fatrop.tol": settings.tol}
     if settings.compiled:
         # the compiler's scratch files go to the cache, not the working directory
-        scratch = cache_dir() / "jit"
         scratch.mkdir(parents=True, exist_ok=True)
         options.update({"jit": True, "compiler": "shell", "jit_serialize": "embed",
                         "jit_options": {"flags": ["-O1"], "verbose": False,
