@@ -225,8 +225,9 @@ class ExpertDriver:
         self._v_line = np.append(line.vx_mps, line.vx_mps[0]) * settings.speed_scale
         psi_track = np.unwrap(track.heading(line.s_m))
         # the line's heading is its velocity's; the car's body points off it by the sideslip
-        # angle (a car at the limit runs several degrees of it), and the plan's heading is the body's
-        xi = np.angle(np.exp(1j * (line.psi_rad - psi_track))) - np.arctan2(line.vy_mps, line.vx_mps)
+        # angle (several degrees at the limit), and the plan's heading is the body's
+        sideslip = np.arctan2(line.vy_mps, line.vx_mps)
+        xi = np.angle(np.exp(1j * (line.psi_rad - psi_track))) - sideslip
         self._xi_line = np.append(xi, xi[0])
         self._x_guess = None
         self._u_guess = None
@@ -252,9 +253,13 @@ class ExpertDriver:
         st, pos = obs.state, obs.position
         s = float(pos.distance[0]) if self._x_guess is None else \
             self._x_guess[0, 0] + _wrap(float(pos.s[0]) - self._x_guess[0, 0], self.track.length_m)
-        heading = float(self.track.heading(np.array([pos.s[0]]))[0])
-        xi = float(np.angle(np.exp(1j * (st.yaw[0] - heading))))
-        return np.array([s, pos.n[0], xi, st.vx[0], st.vy[0], st.yaw_rate[0]])
+        return np.array([s, pos.n[0], self._heading_error(obs), st.vx[0], st.vy[0],
+                         st.yaw_rate[0]])
+
+    def _heading_error(self, obs: Observation) -> float:
+        """The car's yaw relative to the track's direction at its station."""
+        heading = float(self.track.heading(obs.position.s[:1])[0])
+        return float(np.angle(np.exp(1j * (obs.state.yaw[0] - heading))))
 
     def _to_pedals(self, u: np.ndarray, obs: Observation) -> tuple[float, float]:
         st = obs.state
@@ -285,9 +290,7 @@ class ExpertDriver:
         pos = obs.position
         wl, wr = self.track.widths(pos.s)
         off_m = max(float(pos.n[0] - wl[0]), float(-wr[0] - pos.n[0]))
-        heading = float(self.track.heading(pos.s)[0])
-        xi = float(np.angle(np.exp(1j * (obs.state.yaw[0] - heading))))
-        return off_m > LOST_OFF_TRACK_M or abs(xi) > LOST_HEADING_RAD
+        return off_m > LOST_OFF_TRACK_M or abs(self._heading_error(obs)) > LOST_HEADING_RAD
 
     def act(self, obs: Observation) -> Controls:
         t = float(obs.state.t[0])

@@ -4,10 +4,11 @@ Built from the same parameter file as the simulator. Tyres are the simulator's M
 family per axle: the lateral force of an axle is the pure-slip curve at the axle's slip (tan of the
 slip angle, as the simulator defines it), and each axle's longitudinal and lateral forces stay
 inside a friction ellipse. The road's grade pulls along it and its vertical curvature loads or
-unloads the tyres (a crest taken at speed lightens the car). Longitudinal load transfer follows the longitudinal force, lateral load
-transfer the lateral force, split between the axles by roll stiffness; with the tyres' load
-sensitivity it costs the more loaded axle grip, which is what makes the real car understeer at the
-limit. Distance along the track is the independent variable: d(state)/ds = f / (ds/dt).
+unloads the tyres (a crest taken at speed lightens the car). Longitudinal load transfer follows
+the longitudinal force, lateral load transfer the lateral force, split between the axles by roll
+stiffness; with the tyres' load sensitivity it costs the more loaded axle grip, which is what
+makes the real car understeer at the limit. Distance along the track is the independent
+variable: d(state)/ds = f / (ds/dt).
 
 State x = [vx, vy, r, n, xi] (body-frame velocities, yaw rate, lateral offset, heading error);
 control u = [delta, f_drive_kn, f_brake_kn] (road-wheel angle, rear drive force, total brake force,
