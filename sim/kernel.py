@@ -85,6 +85,9 @@ CONSTANTS_DTYPE = np.dtype([
     ("kickdown_pedal", "f8"),
     ("gear_hold_s", "f8"),
     ("kickdown_rpm_fraction", "f8"),
+    ("upshift_floor", "f8"),
+    ("lift_pedal", "f8"),
+    ("braking_pedal", "f8"),
     # ground: flat (z = 0, normal up) or the height field's grid; edge distance where no grid
     ("flat", "i8"), ("x0_m", "f8"), ("y0_m", "f8"), ("cell_m", "f8"), ("edge_default_m", "f8"),
 ])
@@ -180,6 +183,8 @@ def pack_constants(params: VehicleParams, tyre: TyreModel, suspension: Suspensio
         kickdown_pedal=powertrain_ref.KICKDOWN_PEDAL,
         gear_hold_s=powertrain_ref.GEAR_HOLD_S,
         kickdown_rpm_fraction=powertrain_ref.KICKDOWN_RPM_FRACTION,
+        upshift_floor=powertrain_ref.UPSHIFT_FLOOR, lift_pedal=powertrain_ref.LIFT_PEDAL,
+        braking_pedal=powertrain_ref.BRAKING_PEDAL,
         **ground_fields(ground))
     if set(values) != set(CONSTANTS_DTYPE.names):
         raise RuntimeError(f"constants left unset: {set(CONSTANTS_DTYPE.names) ^ set(values)}")
@@ -349,7 +354,7 @@ def _interp(x, xp, fp):
 
 @numba.njit(inline="always", **_JIT)
 def powertrain_step(k, ratios, curve_rpm, curve_nm, gear, shift_timer_s, throttle, omega_rl,
-                    omega_rr, speed_mps, torque_scale):
+                    omega_rr, speed_mps, torque_scale, brake):
     """One car of ``Powertrain.step``: (gear, shift timer, torque left, right, rpm, coupled)."""
     dt = k.dt_s
     fd = k.final_drive
@@ -360,14 +365,18 @@ def powertrain_step(k, ratios, curve_rpm, curve_nm, gear, shift_timer_s, throttl
     rpm = wheel_rpm * ratios[gear] * fd
     ready = timer <= -k.gear_hold_s or (timer <= 0.0 and rpm > 0.97 * k.rev_limit_rpm)
     pedal = _clip(throttle, 0.0, 1.0)
-    up_rpm = k.upshift_rpm * (0.45 + 0.55 * pedal)
+    braking = _clip(brake, 0.0, 1.0) > k.braking_pedal
+    up_rpm = k.upshift_rpm * (k.upshift_floor + (1.0 - k.upshift_floor) * pedal)
     down_rpm = k.downshift_rpm * (0.4 + 0.6 * pedal)
-    up = ready and rpm > up_rpm and gear < k.n_gears
+    may_up = not (braking or pedal < k.lift_pedal) or rpm > 0.97 * k.rev_limit_rpm
+    up = ready and may_up and rpm > up_rpm and gear < k.n_gears
     lower = max(gear - 1, 1)
     rpm_lower = wheel_rpm * ratios[lower] * fd
     lugging = rpm < down_rpm and rpm_lower < 0.92 * up_rpm
     kickdown = pedal > k.kickdown_pedal and rpm_lower < k.kickdown_rpm_fraction * up_rpm
-    down = ready and not up and gear > 1 and (lugging or kickdown)
+    exit_rpm = k.kickdown_rpm_fraction * k.upshift_rpm
+    braking_down = braking and timer <= 0.0 and rpm_lower < exit_rpm
+    down = not up and gear > 1 and ((ready and (lugging or kickdown)) or braking_down)
     if up:
         gear += 1
     if down:
@@ -534,7 +543,8 @@ def apply_forces(constants, ratios, curve_rpm, curve_nm, heights_m, edge_m, stat
         traction = _clip(1.0 - (rear_slip - k.abs_slip) / TRACTION_SLIP_BAND, 0.0, 1.0)
         gear, timer, torque_l, torque_r, rpm, coupled = powertrain_step(
             k, ratios, curve_rpm, curve_nm, c.gear, c.shift_timer_s, throttle[i],
-            state[i, qvel + k.spin_dof[2]], state[i, qvel + k.spin_dof[3]], vx, traction)
+            state[i, qvel + k.spin_dof[2]], state[i, qvel + k.spin_dof[3]], vx, traction,
+            brake[i])
         c.gear, c.shift_timer_s, c.engine_rpm = gear, timer, rpm
         state[i, qfrc + k.spin_dof[2]] = torque_l
         state[i, qfrc + k.spin_dof[3]] = torque_r

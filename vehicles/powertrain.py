@@ -4,9 +4,12 @@ The engine's torque follows its full-load curve, scaled by the pedal, cut at the
 the top-speed limiter. Below the converter's coupling point the engine runs at a throttle-dependent
 stall speed and the converter multiplies torque; once coupled, engine speed follows the rear
 wheels through the gear, and the engine's inertia is felt at the wheels (the simulation adds it to
-the rear spin joints as armature). Shifts follow a throttle-dependent schedule, with kickdown at
-full pedal to the lowest gear that stays clear of the upshift speed, and cut drive torque for the
-shift time. The differential splits torque evenly plus a locking torque that moves torque
+the rear spin joints as armature). Shifts follow the throttle-dependent schedule of the sport
+mode a track driver selects: kickdown at full pedal to the lowest gear that stays clear of the
+upshift speed; no upshift with the pedal lifted or the brake on (short of the rev limiter); and
+under braking, downshifts one gear after another, as soon as the lower gear keeps the engine
+below the kickdown band, so the car leaves the corner in the gear it accelerates in. A shift cuts
+drive torque for the shift time. The differential splits torque evenly plus a locking torque that moves torque
 to the slower wheel, bounded by the locking fraction of the input torque.
 """
 
@@ -24,6 +27,9 @@ SPEED_LIMIT_BAND_MPS = 1.0
 GEAR_HOLD_S = 0.8  # least time in a gear after a shift (no hunting), unless the engine nears its limit
 KICKDOWN_PEDAL = 0.9  # pedal beyond which the box shifts down for power
 KICKDOWN_RPM_FRACTION = 0.85  # ... while the lower gear keeps the engine below this share of the upshift speed
+UPSHIFT_FLOOR = 0.85  # share of the full-pedal upshift speed at which a light pedal shifts up
+LIFT_PEDAL = 0.05  # throttle below this is a lift: no upshift
+BRAKING_PEDAL = 0.05  # brake beyond this is braking: no upshift, downshifts for the corner exit
 LSD_GAIN_NMSPRAD = 40.0  # locking torque per unit wheel-speed difference, before its bound
 
 
@@ -84,7 +90,7 @@ class Powertrain:
         g = self.ratios[gear] * self.gearbox.final_drive
         return 0.5 * self.engine.inertia_kgm2 * g * g * coupled
 
-    def _shift(self, state: PowertrainState, wheel_rpm, throttle, dt_s):
+    def _shift(self, state: PowertrainState, wheel_rpm, throttle, brake, dt_s):
         gb = self.gearbox
         gear = state.gear
         # the timer runs from the shift time (torque cut while positive) down to -GEAR_HOLD_S
@@ -92,28 +98,36 @@ class Powertrain:
         rpm = wheel_rpm * self.ratios[gear] * gb.final_drive
         ready = (timer <= -GEAR_HOLD_S) | ((timer <= 0.0) & (rpm > 0.97 * self.engine.rev_limit_rpm))
         pedal = np.clip(throttle, 0.0, 1.0)
-        up_rpm = gb.upshift_rpm * (0.45 + 0.55 * pedal)
+        braking = np.clip(brake, 0.0, 1.0) > BRAKING_PEDAL
+        up_rpm = gb.upshift_rpm * (UPSHIFT_FLOOR + (1.0 - UPSHIFT_FLOOR) * pedal)
         down_rpm = gb.downshift_rpm * (0.4 + 0.6 * pedal)
-        up = ready & (rpm > up_rpm) & (gear < self.n_gears)
+        # lifting or braking keeps the gear (a lift-off upshift would leave the car a gear or
+        # more too high at the corner's exit), unless the engine nears its limiter
+        may_up = ~(braking | (pedal < LIFT_PEDAL)) | (rpm > 0.97 * self.engine.rev_limit_rpm)
+        up = ready & may_up & (rpm > up_rpm) & (gear < self.n_gears)
         lower = np.maximum(gear - 1, 1)
         rpm_lower = wheel_rpm * self.ratios[lower] * gb.final_drive
         lugging = (rpm < down_rpm) & (rpm_lower < 0.92 * up_rpm)
         kickdown = (pedal > KICKDOWN_PEDAL) & (rpm_lower < KICKDOWN_RPM_FRACTION * up_rpm)
-        down = ready & ~up & (gear > 1) & (lugging | kickdown)
+        # under braking the box steps down as soon as each shift is done, without the hold
+        exit_rpm = KICKDOWN_RPM_FRACTION * gb.upshift_rpm
+        braking_down = braking & (timer <= 0.0) & (rpm_lower < exit_rpm)
+        down = ~up & (gear > 1) & ((ready & (lugging | kickdown)) | braking_down)
         new_gear = gear + up.astype(np.int64) - down.astype(np.int64)
         timer = np.where(up | down, gb.shift_time_s, timer)
         return PowertrainState(gear=new_gear, shift_timer_s=timer)
 
     def step(self, state: PowertrainState, throttle, rear_omega_radps, speed_mps, dt_s: float,
-             torque_scale=1.0):
-        """One step: returns (new state, output). ``rear_omega_radps`` is [cars, 2].
+             torque_scale=1.0, brake=0.0):
+        """One step: returns (new state, output). ``rear_omega_radps`` is [cars, 2]; ``brake`` is
+        the brake pedal (0 to 1), which the shift schedule reads.
 
         ``torque_scale`` (0 to 1) is traction control's cut of engine torque; the pedal still
         sets the converter's stall speed and the shift schedule.
         """
         e, gb = self.engine, self.gearbox
         wheel_radps = np.maximum(rear_omega_radps.mean(axis=-1), 0.0)
-        state = self._shift(state, wheel_radps * RPM_PER_RADPS, throttle, dt_s)
+        state = self._shift(state, wheel_radps * RPM_PER_RADPS, throttle, brake, dt_s)
         ratio = self.ratios[state.gear] * gb.final_drive
         pedal = np.clip(throttle, 0.0, 1.0)
         locked_rpm = wheel_radps * ratio * RPM_PER_RADPS

@@ -91,7 +91,7 @@ def reference_forces(cars: Cars) -> None:
     rear_slip = self.kappa[:, 2:].max(axis=1)
     traction = np.clip(1.0 - (rear_slip - p.brakes.abs_slip) / TRACTION_SLIP_BAND, 0.0, 1.0)
     pt_state, drive = self.powertrain.step(self.pt_state, c.throttle, omega[:, 2:], vx, dt,
-                                           torque_scale=traction)
+                                           torque_scale=traction, brake=c.brake)
     self.pt_state = pt_state
     self.engine_rpm = drive.engine_rpm
     self._qfrc[:, self.spin_dof[2:]] = drive.wheel_torque_nm
@@ -197,11 +197,13 @@ def test_powertrain_matches_reference(flat) -> None:
     speed = omega.mean(axis=1) * 0.363 + rng.normal(scale=rng.choice([0.0, 1.0], m))
     speed[rng.random(m) < 0.1] = 75.5  # at the top-speed limiter
     scale = rng.choice([1.0, 0.0, 0.4], m)
+    brake = rng.choice([0.0, 0.0, 0.03, 0.3, 1.0], m)
     state, out = pt.step(PowertrainState(gear=gear, shift_timer_s=timer), throttle, omega, speed,
-                         cars.dt_s, torque_scale=scale)
+                         cars.dt_s, torque_scale=scale, brake=brake)
     got = np.array([kernel.powertrain_step(k, *cars._kernel_inputs[1:4], *a) for a in zip(
-        gear, timer, throttle, omega[:, 0], omega[:, 1], speed, scale)]).T
+        gear, timer, throttle, omega[:, 0], omega[:, 1], speed, scale, brake)]).T
     assert np.any(state.gear > gear) and np.any(state.gear < gear) and np.any(speed < -0.5)
+    assert np.any((state.gear < gear) & (brake > 0.05) & (timer > -0.8))  # braking, no hold
     np.testing.assert_array_equal(got[0], state.gear)
     np.testing.assert_allclose(got[1], state.shift_timer_s, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(got[2:4].T, out.wheel_torque_nm, rtol=1e-9, atol=1e-9)
@@ -308,8 +310,11 @@ def _one(value: float) -> np.ndarray:
 
 
 def _mixed(t: float) -> Controls:
-    late = t >= 1.0  # the third car brakes hard from 1 s
-    return Controls(np.array([0.05, -0.03, 0.1]), np.array([0.3, 1.0, 0.0 if late else 0.5]),
+    # the first car's part throttle holds first gear; the third car brakes hard from 1 s
+    # (at 0.3 the first car met a switch on a bump at 1.1 s: its front-left wheel's spin rates
+    # jumped 6e-5 apart in one step from states 1e-8 apart, which no rounding agreement survives)
+    late = t >= 1.0
+    return Controls(np.array([0.05, -0.03, 0.1]), np.array([0.4, 1.0, 0.0 if late else 0.5]),
                     np.array([0.0, 0.0, 1.0 if late else 0.0]))
 
 
@@ -328,9 +333,10 @@ def test_trajectories_match_reference(scenario, request) -> None:
     want = _trajectory(world, n, controls_at, reference_forces, speed)
     got = _trajectory(world, n, controls_at, Cars._apply_forces, speed)
     # last-bit differences grow (ABS and traction control switch on them): at 2 s the state
-    # agrees to 1e-6 relative / 1e-9 absolute, on the way there a near-zero velocity may
-    # briefly differ by a few 1e-9 more
-    np.testing.assert_allclose(got[-1], want[-1], rtol=1e-6, atol=1e-9)
+    # agrees to 1e-6 relative / 1e-7 absolute. The third car's ABS stop ends in first gear,
+    # where the engine's inertia at the rear wheels (about 300 kg of equivalent mass) makes
+    # each ABS cycle amplify them more: near-zero velocities differ by up to 4e-8 at 2 s.
+    np.testing.assert_allclose(got[-1], want[-1], rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
 
 
