@@ -31,6 +31,7 @@ from sim.cars import Controls
 from sim.run import Observation
 from tracks.geometry import Track
 from vehicles.params import VehicleParams
+from vehicles.powertrain import Powertrain
 
 NS = 6  # NMPC state: [s, n, xi, vx, vy, r]
 NC = 2  # NMPC control: [road-wheel angle, longitudinal force kN (drive > 0, brake < 0)]
@@ -38,6 +39,7 @@ LOST_OFF_TRACK_M = 1.5  # beyond an edge by this much, or
 LOST_HEADING_RAD = 0.8  # turned this far from the track's direction: recover, do not plan
 RECOVERY_THROTTLE = 0.25
 SPLIT_KN = 0.05  # smoothing of the drive / brake split of the longitudinal force
+FORMULATION = 2  # bump when the NMPC's problem changes: compiled solvers in the cache rebuild
 
 
 def _split(fx_kn):
@@ -99,8 +101,9 @@ class ExpertSettings:
 
 def _time_model(v: OcpVehicle, substeps: int, dt: float, grip_scale: float) -> ca.Function:
     """Discrete step of the time-domain model, (x, u, kappa, road) -> (x_next, g), from the
-    spatial one."""
-    spatial = dynamics(v, grip_scale)
+    spatial one. Its drive is bounded by the upper envelope: what the engaged gear can give is
+    the plant's to cap (at full pedal), not the plan's to refuse."""
+    spatial = dynamics(v, grip_scale, peak_drive=True)
     x = ca.SX.sym("x", NS)
     uc = ca.SX.sym("u", NC)
     u = ca.vertcat(uc[0], *_split(uc[1]))
@@ -238,6 +241,10 @@ class ExpertDriver:
         self._ratios = np.array((np.nan,) + gb.ratios) * gb.final_drive * gb.efficiency
         self._curve = (np.array(e.torque_curve_rpm), np.array(e.torque_curve_nm))
         self._radius = params.tyres.radius_rear_m
+        pt = Powertrain(params)
+        # the rotating parts' mass at the road in each gear, the engine's included (coupled)
+        self._rotating_kg = pt.wheels_mass_kg + e.inertia_kgm2 * (
+            np.array((np.nan,) + gb.ratios) * gb.final_drive / self._radius) ** 2
 
     def _along(self, values: np.ndarray, s: np.ndarray) -> np.ndarray:
         return np.interp(np.mod(s, self.track.length_m), self._s_line, values)
@@ -262,13 +269,17 @@ class ExpertDriver:
         return float(np.angle(np.exp(1j * (obs.state.yaw[0] - heading))))
 
     def _to_pedals(self, u: np.ndarray, obs: Observation) -> tuple[float, float]:
+        """Pedals for the plan's force at the road: the wheels and engine spin up or down with
+        the car, so the powertrain or the brakes give that much more at the wheels."""
         st = obs.state
         gear = int(st.gear[0])
         rpm = float(st.engine_rpm[0])
         full = np.interp(rpm, *self._curve) * self._ratios[gear] / self._radius
+        m = self.vehicle.mass_kg
+        inertia = (m + self._rotating_kg[gear]) / m
         drive_kn, brake_kn = (float(f) for f in _split(float(u[1])))
-        throttle = float(np.clip(drive_kn * KN / max(full, 1.0), 0.0, 1.0))
-        brake = float(np.clip(-brake_kn * KN / self.vehicle.brake_force_n, 0.0, 1.0))
+        throttle = float(np.clip(inertia * drive_kn * KN / max(full, 1.0), 0.0, 1.0))
+        brake = float(np.clip(-inertia * brake_kn * KN / self.vehicle.brake_force_n, 0.0, 1.0))
         return throttle, brake
 
     def _starter(self, obs: Observation, throttle: float = 1.0) -> Controls:
@@ -349,7 +360,10 @@ def _wrap(ds: float, length: float) -> float:
 
 
 def _cache_key(params: VehicleParams, settings: ExpertSettings, margin_m: float) -> str:
-    blob = repr((params, settings, margin_m, ca.__version__)).encode()
+    # the model's constants (its fits too) and the formulation's version: a cached solver
+    # built from older code must not load
+    blob = repr((params, OcpVehicle.from_params(params), settings, margin_m, FORMULATION,
+                 ca.__version__)).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
 

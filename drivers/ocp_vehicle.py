@@ -4,7 +4,10 @@ Built from the same parameter file as the simulator. Tyres are the simulator's M
 family per axle: the lateral force of an axle is the pure-slip curve at the axle's slip (tan of the
 slip angle, as the simulator defines it), and each axle's longitudinal and lateral forces stay
 inside a friction ellipse. The road's grade pulls along it and its vertical curvature loads or
-unloads the tyres (a crest taken at speed lightens the car). Longitudinal load transfer follows
+unloads the tyres (a crest taken at speed lightens the car). The drive force is bounded by the
+powertrain's full-pedal curve over speed (gears, torque curve, converter), less what the rotating
+parts take to spin up and, for the lap, less the torque cut of each upshift: a smooth fit that a
+derivative-based solver can use (``drive_envelope``). Longitudinal load transfer follows
 the longitudinal force, lateral load transfer the lateral force, split between the axles by roll
 stiffness; with the tyres' load sensitivity it costs the more loaded axle grip, which is what
 makes the real car understeer at the limit. Distance along the track is the independent
@@ -24,12 +27,15 @@ import numpy as np
 
 from vehicles.mjcf import GRAVITY_MPS2, vehicle_layout
 from vehicles.params import VehicleParams
+from vehicles.powertrain import Powertrain
 from vehicles.tyre import TyreModel
 
 KN = 1000.0
 NX, NU = 5, 3
 NG = 5  # path constraints per station: two ellipses, power, two slips
 NR = 2  # road profile per station: grade dz/ds, vertical curvature d2z/ds2
+DRIVE_FIT_DEGREE = 8  # of the polynomial in speed fitted to the drive envelope's logarithm
+DRIVE_FIT_FROM_MPS = 3.0  # the fit's speed range starts here (below it the envelope is held)
 
 
 @dataclass(frozen=True)
@@ -47,8 +53,11 @@ class OcpVehicle:
       tyre: Magic Formula coefficients.
       drag_npm2s2: aerodynamic drag force per speed squared.
       lift_front_npm2s2, lift_rear_npm2s2: lift per speed squared at each axle (positive up).
-      power_w: most power at the driven wheels.
-      drive_force_n: most drive force at the wheels (first gear at peak torque).
+      drive_force_n: most drive force at the rear tyres (first gear, converter at stall).
+      drive_lap: coefficients of log(drive force in N) as a polynomial in speed over the top
+        speed: the full-pedal envelope a lap gets (rotating parts and shift cuts paid).
+      drive_peak: the same for the upper envelope (every gear at its best, no shift cut): what
+        a controller may ask of the gear it is in.
       brake_force_n: most braking force the brakes give (before grip).
       brake_front_share: front share of the brake force.
       rolling_n: rolling resistance force.
@@ -69,8 +78,9 @@ class OcpVehicle:
     drag_npm2s2: float
     lift_front_npm2s2: float
     lift_rear_npm2s2: float
-    power_w: float
     drive_force_n: float
+    drive_lap: tuple[float, ...]
+    drive_peak: tuple[float, ...]
     brake_force_n: float
     brake_front_share: float
     rolling_n: float
@@ -93,9 +103,8 @@ class OcpVehicle:
             tyre=TyreModel.from_params(p.tyres), drag_npm2s2=q * a.drag_coefficient,
             lift_front_npm2s2=q * a.lift_coefficient * a.front_lift_fraction,
             lift_rear_npm2s2=q * a.lift_coefficient * (1 - a.front_lift_fraction),
-            power_w=p.engine.peak_power_kw * 1000.0 * p.gearbox.efficiency,
-            drive_force_n=p.engine.peak_torque_nm * p.gearbox.ratios[0] * p.gearbox.final_drive
-            * p.gearbox.efficiency / radius,
+            drive_force_n=float(Powertrain(p).full_pedal(0.0)[0]),
+            **_drive_fits(p, q * a.drag_coefficient),
             brake_force_n=p.brakes.max_torque_nm / radius, brake_front_share=p.brakes.front_bias,
             rolling_n=p.tyres.rolling_resistance * c.mass_kg * GRAVITY_MPS2,
             max_steer_rad=p.steering.max_angle_rad,
@@ -104,6 +113,50 @@ class OcpVehicle:
     @property
     def wheelbase_m(self) -> float:
         return self.cg_to_front_m + self.cg_to_rear_m
+
+    def drive_envelope(self, speed_mps, peak: bool = False):
+        """Most drive force (N) at ``speed_mps``: the lap's envelope, or with ``peak`` the upper
+        one. Numbers or CasADi expressions alike."""
+        coefficients = self.drive_peak if peak else self.drive_lap
+        lo, hi = DRIVE_FIT_FROM_MPS, self.top_speed_mps
+        if isinstance(speed_mps, (ca.SX, ca.MX)):
+            x = ca.fmin(ca.fmax(speed_mps, lo), hi) / hi
+            return ca.exp(ca.polyval(ca.DM(coefficients), x))
+        x = np.clip(np.asarray(speed_mps, dtype=float), lo, hi) / hi
+        return np.exp(np.polyval(coefficients, x))
+
+
+def _drive_fits(p: VehicleParams, drag_npm2s2: float) -> dict:
+    """The drive envelopes' fits (``drive_lap``, ``drive_peak``) from the powertrain.
+
+    Along the full-pedal curve the car accelerates as if it carried the rotating parts' mass as
+    well: the force at the road is the axle's share, m / (m + m_rot). An upshift cuts drive for
+    the shift time; the lap's envelope spreads that over the gear it leaves (the gear's time at
+    full pedal t becomes t + the shift time) and, like a driver's ear, averages the saw tooth of
+    the gear steps, so a lap at full pedal takes the plant's time. The fit weights speeds by the
+    time spent at them.
+    """
+    pt = Powertrain(p)
+    m = p.chassis.mass_kg
+    top = p.gearbox.top_speed_limit_kph / 3.6 - 1.0
+    speed = np.linspace(DRIVE_FIT_FROM_MPS, top, 3000)
+    force, gear, rotating = pt.full_pedal(speed)
+    road_force = force * m / (m + rotating)
+    resist = drag_npm2s2 * speed ** 2 + p.tyres.rolling_resistance * m * GRAVITY_MPS2
+    dv = speed[1] - speed[0]
+    dt = dv * (m + rotating) / np.maximum(force - resist, 1.0)  # time at each speed
+    lap = road_force.copy()
+    for g in np.unique(gear)[:-1]:  # each gear left by an upshift
+        here = gear == g
+        t_gear = dt[here].sum()
+        lap[here] *= t_gear / (t_gear + p.gearbox.shift_time_s)
+    x = speed / top
+    fit_lap = np.polyfit(x, np.log(lap), DRIVE_FIT_DEGREE, w=np.sqrt(dt))
+    # the upper envelope: the saw tooth's fit raised until it touches every tooth, so it is
+    # nowhere below what the engaged gear gives
+    fit_peak = np.polyfit(x, np.log(road_force), DRIVE_FIT_DEGREE, w=np.sqrt(dt))
+    fit_peak[-1] += np.max(np.log(road_force) - np.polyval(fit_peak, x))
+    return {"drive_lap": tuple(fit_lap), "drive_peak": tuple(fit_peak)}
 
 
 def _axle_grip(v: OcpVehicle, fz_axle, dfz, mu):
@@ -123,12 +176,13 @@ def _magic(x, b, c, d, e):
     return d * ca.sin(c * ca.atan(bx - e * (bx - ca.atan(bx))))
 
 
-def dynamics(v: OcpVehicle, mu_scale: float = 1.0) -> ca.Function:
+def dynamics(v: OcpVehicle, mu_scale: float = 1.0, peak_drive: bool = False) -> ca.Function:
     """Function (x, u, kappa, road) -> (dx/ds, dt/ds, g), g = [front ellipse, rear ellipse,
-    power, front slip, rear slip]; road = [grade, vertical curvature] (``Track.road_profile``).
+    drive, front slip, rear slip]; road = [grade, vertical curvature] (``Track.road_profile``).
 
-    The ellipse entries are <= 1 when the axle's forces are within grip; power is drive power
-    over the engine's; the slips are in units of the lateral peak slip, kept within +-1: beyond
+    The ellipse entries are <= 1 when the axle's forces are within grip; drive is the drive
+    force over the envelope's at the speed (the lap's, or with ``peak_drive`` the upper one);
+    the slips are in units of the lateral peak slip, kept within +-1: beyond
     the peak a tyre only loses force, and there the force's slope in the steering vanishes, which
     leaves the optimiser's multipliers undetermined.
     """
@@ -190,7 +244,7 @@ def dynamics(v: OcpVehicle, mu_scale: float = 1.0) -> ca.Function:
     dx_ds = ca.vertcat(dvx, dvy, dr, dn, dxi) * dt_ds
     ellipse_front = (fx_front / grip_x_front) ** 2 + (fy_front / grip_y_front) ** 2
     ellipse_rear = (fx_rear / grip_x_rear) ** 2 + (fy_rear / grip_y_rear) ** 2
-    power = f_drive * vx / v.power_w
+    power = f_drive / v.drive_envelope(vx, peak=peak_drive)
     slips = ca.vertcat(alpha_front, alpha_rear) / t.alpha_peak
     return ca.Function("spatial_dynamics", [x, u, kappa, road],
                        [dx_ds, dt_ds, ca.vertcat(ellipse_front, ellipse_rear, power, slips)],

@@ -4,7 +4,7 @@ The independent check of the optimiser (and its cold start): at each station the
 by the lateral grip the path's curvature asks for; a forward pass accelerates within the grip
 left over and the engine's power, a backward pass brakes within the grip left over; the lap's
 speed is the lower of the two. The envelope is an ellipse in (ax, ay) whose sizes depend on speed
-through aero lift and drag and engine power, and on the road: its vertical curvature loads or
+through aero lift and drag and the powertrain's drive envelope, and on the road: its vertical curvature loads or
 unloads the tyres at speed, its grade helps or hinders.
 """
 
@@ -75,7 +75,7 @@ def qss_lap(v: OcpVehicle, ds_m: float, curvature_radpm: np.ndarray, mu_scale: f
             j = (i + 1) % n
             s0 = speed[i]
             traction = ax_room(s0, i, mu_x) * rear_share
-            engine = min(v.power_w / max(s0, 1.0), v.drive_force_n) / v.mass_kg
+            engine = min(float(v.drive_envelope(s0)), v.drive_force_n) / v.mass_kg
             ax = min(traction, engine) - drag(s0) - GRAVITY_MPS2 * grade[i]
             speed[j] = min(speed[j], np.sqrt(max(s0 ** 2 + 2 * ax * ds_m, 0.0)))
         for i in range(n - 1, -1, -1):  # backward: brake from i + 1 down to i

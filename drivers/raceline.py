@@ -30,7 +30,7 @@ from vehicles.params import VehicleParams
 
 HEADER = "# s_m; x_m; y_m; psi_rad; kappa_radpm; vx_mps; ax_mps2; n_m; t_s; delta_rad; vy_mps; r_radps"
 COLUMNS = [c.strip() for c in HEADER[2:].split(";")]
-SOLVER_VERSION = 2  # bump when the formulation changes: cached lines then solve afresh
+SOLVER_VERSION = 3  # bump when the formulation changes: cached lines then solve afresh
 
 
 class RacelineError(ValueError):

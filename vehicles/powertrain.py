@@ -84,6 +84,38 @@ class Powertrain:
         self.curve_nm = np.array(self.engine.torque_curve_nm)
         self.top_speed_mps = self.gearbox.top_speed_limit_kph / 3.6
         self.n_gears = len(self.gearbox.ratios)
+        self.radius_rear_m = params.tyres.radius_rear_m
+        t = params.tyres
+        # the four wheels' spin inertia as mass at the road
+        self.wheels_mass_kg = 2 * t.wheel_inertia_kgm2 * (1 / t.radius_front_m ** 2
+                                                           + 1 / t.radius_rear_m ** 2)
+
+    def full_pedal(self, speed_mps) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """At full pedal and ``speed_mps`` (rear wheels rolling without slip), accelerating:
+        (drive force at the rear tyres in N, the gear the schedule holds, the rotating parts'
+        inertia as mass at the road in kg: wheels, and the engine once the converter couples).
+
+        The gear is the lowest that keeps the engine below the full-pedal upshift speed; below
+        the converter's stall speed the converter multiplies torque. Shifts, and the torque
+        the rotating parts take, are the caller's to count (the force is what the axle gets).
+        """
+        e, gb = self.engine, self.gearbox
+        speed = np.asarray(speed_mps, dtype=float)
+        wheel_rpm = np.maximum(speed, 0.0) / self.radius_rear_m * RPM_PER_RADPS
+        locked = np.multiply.outer(wheel_rpm, self.ratios[1:] * gb.final_drive)  # [..., gears]
+        fits = locked <= gb.upshift_rpm
+        gear = np.where(fits.any(axis=-1), np.argmax(fits, axis=-1) + 1, self.n_gears)
+        ratio = self.ratios[gear] * gb.final_drive
+        locked_rpm = wheel_rpm * ratio
+        rpm = np.maximum(locked_rpm, gb.converter_stall_rpm)
+        converter = 1.0 + (gb.converter_torque_ratio - 1.0) * np.clip(
+            1.0 - locked_rpm / gb.converter_stall_rpm, 0.0, 1.0)
+        limiter = np.clip((self.top_speed_mps - speed) / SPEED_LIMIT_BAND_MPS, 0.0, 1.0)
+        torque = np.interp(rpm, self.curve_rpm, self.curve_nm) * limiter
+        force = torque * converter * ratio * gb.efficiency / self.radius_rear_m
+        coupled = locked_rpm >= gb.converter_stall_rpm
+        rotating = self.wheels_mass_kg + e.inertia_kgm2 * (ratio / self.radius_rear_m) ** 2 * coupled
+        return force, gear, rotating
 
     def reflected_inertia_kgm2(self, gear, coupled) -> np.ndarray:
         """Engine inertia seen at each rear wheel (half each) in ``gear`` when coupled."""

@@ -9,6 +9,7 @@ from drivers.ocp_vehicle import OcpVehicle, dynamics
 from drivers.qss import qss_lap
 from vehicles.mjcf import GRAVITY_MPS2
 from vehicles.params import load_vehicle
+from vehicles.powertrain import Powertrain
 
 
 @pytest.fixture(scope="module")
@@ -60,3 +61,31 @@ def test_quasi_steady_lap_slows_over_a_crest() -> None:
     hill = qss_lap(v, ds, kappa, road=road)
     assert hill.speed_mps[210] < flat.speed_mps[210] - 1.0
     assert np.allclose(hill.speed_mps[:150], flat.speed_mps[:150])
+
+
+
+def test_drive_envelope_follows_the_powertrain() -> None:
+    p = load_vehicle()
+    v = OcpVehicle.from_params(p)
+    pt = Powertrain(p)
+    m = p.chassis.mass_kg
+    speed = np.linspace(3.0, v.top_speed_mps, 4000)
+    force, gear, rotating = pt.full_pedal(speed)
+    at_road = force * m / (m + rotating)
+    # the upper envelope is nowhere below what the engaged gear gives (to the fit's sampling of
+    # a tooth's tip), and not far above it
+    peak = v.drive_envelope(speed, peak=True)
+    assert np.all(peak >= at_road * (1 - 1e-3))
+    assert np.median(peak / at_road) < 1.12
+    # at full pedal from 100 to 216 km/h the lap's envelope takes the time the gears take
+    # (with the rotating parts to spin up) plus the drive cut of every upshift on the way
+    span = (speed >= 28.0) & (speed <= 60.0)
+    dv = speed[1] - speed[0]
+    resist = v.drag_npm2s2 * speed ** 2 + v.rolling_n
+    geared_s = np.sum(dv * (m + rotating) / (force - resist))
+    upshifts = np.count_nonzero(np.diff(gear[span]))
+    plant_s = np.sum((dv * (m + rotating) / (force - resist))[span]) + upshifts * \
+        p.gearbox.shift_time_s
+    model_s = np.sum((dv * m / (v.drive_envelope(speed) - resist))[span])
+    assert upshifts == 3 and geared_s > 0
+    assert model_s == pytest.approx(plant_s, rel=0.03)

@@ -64,3 +64,14 @@ def test_braking_steps_down_to_the_exit_gear(lc500) -> None:
     exit_gear = min(g for g in range(1, 11) if _rpm(p, g, 15.0) < band_rpm)
     assert gears[-1] == exit_gear
     assert np.all(np.diff(gears) <= 0)
+
+
+def test_full_pedal_curve_holds_the_schedules_gear(lc500) -> None:
+    # accelerating at full pedal the box holds, at each speed, the gear full_pedal names
+    p, pt = lc500
+    speed_of_t = lambda t: 10.0 + 6.0 * t  # noqa: E731
+    gears = _gears(p, pt, 1, speed_of_t, 1.0, 0.0, 8.0)
+    speeds = speed_of_t(np.arange(gears.size) * DT_S)
+    _, curve_gear, rotating = pt.full_pedal(speeds)
+    assert np.mean(gears == curve_gear) > 0.98  # apart from a shift's few steps
+    assert np.all(np.diff(rotating[speeds > 20.0]) <= 1e-9)  # higher gears spin less inertia
