@@ -2,13 +2,14 @@
 
 Every control period (20 Hz by default) it solves, warm-started from its previous solution, a
 2 s horizon of the single-track model of ``drivers.ocp_vehicle`` in the time domain, tracking
-the racing line's lateral offset, heading and speed at the stations the car is predicted to
-reach, inside the track's bounds, the axles' friction ellipses, the engine's power and the
-steering's rate limit. FATROP solves it (a structure-exploiting interior-point method, through
+the racing line's lateral offset, heading, speed and yaw rate at the stations the car is
+predicted to reach, inside the track's bounds, the axles' friction ellipses and slip limits, the
+powertrain's drive envelope and the steering's rate limit. FATROP solves it (a structure-exploiting interior-point method, through
 CasADi). The model rides the road's grades and crests as the racing line's does. The first
 control of the solution drives the car: road-wheel angle directly, and one longitudinal force,
 split smoothly into drive (through the powertrain's full-throttle force in the engaged gear) or
-brake (through the brakes' force per pedal), never both. A solve that fails falls back to the
+brake (through the brakes' force per pedal), never both, each raised by the share the rotating
+parts take. A solve that fails falls back to the
 previous solution shifted by one period; every fallback is counted. Below walking pace, or well
 off the track or turned across it, a pure-pursuit controller drives instead (counted too).
 """
@@ -39,7 +40,7 @@ LOST_OFF_TRACK_M = 1.5  # beyond an edge by this much, or
 LOST_HEADING_RAD = 0.8  # turned this far from the track's direction: recover, do not plan
 RECOVERY_THROTTLE = 0.25
 SPLIT_KN = 0.05  # smoothing of the drive / brake split of the longitudinal force
-FORMULATION = 2  # bump when the NMPC's problem changes: compiled solvers in the cache rebuild
+FORMULATION = 3  # bump when the NMPC's problem changes: compiled solvers in the cache rebuild
 
 
 def _split(fx_kn):
@@ -63,6 +64,9 @@ class ExpertSettings:
       substeps: RK4 steps per stage (keeps slow-speed lateral dynamics stable).
       speed_scale: fraction of the racing line's speed asked for (margin for model error).
       w_n, w_xi, w_v: tracking weights on lateral offset (1/m^2), heading (1/rad^2), speed.
+      w_r: tracking weight on the line's yaw rate (s^2/rad^2): a plan that follows only the
+        path lets the car rotate more or less than the line does at a corner's entry, and pays
+        for it at the exit.
       w_steer_rate, w_force_rate: weights on control changes between stages.
       bound_margin_m: how far beyond the racing line's bounds the car may plan (soft edge).
       min_speed_mps: below this the pure-pursuit starter drives (the model's slips are singular
@@ -86,7 +90,8 @@ class ExpertSettings:
     speed_scale: float = 1.0
     w_n: float = 2.0
     w_xi: float = 20.0
-    w_v: float = 0.5
+    w_v: float = 4.0
+    w_r: float = 30.0
     w_steer_rate: float = 50.0
     w_force_rate: float = 0.02
     bound_margin_m: float = 0.2
@@ -95,7 +100,7 @@ class ExpertSettings:
     max_iter: int = 8
     tol: float = 1e-3
     compiled: bool = True
-    slip_limit: float = 1.0
+    slip_limit: float = 0.92
     w_slack: float = 10.0
 
 
@@ -167,9 +172,7 @@ class ExpertDriver:
         u_prev = opti.parameter(NC)
         kap = opti.parameter(n)
         road = opti.parameter(NR, n)
-        n_ref = opti.parameter(n + 1)
-        xi_ref = opti.parameter(n + 1)
-        v_ref = opti.parameter(n + 1)
+        ref = opti.parameter(4, n + 1)  # the line's n, xi, vx, r at the predicted stations
         n_lo = opti.parameter(n + 1)
         n_hi = opti.parameter(n + 1)
         steer_rate = params.steering.rate_limit_radps
@@ -213,11 +216,12 @@ class ExpertDriver:
             cost += settings.w_steer_rate * du[0] ** 2 + settings.w_force_rate * ca.sumsqr(du[1:])
         for k in range(1, n + 1):
             xk = X[k]
-            cost += settings.w_n * (xk[1] - n_ref[k]) ** 2
-            cost += settings.w_xi * (xk[2] - xi_ref[k]) ** 2
-            cost += settings.w_v * (xk[3] - v_ref[k]) ** 2
+            cost += settings.w_n * (xk[1] - ref[0, k]) ** 2
+            cost += settings.w_xi * (xk[2] - ref[1, k]) ** 2
+            cost += settings.w_v * (xk[3] - ref[2, k]) ** 2
+            cost += settings.w_r * (xk[5] - ref[3, k]) ** 2
         opti.minimize(cost)
-        inputs = [x0, u_prev, kap, road, n_ref, xi_ref, v_ref, n_lo, n_hi]
+        inputs = [x0, u_prev, kap, road, ref, n_lo, n_hi]
         self._solve = _cached_solver(opti, inputs, X, U, settings,
                                      _cache_key(params, settings, margin_m))
         self._half = half
@@ -232,6 +236,9 @@ class ExpertDriver:
         sideslip = np.arctan2(line.vy_mps, line.vx_mps)
         xi = np.angle(np.exp(1j * (line.psi_rad - psi_track))) - sideslip
         self._xi_line = np.append(xi, xi[0])
+        closed = lambda a: np.append(a, a[0])  # noqa: E731
+        self._ref_line = np.vstack([self._n_line, self._xi_line, self._v_line,
+                                    closed(line.r_radps)])
         self._x_guess = None
         self._u_guess = None
         self._u_prev = np.zeros(NC)
@@ -251,10 +258,11 @@ class ExpertDriver:
 
     def _references(self, s_pred: np.ndarray):
         wl, wr = self.track.widths(np.mod(s_pred, self.track.length_m))
-        stages = np.mod(s_pred[:-1], self.track.length_m)
-        return (self.track.curvature(stages), self.track.road_profile(stages).T,
-                self._along(self._n_line, s_pred), self._along(self._xi_line, s_pred),
-                self._along(self._v_line, s_pred), -(wr - self._half), wl - self._half)
+        # each stage rides the curvature and road of its middle (its start is half a stage early)
+        stages = np.mod((s_pred[:-1] + s_pred[1:]) / 2, self.track.length_m)
+        ref = np.vstack([self._along(row, s_pred) for row in self._ref_line])
+        return (self.track.curvature(stages), self.track.road_profile(stages).T, ref,
+                -(wr - self._half), wl - self._half)
 
     def _state(self, obs: Observation) -> np.ndarray:
         st, pos = obs.state, obs.position
@@ -320,7 +328,7 @@ class ExpertDriver:
         n = self._n
         if self._x_guess is None:
             s_pred = x0[0] + np.maximum(x0[3], 1.0) * self._tau
-            kap, road, n_ref, xi_ref, v_ref, lo, hi = self._references(s_pred)
+            kap, road, ref, lo, hi = self._references(s_pred)
             xg = np.vstack([s_pred, np.full(n + 1, x0[1]), np.full(n + 1, x0[2]),
                             np.full(n + 1, x0[3]), np.zeros(n + 1), np.zeros(n + 1)])
             ug = np.tile(self._u_prev[:, None], (1, n))
@@ -332,12 +340,12 @@ class ExpertDriver:
             ug = self._u_guess[:, stage]
             xg[0] += x0[0] - xg[0, 0]
             s_pred = xg[0]
-            kap, road, n_ref, xi_ref, v_ref, lo, hi = self._references(s_pred)
+            kap, road, ref, lo, hi = self._references(s_pred)
         xg[:, 0] = x0
         u_rows = np.hstack([self._u_prev[:, None], ug])  # the previous control of each stage
         start = time.perf_counter()
         try:
-            xs, us = self._solve(x0, self._u_prev, kap, road, n_ref, xi_ref, v_ref, lo, hi,
+            xs, us = self._solve(x0, self._u_prev, kap, road, ref, lo, hi,
                                  np.vstack([xg, u_rows]), np.vstack([ug, np.zeros((1, n))]))
             xs, us = np.asarray(xs), np.asarray(us)[:NC]  # the slacks are the solver's own
             ok = np.all(np.isfinite(us)) and np.all(np.isfinite(xs))
@@ -398,7 +406,7 @@ def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: Expe
     opti.solver("fatrop", options)
     x_all, u_all = ca.horzcat(*X), ca.horzcat(*U)
     solve = opti.to_function("expert_nmpc", inputs + [x_all, u_all], [x_all[:NS, :], u_all],
-                             ["x0", "u_prev", "kappa", "road", "n_ref", "xi_ref", "v_ref", "n_lo",
+                             ["x0", "u_prev", "kappa", "road", "ref", "n_lo",
                               "n_hi", "x_guess", "u_guess"], ["x", "u"])
     if settings.compiled:
         path.parent.mkdir(parents=True, exist_ok=True)
