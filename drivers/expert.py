@@ -1,17 +1,17 @@
 """The expert: a nonlinear MPC that drives the simulator's car along the minimum-time racing line.
 
-Every control period (20 Hz by default) it solves, warm-started from its previous solution, a
-2 s horizon of the single-track model of ``drivers.ocp_vehicle`` in the time domain, tracking
-the racing line's lateral offset, heading, speed and yaw rate at the stations the car is
-predicted to reach, inside the track's bounds, the axles' friction ellipses and slip limits, the
-powertrain's drive envelope and the steering's rate limit. FATROP solves it (a structure-exploiting interior-point method, through
-CasADi). The model rides the road's grades and crests as the racing line's does. The first
-control of the solution drives the car: road-wheel angle directly, and one longitudinal force,
-split smoothly into drive (through the powertrain's full-throttle force in the engaged gear) or
-brake (through the brakes' force per pedal), never both, each raised by the share the rotating
-parts take. A solve that fails falls back to the
-previous solution shifted by one period; every fallback is counted. Below walking pace, or well
-off the track or turned across it, a pure-pursuit controller drives instead (counted too).
+Every control period (20 Hz by default) it solves, warm-started from its previous solution, a 2 s
+horizon of the single-track model of ``drivers.ocp_vehicle`` in the time domain, tracking the
+racing line's lateral offset, heading, speed and yaw rate at the stations the car is predicted to
+reach, inside the track's bounds, the axles' friction ellipses and slip limits, the powertrain's
+drive envelope and the steering's rate limit. FATROP solves it (a structure-exploiting
+interior-point method, through CasADi). The model rides the road's grades and crests as the racing
+line's does. The first control of the solution drives the car: road-wheel angle directly, and one
+longitudinal force, split smoothly into drive (through the powertrain's full-throttle force in the
+engaged gear) or brake (through the brakes' force per pedal), never both, each raised by the share
+the rotating parts take. A solve that fails falls back to the previous solution shifted by one
+period; every fallback is counted. Below walking pace, or well off the track or turned across it, a
+pure-pursuit controller drives instead (counted too).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from vehicles.powertrain import Powertrain
 NS = 6  # NMPC state: [s, n, xi, vx, vy, r]
 NC = 2  # NMPC control: [road-wheel angle, longitudinal force kN (drive > 0, brake < 0)]
 LOST_OFF_TRACK_M = 1.5  # beyond an edge by this much, or
-LOST_HEADING_RAD = 0.8  # turned this far from the track's direction: recover, do not plan
+LOST_HEADING_RAD = 0.8  # turned this far from the line's direction: recover, do not plan
 RECOVERY_THROTTLE = 0.25
 SPLIT_KN = 0.05  # smoothing of the drive / brake split of the longitudinal force
 FORMULATION = 3  # bump when the NMPC's problem changes: compiled solvers in the cache rebuild
@@ -304,12 +304,16 @@ class ExpertDriver:
         return Controls(steer, np.full(1, throttle), np.zeros(1))
 
     def _lost(self, obs: Observation) -> bool:
-        """Is the car where the plan cannot start: well off the track or turned across it? (The
-        solver's iterations there are wasted, and its line search can stall.)"""
+        """Is the car where the plan cannot start: well off the track or turned across the
+        line? (The solver's iterations there are wasted, and its line search can stall.) The
+        heading is the line's, not the track's: in a hairpin the line itself crosses the
+        track's direction by more than the threshold."""
         pos = obs.position
         wl, wr = self.track.widths(pos.s)
         off_m = max(float(pos.n[0] - wl[0]), float(-wr[0] - pos.n[0]))
-        return off_m > LOST_OFF_TRACK_M or abs(self._heading_error(obs)) > LOST_HEADING_RAD
+        line_xi = float(self._along(self._xi_line, pos.s[:1])[0])
+        turned = abs(float(np.angle(np.exp(1j * (self._heading_error(obs) - line_xi)))))
+        return off_m > LOST_OFF_TRACK_M or turned > LOST_HEADING_RAD
 
     def act(self, obs: Observation) -> Controls:
         t = float(obs.state.t[0])

@@ -1,11 +1,11 @@
 """Quasi-steady-state lap simulation: a point mass within a g-g-v envelope along a given path.
 
-The independent check of the optimiser (and its cold start): at each station the speed is capped
-by the lateral grip the path's curvature asks for; a forward pass accelerates within the grip
-left over and the engine's power, a backward pass brakes within the grip left over; the lap's
-speed is the lower of the two. The envelope is an ellipse in (ax, ay) whose sizes depend on speed
-through aero lift and drag and the powertrain's drive envelope, and on the road: its vertical curvature loads or
-unloads the tyres at speed, its grade helps or hinders.
+The independent check of the optimiser (and its cold start): at each station the speed is capped by
+the lateral grip the path's curvature asks for; a forward pass accelerates within the grip left
+over and the drive envelope, a backward pass brakes within the grip left over; the lap's speed is
+the lower of the two. The envelope is an ellipse in (ax, ay) whose sizes depend on speed through
+aero lift and drag and the powertrain's drive envelope, and on the road: its vertical curvature
+loads or unloads the tyres at speed, its grade helps or hinders.
 """
 
 from __future__ import annotations

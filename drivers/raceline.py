@@ -3,8 +3,8 @@
 Direct collocation (trapezoidal) of the single-track model of ``drivers.ocp_vehicle`` on uniform
 stations in s: the lap time is the integral of dt/ds; the car stays inside the track edges less
 half its width and a margin, its axles within their friction ellipses and below their slip limit
-and its drive within the engine's power, over the road's grades and crests. The cold start is the
-quasi-steady-state speed profile on the centre line. The whole NLP is built from one mapped
+and its drive within the powertrain's envelope, over the road's grades and crests. The cold start
+is the quasi-steady-state speed profile on the centre line. The whole NLP is built from one mapped
 CasADi function (SX, so IPOPT gets exact sparse derivatives).
 
 A solved line is written as the racing-line CSV of DESIGN.md and cached per track and vehicle

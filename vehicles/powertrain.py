@@ -2,15 +2,15 @@
 
 The engine's torque follows its full-load curve, scaled by the pedal, cut at the rev limiter and by
 the top-speed limiter. Below the converter's coupling point the engine runs at a throttle-dependent
-stall speed and the converter multiplies torque; once coupled, engine speed follows the rear
-wheels through the gear, and the engine's inertia is felt at the wheels (the simulation adds it to
-the rear spin joints as armature). Shifts follow the throttle-dependent schedule of the sport
-mode a track driver selects: kickdown at full pedal to the lowest gear that stays clear of the
-upshift speed; no upshift with the pedal lifted or the brake on (short of the rev limiter); and
-under braking, downshifts one gear after another, as soon as the lower gear keeps the engine
-below the kickdown band, so the car leaves the corner in the gear it accelerates in. A shift cuts
-drive torque for the shift time. The differential splits torque evenly plus a locking torque that moves torque
-to the slower wheel, bounded by the locking fraction of the input torque.
+stall speed and the converter multiplies torque; once coupled, engine speed follows the rear wheels
+through the gear, and the engine's inertia is felt at the wheels (the simulation adds it to the
+rear spin joints as armature). Shifts follow the throttle-dependent schedule of the sport mode a
+track driver selects: kickdown at full pedal to the lowest gear that stays clear of the upshift
+speed; no upshift with the pedal lifted or the brake on (short of the rev limiter); and under
+braking, downshifts one gear after another, as soon as the lower gear keeps the engine below the
+kickdown band, so the car leaves the corner in the gear it accelerates in. A shift cuts drive
+torque for the shift time. The differential splits torque evenly plus a locking torque that moves
+torque to the slower wheel, bounded by the locking fraction of the input torque.
 """
 
 from __future__ import annotations
@@ -114,7 +114,8 @@ class Powertrain:
         torque = np.interp(rpm, self.curve_rpm, self.curve_nm) * limiter
         force = torque * converter * ratio * gb.efficiency / self.radius_rear_m
         coupled = locked_rpm >= gb.converter_stall_rpm
-        rotating = self.wheels_mass_kg + e.inertia_kgm2 * (ratio / self.radius_rear_m) ** 2 * coupled
+        engine_kg = e.inertia_kgm2 * (ratio / self.radius_rear_m) ** 2
+        rotating = self.wheels_mass_kg + engine_kg * coupled
         return force, gear, rotating
 
     def reflected_inertia_kgm2(self, gear, coupled) -> np.ndarray:
@@ -128,14 +129,15 @@ class Powertrain:
         # the timer runs from the shift time (torque cut while positive) down to -GEAR_HOLD_S
         timer = np.maximum(state.shift_timer_s - dt_s, -GEAR_HOLD_S)
         rpm = wheel_rpm * self.ratios[gear] * gb.final_drive
-        ready = (timer <= -GEAR_HOLD_S) | ((timer <= 0.0) & (rpm > 0.97 * self.engine.rev_limit_rpm))
+        near_limit = rpm > 0.97 * self.engine.rev_limit_rpm
+        ready = (timer <= -GEAR_HOLD_S) | ((timer <= 0.0) & near_limit)
         pedal = np.clip(throttle, 0.0, 1.0)
         braking = np.clip(brake, 0.0, 1.0) > BRAKING_PEDAL
         up_rpm = gb.upshift_rpm * (UPSHIFT_FLOOR + (1.0 - UPSHIFT_FLOOR) * pedal)
         down_rpm = gb.downshift_rpm * (0.4 + 0.6 * pedal)
         # lifting or braking keeps the gear (a lift-off upshift would leave the car a gear or
         # more too high at the corner's exit), unless the engine nears its limiter
-        may_up = ~(braking | (pedal < LIFT_PEDAL)) | (rpm > 0.97 * self.engine.rev_limit_rpm)
+        may_up = ~(braking | (pedal < LIFT_PEDAL)) | near_limit
         up = ready & may_up & (rpm > up_rpm) & (gear < self.n_gears)
         lower = np.maximum(gear - 1, 1)
         rpm_lower = wheel_rpm * self.ratios[lower] * gb.final_drive

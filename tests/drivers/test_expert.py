@@ -1,7 +1,6 @@
-"""The expert NMPC: compiled once and cached, it plans in real time and holds the racing line.
-
-(The flying-lap figures of the expert are still open work; these tests guard what stands.)
-"""
+"""The expert NMPC: compiled once and cached, it plans in real time and drives the racing line
+on the simulator's car: a flying lap of Thunderhill West within 3% of the optimiser's, on the
+track, read from the lap's MCAP log."""
 
 from __future__ import annotations
 
@@ -85,3 +84,66 @@ def test_a_car_off_the_track_is_driven_back_not_planned(setup) -> None:
     assert expert.stats.recoveries == 1 and not expert.stats.solve_ms
     assert controls.steer_rad[0] < 0.0  # back to the right, toward the track
     assert controls.throttle[0] < 0.5 and controls.brake[0] == 0.0
+
+
+def test_lost_means_turned_from_the_line_not_from_the_track(setup) -> None:
+    # where the line crosses the track's direction most, a car on it turned 0.85 rad from the
+    # track's direction (less from the line's) plans; one turned 0.9 rad from the line's, back
+    # toward the track's, is recovered
+    from sim.cars import Cars
+    from sim.laps import LapTimer
+    from sim.run import Observation
+
+    track, params, line = setup
+    world = build_world(track, params)
+    expert = ExpertDriver(track, line, params)
+    xi_line = expert._xi_line[:-1]
+    i = int(np.argmax(np.abs(xi_line)))
+    lost = []
+    side = np.sign(xi_line[i])
+    for yaw in (0.85 * side, xi_line[i] - 0.9 * side):
+        cars = Cars(world, 1)
+        cars.reset(world.pose_qpos(line.s_m[i], line.n_m[i], yaw), speed_mps=20.0)
+        state = cars.state()
+        pos, _ = LapTimer(track, 1).update(state.t, np.column_stack([state.x, state.y]),
+                                           state.patch_xy, state.valid)
+        lost.append(expert._lost(Observation(state, pos)))
+    assert abs(xi_line[i]) > 0.2
+    assert lost == [False, True]
+
+
+def test_a_flying_lap_is_within_three_percent_of_the_line(setup, tmp_path) -> None:
+    # from the line's own state (speed, gear) where it runs straight before the start line, a
+    # run-up to the line and one flying lap, logged and read back
+    from sim.cars import Cars
+    from sim.recording import read_log
+    from vehicles.powertrain import Powertrain, PowertrainState
+
+    track, params, line = setup
+    run_up = (line.s_m > 0.92 * track.length_m) & (line.s_m < track.length_m - 100.0)
+    i = int(np.flatnonzero(run_up)[np.argmin(np.abs(line.r_radps[run_up])
+                                              + np.abs(line.vy_mps[run_up]))])
+    world = build_world(track, params)
+    cars = Cars(world, 1)
+    yaw = float(np.angle(np.exp(1j * (line.psi_rad[i] - track.heading(line.s_m[i:i + 1])[0])))
+                - np.arctan2(line.vy_mps[i], line.vx_mps[i]))
+    cars.reset(world.pose_qpos(float(line.s_m[i]), float(line.n_m[i]), yaw),
+               speed_mps=float(line.vx_mps[i]))
+    _, gear, _ = Powertrain(params).full_pedal(line.vx_mps[i])
+    cars.pt_state = PowertrainState(gear=np.array([int(gear)]), shift_timer_s=np.zeros(1))
+    out = tmp_path / "flying_lap.mcap"
+    expert = ExpertDriver(track, line, params)
+    drive(world, expert, 1.3 * line.lap_time_s, cars=cars, log_paths=[out], laps=1)
+    log = read_log(out)
+    laps, state = log.topics["/lap"], log.topics["/vehicle/state"]
+    # the timer's first lap holds the run-up; the flying lap runs from the first crossing of the
+    # start line to the second, timed from the logged stations as the timer times a lap
+    assert list(laps["lap"]) == [0]
+    length = track.length_m
+    distance = np.concatenate([[0.0], np.cumsum((np.diff(state["s"]) + length / 2) % length
+                                                - length / 2)]) + state["s"][0] - length
+    start_s, end_s = np.interp([0.0, length], distance, state["t"])
+    assert distance[-1] >= length and distance[0] < 0.0
+    assert abs((end_s - start_s) / line.lap_time_s - 1.0) < 0.03
+    assert state["wheels_off"].max() < 2 and laps["out_of_bounds_fraction"][0] == 0.0
+    assert expert.stats.fallbacks == 0 and expert.stats.recoveries == 0
