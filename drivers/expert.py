@@ -40,7 +40,8 @@ LOST_OFF_TRACK_M = 1.5  # beyond an edge by this much, or
 LOST_HEADING_RAD = 0.8  # turned this far from the line's direction: recover, do not plan
 RECOVERY_THROTTLE = 0.25
 SPLIT_KN = 0.05  # smoothing of the drive / brake split of the longitudinal force
-FORMULATION = 3  # bump when the NMPC's problem changes: compiled solvers in the cache rebuild
+REACHABLE_ACCEL_MPS2 = 5.0  # the speed asked for rises from the car's own at most this fast
+FORMULATION = 4  # bump when the NMPC's problem changes: compiled solvers in the cache rebuild
 
 
 def _split(fx_kn):
@@ -172,7 +173,8 @@ class ExpertDriver:
         u_prev = opti.parameter(NC)
         kap = opti.parameter(n)
         road = opti.parameter(NR, n)
-        ref = opti.parameter(4, n + 1)  # the line's n, xi, vx, r at the predicted stations
+        # the line's n, xi, vx and yaw per distance (r / vx) at the predicted stations
+        ref = opti.parameter(4, n + 1)
         n_lo = opti.parameter(n + 1)
         n_hi = opti.parameter(n + 1)
         steer_rate = params.steering.rate_limit_radps
@@ -219,7 +221,9 @@ class ExpertDriver:
             cost += settings.w_n * (xk[1] - ref[0, k]) ** 2
             cost += settings.w_xi * (xk[2] - ref[1, k]) ** 2
             cost += settings.w_v * (xk[3] - ref[2, k]) ** 2
-            cost += settings.w_r * (xk[5] - ref[3, k]) ** 2
+            # the line's rotation at the car's own speed: at the line's speed its yaw rate, and
+            # a slower car (a standing start, a mistake) is not asked to turn tighter
+            cost += settings.w_r * (xk[5] - xk[3] * ref[3, k]) ** 2
         opti.minimize(cost)
         inputs = [x0, u_prev, kap, road, ref, n_lo, n_hi]
         self._solve = _cached_solver(opti, inputs, X, U, settings,
@@ -238,7 +242,7 @@ class ExpertDriver:
         self._xi_line = np.append(xi, xi[0])
         closed = lambda a: np.append(a, a[0])  # noqa: E731
         self._ref_line = np.vstack([self._n_line, self._xi_line, self._v_line,
-                                    closed(line.r_radps)])
+                                    closed(line.r_radps / line.vx_mps)])
         self._x_guess = None
         self._u_guess = None
         self._u_prev = np.zeros(NC)
@@ -345,6 +349,9 @@ class ExpertDriver:
             xg[0] += x0[0] - xg[0, 0]
             s_pred = xg[0]
             kap, road, ref, lo, hi = self._references(s_pred)
+        # a car well below the line's speed (a standing start) is asked for what it can reach,
+        # not to chase the line's speed round the next corner on the line's path
+        ref[2] = np.minimum(ref[2], x0[3] + REACHABLE_ACCEL_MPS2 * self._tau)
         xg[:, 0] = x0
         u_rows = np.hstack([self._u_prev[:, None], ug])  # the previous control of each stage
         start = time.perf_counter()
