@@ -227,7 +227,7 @@ class ExpertDriver:
         opti.minimize(cost)
         inputs = [x0, u_prev, kap, road, ref, n_lo, n_hi]
         self._solve = _cached_solver(opti, inputs, X, U, settings,
-                                     _cache_key(params, settings, margin_m))
+                                     _cache_key(params, v, settings, margin_m))
         self._half = half
         self._n = n
         # racing line as periodic functions of s
@@ -252,10 +252,7 @@ class ExpertDriver:
         self._ratios = np.array((np.nan,) + gb.ratios) * gb.final_drive * gb.efficiency
         self._curve = (np.array(e.torque_curve_rpm), np.array(e.torque_curve_nm))
         self._radius = params.tyres.radius_rear_m
-        pt = Powertrain(params)
-        # the rotating parts' mass at the road in each gear, the engine's included (coupled)
-        self._rotating_kg = pt.wheels_mass_kg + e.inertia_kgm2 * (
-            np.array((np.nan,) + gb.ratios) * gb.final_drive / self._radius) ** 2
+        self._powertrain = Powertrain(params)
 
     def _along(self, values: np.ndarray, s: np.ndarray) -> np.ndarray:
         return np.interp(np.mod(s, self.track.length_m), self._s_line, values)
@@ -288,7 +285,7 @@ class ExpertDriver:
         rpm = float(st.engine_rpm[0])
         full = np.interp(rpm, *self._curve) * self._ratios[gear] / self._radius
         m = self.vehicle.mass_kg
-        inertia = (m + self._rotating_kg[gear]) / m
+        inertia = (m + float(self._powertrain.rotating_mass_kg(gear, 1.0))) / m
         drive_kn, brake_kn = (float(f) for f in _split(float(u[1])))
         throttle = float(np.clip(inertia * drive_kn * KN / max(full, 1.0), 0.0, 1.0))
         brake = float(np.clip(-inertia * brake_kn * KN / self.vehicle.brake_force_n, 0.0, 1.0))
@@ -378,11 +375,11 @@ def _wrap(ds: float, length: float) -> float:
     return (ds + length / 2) % length - length / 2
 
 
-def _cache_key(params: VehicleParams, settings: ExpertSettings, margin_m: float) -> str:
+def _cache_key(params: VehicleParams, vehicle: OcpVehicle, settings: ExpertSettings,
+               margin_m: float) -> str:
     # the model's constants (its fits too) and the formulation's version: a cached solver
     # built from older code must not load
-    blob = repr((params, OcpVehicle.from_params(params), settings, margin_m, FORMULATION,
-                 ca.__version__)).encode()
+    blob = repr((params, vehicle, settings, margin_m, FORMULATION, ca.__version__)).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
 

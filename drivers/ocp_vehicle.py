@@ -103,7 +103,6 @@ class OcpVehicle:
             tyre=TyreModel.from_params(p.tyres), drag_npm2s2=q * a.drag_coefficient,
             lift_front_npm2s2=q * a.lift_coefficient * a.front_lift_fraction,
             lift_rear_npm2s2=q * a.lift_coefficient * (1 - a.front_lift_fraction),
-            drive_force_n=float(Powertrain(p).full_pedal(0.0)[0]),
             **_drive_fits(p, q * a.drag_coefficient),
             brake_force_n=p.brakes.max_torque_nm / radius, brake_front_share=p.brakes.front_bias,
             rolling_n=p.tyres.rolling_resistance * c.mass_kg * GRAVITY_MPS2,
@@ -127,7 +126,8 @@ class OcpVehicle:
 
 
 def _drive_fits(p: VehicleParams, drag_npm2s2: float) -> dict:
-    """The drive envelopes' fits (``drive_lap``, ``drive_peak``) from the powertrain.
+    """The drive envelopes' fits (``drive_lap``, ``drive_peak``) and the most drive force
+    (``drive_force_n``, at rest) from the powertrain.
 
     Along the full-pedal curve the car accelerates as if it carried the rotating parts' mass as
     well: the force at the road is the axle's share, m / (m + m_rot). An upshift cuts drive for
@@ -156,7 +156,8 @@ def _drive_fits(p: VehicleParams, drag_npm2s2: float) -> dict:
     # nowhere below what the engaged gear gives
     fit_peak = np.polyfit(x, np.log(road_force), DRIVE_FIT_DEGREE, w=np.sqrt(dt))
     fit_peak[-1] += np.max(np.log(road_force) - np.polyval(fit_peak, x))
-    return {"drive_lap": tuple(fit_lap), "drive_peak": tuple(fit_peak)}
+    return {"drive_lap": tuple(fit_lap), "drive_peak": tuple(fit_peak),
+            "drive_force_n": float(pt.full_pedal(0.0)[0])}
 
 
 def _axle_grip(v: OcpVehicle, fz_axle, dfz, mu):

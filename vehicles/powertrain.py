@@ -90,6 +90,12 @@ class Powertrain:
         self.wheels_mass_kg = 2 * t.wheel_inertia_kgm2 * (1 / t.radius_front_m ** 2
                                                            + 1 / t.radius_rear_m ** 2)
 
+    def rotating_mass_kg(self, gear, coupled) -> np.ndarray:
+        """The spinning parts' inertia as mass at the road: the four wheels, and the engine
+        through ``gear`` when the converter is ``coupled`` (1) or not (0)."""
+        engine = 2.0 * self.reflected_inertia_kgm2(gear, coupled) / self.radius_rear_m ** 2
+        return self.wheels_mass_kg + engine
+
     def full_pedal(self, speed_mps) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At full pedal and ``speed_mps`` (rear wheels rolling without slip), accelerating:
         (drive force at the rear tyres in N, the gear the schedule holds, the rotating parts'
@@ -99,7 +105,7 @@ class Powertrain:
         the converter's stall speed the converter multiplies torque. Shifts, and the torque
         the rotating parts take, are the caller's to count (the force is what the axle gets).
         """
-        e, gb = self.engine, self.gearbox
+        gb = self.gearbox
         speed = np.asarray(speed_mps, dtype=float)
         wheel_rpm = np.maximum(speed, 0.0) / self.radius_rear_m * RPM_PER_RADPS
         locked = np.multiply.outer(wheel_rpm, self.ratios[1:] * gb.final_drive)  # [..., gears]
@@ -114,9 +120,7 @@ class Powertrain:
         torque = np.interp(rpm, self.curve_rpm, self.curve_nm) * limiter
         force = torque * converter * ratio * gb.efficiency / self.radius_rear_m
         coupled = locked_rpm >= gb.converter_stall_rpm
-        engine_kg = e.inertia_kgm2 * (ratio / self.radius_rear_m) ** 2
-        rotating = self.wheels_mass_kg + engine_kg * coupled
-        return force, gear, rotating
+        return force, gear, self.rotating_mass_kg(gear, coupled)
 
     def reflected_inertia_kgm2(self, gear, coupled) -> np.ndarray:
         """Engine inertia seen at each rear wheel (half each) in ``gear`` when coupled."""
