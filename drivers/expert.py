@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,7 +42,7 @@ LOST_HEADING_RAD = 0.8  # turned this far from the line's direction: recover, do
 RECOVERY_THROTTLE = 0.25
 SPLIT_KN = 0.05  # smoothing of the drive / brake split of the longitudinal force
 REACHABLE_ACCEL_MPS2 = 5.0  # the speed asked for rises from the car's own at most this fast
-FORMULATION = 4  # bump when the NMPC's problem changes: compiled solvers in the cache rebuild
+FORMULATION = 5  # bump when the NMPC's problem changes: compiled solvers in the cache rebuild
 
 
 def _split(fx_kn):
@@ -391,35 +392,40 @@ def cache_dir() -> Path:
 
 def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: ExpertSettings,
                    key: str) -> ca.Function:
-    """The NMPC as one CasADi Function, compiled and cached on disk when ``settings.compiled``."""
+    """The NMPC as one CasADi Function, compiled and cached on disk when ``settings.compiled``.
+
+    The cache holds the solver's description (``expert_nmpc_KEY.casadi``) and the shared library
+    of its compiled functions (in ``jit/KEY-*/``), which the description links to by path:
+    loading only reads, so processes starting side by side can share one entry.
+    """
     path = cache_dir() / f"expert_nmpc_{key}.casadi"
-    scratch = cache_dir() / "jit"
     if settings.compiled and path.exists():
         try:
-            # loading unpacks the compiled code through a scratch file in the working directory
-            scratch.mkdir(parents=True, exist_ok=True)
-            with contextlib.chdir(scratch):
-                return ca.Function.load(str(path))
+            return ca.Function.load(str(path))
         except RuntimeError:
-            path.unlink(missing_ok=True)  # a damaged cache entry: build afresh
+            path.unlink(missing_ok=True)  # a damaged entry or a library gone: build afresh
     options = {"expand": True, "structure_detection": "auto", "debug": False,
                "print_time": False, "fatrop.print_level": 0, "fatrop.max_iter": settings.max_iter,
                "fatrop.tol": settings.tol}
-    if settings.compiled:
-        # the compiler's scratch files go to the cache, not the working directory
-        scratch.mkdir(parents=True, exist_ok=True)
-        options.update({"jit": True, "compiler": "shell", "jit_serialize": "embed",
-                        "jit_options": {"flags": ["-O1"], "verbose": False,
-                                        "directory": str(scratch) + os.sep}})
-    opti.solver("fatrop", options)
     x_all, u_all = ca.horzcat(*X), ca.horzcat(*U)
-    solve = opti.to_function("expert_nmpc", inputs + [x_all, u_all], [x_all[:NS, :], u_all],
-                             ["x0", "u_prev", "kappa", "road", "ref", "n_lo",
-                              "n_hi", "x_guess", "u_guess"], ["x", "u"])
+    root = cache_dir() / "jit"
+    root.mkdir(parents=True, exist_ok=True)
+    folder = Path(tempfile.mkdtemp(prefix=f"{key}-", dir=root)) if settings.compiled else None
     if settings.compiled:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        options.update({"jit": True, "compiler": "shell", "jit_serialize": "link",
+                        "jit_options": {"flags": ["-O1"], "verbose": False, "cleanup": False,
+                                        "directory": str(folder) + os.sep}})
+    opti.solver("fatrop", options)
+    # CasADi writes the generated source to the working directory whatever the compiler's
+    # folder: build in the entry's folder, not the user's
+    with contextlib.chdir(folder or Path.cwd()):
+        solve = opti.to_function("expert_nmpc", inputs + [x_all, u_all], [x_all[:NS, :], u_all],
+                                 ["x0", "u_prev", "kappa", "road", "ref", "n_lo",
+                                  "n_hi", "x_guess", "u_guess"], ["x", "u"])
+    if settings.compiled:
+        for leftover in folder.glob("*.o"):  # the library stays (the source is CasADi's to go)
+            leftover.unlink(missing_ok=True)
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         solve.save(str(tmp))
         os.replace(tmp, path)  # never a half-written cache entry
     return solve
-

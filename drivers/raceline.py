@@ -4,8 +4,10 @@ Direct collocation (trapezoidal) of the single-track model of ``drivers.ocp_vehi
 stations in s: the lap time is the integral of dt/ds; the car stays inside the track edges less
 half its width and a margin, its axles within their friction ellipses and below their slip limit
 and its drive within the powertrain's envelope, over the road's grades and crests. The cold start
-is the quasi-steady-state speed profile on the centre line. The whole NLP is built from one mapped
-CasADi function (SX, so IPOPT gets exact sparse derivatives).
+is the quasi-steady-state speed profile on the centre line. The whole NLP is one station function
+(SX) mapped over the stations and called on MX variables: IPOPT gets exact sparse derivatives,
+each a map of the station function's own, and the problem builds in half a second where a
+station-by-station SX graph takes six for CasADi to differentiate.
 
 A solved line is written as the racing-line CSV of DESIGN.md and cached per track and vehicle
 parameter file: the cache key is the hash of both files' contents and of the solve settings.
@@ -30,7 +32,7 @@ from vehicles.params import VehicleParams
 
 HEADER = "# s_m; x_m; y_m; psi_rad; kappa_radpm; vx_mps; ax_mps2; n_m; t_s; delta_rad; vy_mps; r_radps"
 COLUMNS = [c.strip() for c in HEADER[2:].split(";")]
-SOLVER_VERSION = 3  # bump when the formulation changes: cached lines then solve afresh
+SOLVER_VERSION = 4  # bump when the formulation changes: cached lines then solve afresh
 
 
 class RacelineError(ValueError):
@@ -158,8 +160,8 @@ def solve_raceline(track: Track, params: VehicleParams,
     x_scale, u_scale = scales()
     f = dynamics(v, settings.grip_scale)
     fmap = f.map(n_st)
-    X = ca.SX.sym("X", NX, n_st)
-    U = ca.SX.sym("U", NU, n_st)
+    X = ca.MX.sym("X", NX, n_st)
+    U = ca.MX.sym("U", NU, n_st)
     Xs = X * x_scale[:, None]
     Us = U * u_scale[:, None]
     dx, dt, g = fmap(Xs, Us, kappa[None, :], road.T)
@@ -200,9 +202,12 @@ def solve_raceline(track: Track, params: VehicleParams,
     w0 = np.concatenate([(x0 / x_scale[:, None]).ravel(order="F"),
                          (u0 / u_scale[:, None]).ravel(order="F")])
     w0 = np.clip(w0, lbx, ubx)
+    # the barrier falls monotonically from IPOPT's 0.1: from the QSS start this takes about a
+    # third of the iterations of the adaptive rule (Thunderhill 106 against 301, Brands Hatch
+    # 125 against 472) to the same lap within 0.02 s
     solver = ca.nlpsol("raceline", "ipopt", nlp, {
         "ipopt.print_level": 5 if verbose else 0, "print_time": False, "ipopt.max_iter": settings.max_iter,
-        "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.mu_strategy": "adaptive",
+        "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.mu_strategy": "monotone",
         "ipopt.linear_solver": "mumps", "ipopt.sb": "yes"})
     build_s = time.perf_counter() - t_build
     t_solve = time.perf_counter()

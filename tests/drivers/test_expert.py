@@ -24,13 +24,16 @@ def setup():
     return track, params, line
 
 
-def test_compiled_solver_is_cached(setup) -> None:
+def test_compiled_solver_is_cached(setup, tmp_path, monkeypatch) -> None:
     track, params, line = setup
+    monkeypatch.chdir(tmp_path)
     ExpertDriver(track, line, params)
     assert len(list(cache_dir().glob("expert_nmpc_*.casadi"))) == 1
+    assert len(list((cache_dir() / "jit").glob("*/*.so"))) == 1  # the library it links to
     start = time.perf_counter()
     ExpertDriver(track, line, params)
     assert time.perf_counter() - start < 5.0  # loaded, not compiled again
+    assert list(tmp_path.iterdir()) == []  # nothing of the compiler's in the user's folder
 
 
 def test_drive_with_the_expert_attaches_its_line(setup, tmp_path) -> None:
