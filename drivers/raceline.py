@@ -202,9 +202,10 @@ def solve_raceline(track: Track, params: VehicleParams,
     w0 = np.concatenate([(x0 / x_scale[:, None]).ravel(order="F"),
                          (u0 / u_scale[:, None]).ravel(order="F")])
     w0 = np.clip(w0, lbx, ubx)
-    # the barrier falls monotonically from IPOPT's 0.1: from the QSS start this takes about a
-    # third of the iterations of the adaptive rule (Thunderhill 106 against 301, Brands Hatch
-    # 125 against 472) to the same lap within 0.02 s
+    # the barrier falls monotonically from IPOPT's 0.1: from the QSS start this takes fewer
+    # iterations than the adaptive rule on six of the seven tracks, to the same lap within
+    # 0.02 s (Thunderhill 106 against 301, Brands Hatch 125 against 472, Oschersleben 117
+    # against 501, Monza 237 against 488, Spielberg 341 against 457; Norisring 214 against 51)
     solver = ca.nlpsol("raceline", "ipopt", nlp, {
         "ipopt.print_level": 5 if verbose else 0, "print_time": False, "ipopt.max_iter": settings.max_iter,
         "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.mu_strategy": "monotone",

@@ -28,8 +28,15 @@ def machine() -> str:
         cpu = names[0] if names else cpu
     except OSError:
         pass
+    # the same cloud machine type runs several times faster or slower from day to day: a fixed
+    # piece of pure-Python work puts each figure beside the speed it was measured at
+    start = time.perf_counter()
+    for _ in range(1_000_000):
+        pass
+    loop_ms = (time.perf_counter() - start) * 1e3
     return (f"machine    {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-            f"MuJoCo {mujoco.__version__}, numpy {np.__version__}")
+            f"MuJoCo {mujoco.__version__}, numpy {np.__version__}; speed: an empty Python loop "
+            f"of 10^6 in {loop_ms:.0f} ms")
 
 
 def _rolling(cars: Cars) -> None:
