@@ -17,6 +17,7 @@ pure-pursuit controller drives instead (counted too).
 from __future__ import annotations
 
 import contextlib
+import copy
 import hashlib
 import os
 import tempfile
@@ -254,6 +255,31 @@ class ExpertDriver:
         self._curve = (np.array(e.torque_curve_rpm), np.array(e.torque_curve_nm))
         self._radius = params.tyres.radius_rear_m
         self._powertrain = Powertrain(params)
+
+    def follow(self, n_m: np.ndarray, xi_rad: np.ndarray, vx_mps: np.ndarray,
+               yaw_per_m: np.ndarray) -> None:
+        """Track another reference than the racing line: lateral offset, heading relative to
+        the track, speed and rotation per distance at the racing line's stations (a student's
+        own line and speed; ``drivers.human``)."""
+        closed = lambda a: np.append(a, a[0])  # noqa: E731
+        rows = [np.asarray(a, dtype=float) for a in (n_m, xi_rad, vx_mps, yaw_per_m)]
+        if any(r.shape != self.line.s_m.shape or not np.all(np.isfinite(r)) for r in rows):
+            raise ValueError("expert reference: n, xi, vx and yaw per metre need one finite "
+                             "value per racing-line station")
+        self._ref_line = np.vstack([closed(r) for r in rows])
+        self._n_line, self._xi_line = self._ref_line[0], self._ref_line[1]
+
+    def clone(self) -> ExpertDriver:
+        """Another driver on the same compiled solver and reference, with a fresh state and
+        statistics (one per car of a batch, without loading the solver again)."""
+        other = copy.copy(self)
+        other.stats = ExpertStats()
+        other._ref_line = self._ref_line.copy()
+        other._n_line, other._xi_line = other._ref_line[0], other._ref_line[1]
+        other._x_guess = other._u_guess = other._controls = None
+        other._u_prev = np.zeros(NC)
+        other._last_plan_t = -np.inf
+        return other
 
     def _along(self, values: np.ndarray, s: np.ndarray) -> np.ndarray:
         return np.interp(np.mod(s, self.track.length_m), self._s_line, values)

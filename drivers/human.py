@@ -1,0 +1,602 @@
+"""Human-proxy drivers: students with human limits who drive the simulator's car, hear a coach and learn over laps.
+
+Each car of a batch is one student with its own ``DriverProfile``. What a student decides is its
+own: the line it intends (the racing line, closer to the middle of the road by its own share,
+plus a lateral bias of its own per corner), the speed it dares (the share of the racing line's
+cornering grip it uses, on its own line's curvature, slowing mostly before it turns in), its
+braking point (misjudged per corner by its own error) and its turn-in. How it gets the car there
+is a preview controller of the road ahead, as driver models since MacAdam's optimal preview
+control are: the expert's NMPC machinery (``drivers.expert``) tracking the student's own line
+and speed over its 1.8 s preview, re-planned ten times a second (a person's rate, not a
+computer's), from what the student saw a reaction time ago carried forward by its own
+expectation. Its hands and feet lag the plan (first-order lags) and are noisy (Ornstein-Uhlenbeck
+motor noise on the steering and the pedals).
+
+An instruction it hears (``coach.instructions``) is acted on after a latency, with a probability
+(compliance), by changing the student's own state: its intended line, its speed, its braking
+point or its turn-in, never by copying anyone's controls. What a student chooses in each corner
+is remembered and updated after every lap from its own outcome (wheels off, time lost against the
+line) along an exponential practice curve; a change an instruction made in a corner is kept (by
+the student's retention share) if that corner did not put the car off, and a corner where it
+heard something learns at twice its rate. The student does not know whether it is coached: any
+effect of coaching comes out of this mechanism alone.
+
+Planning (intended line and speed target along the lap) is vectorised over the batch; the motor
+program plans one car at a time, on one compiled solver shared by the batch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coach.instructions import CATEGORIES, Instruction, category_index
+from drivers.expert import ExpertDriver, ExpertSettings
+from sim.cars import Controls
+from sim.run import Observation
+from tracks.corners import Corners, find_corners
+from tracks.geometry import Track
+from vehicles.params import VehicleParams
+
+CORNERING_MPS2 = 3.0  # the line's lateral acceleration above which a station is cornering
+BLEND_M = 25.0  # a per-corner line bias blends into the next corner's over this distance
+EDGE_KEEP_M = 0.3  # the intended line keeps this far inside the edge (beyond half the car)
+CURVATURE_SMOOTH_M = 10.0  # a line's curvature is judged over this length
+INSTRUCTION_EFFECT_S = 1.5  # an instruction's immediate effect lasts this long
+GRIP_FLOOR = 0.5
+ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
+PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
+
+
+class ProfileError(ValueError):
+    """A driver profile that is unknown or out of range; ``str()`` names the profile and field."""
+
+
+_RANGES: dict[str, tuple[float, float]] = {
+    "reaction_s": (0.05, 0.6),
+    "steer_noise_rad": (0.0, 0.05),
+    "pedal_noise": (0.0, 0.3),
+    "noise_tau_s": (0.05, 3.0),
+    "steer_lag_s": (0.02, 0.5),
+    "pedal_lag_s": (0.02, 0.8),
+    "grip_fraction": (0.5, 1.05),
+    "grip_ceiling": (0.5, 1.05),
+    "brake_decel_mps2": (2.0, 11.0),
+    "brake_point_sd_m": (0.0, 40.0),
+    "turn_in_sd_m": (0.0, 20.0),
+    "line_bias_sd_m": (0.0, 3.0),
+    "track_use": (0.3, 1.0),
+    "slow_in": (0.0, 1.0),
+    "consistency_sd": (0.0, 0.1),
+    "learning_rate": (0.0, 1.0),
+    "compliance": (0.0, 1.0),
+    "instruction_latency_s": (0.1, 3.0),
+    "instruction_gain": (0.0, 3.0),
+    "retention": (0.0, 1.0),
+}
+
+
+@dataclass(frozen=True)
+class DriverProfile:
+    """One student's driving, hearing and learning.
+
+    Attributes:
+      name: the profile's name (a named profile's, or a sampled student's).
+      reaction_s: delay between the car's motion and the student's response to it.
+      steer_noise_rad: standard deviation of the motor noise on the road-wheel angle.
+      pedal_noise: standard deviation of the motor noise on each pedal (0 to 1 pedal units).
+      noise_tau_s: correlation time of the motor noise.
+      steer_lag_s: time constant of the student's steering (smoothness).
+      pedal_lag_s: time constant of its pedal work.
+      grip_fraction: share of the racing line's cornering grip (lateral acceleration) it dares to
+        use at first.
+      grip_ceiling: the share practice can bring it to.
+      brake_decel_mps2: the deceleration it dares to brake with.
+      brake_point_sd_m: spread of its braking-point error per corner (positive: late).
+      turn_in_sd_m: spread of its turn-in error per corner (positive: early).
+      line_bias_sd_m: spread of its lateral bias from the racing line per corner (positive: left).
+      slow_in: how much of its slowing for a corner it does before turning in (1: all of it, the
+        apex speed from turn-in on; 0: the line's trail braking).
+      track_use: share of the racing line's offset from the centre line that its own line takes
+        (below 1: it keeps away from the edges).
+      consistency_sd: lap-to-lap spread of the grip share it uses.
+      learning_rate: share of the gap to its ceiling (and of its errors) it closes per lap.
+      compliance: probability that it acts on an instruction it hears.
+      instruction_latency_s: time from hearing an instruction to acting on it.
+      instruction_gain: size of its response to an instruction (1: the nominal response).
+      retention: share of an instruction's change it keeps at the end of the lap.
+    """
+
+    name: str = "custom"
+    reaction_s: float = 0.25
+    steer_noise_rad: float = 0.004
+    pedal_noise: float = 0.04
+    noise_tau_s: float = 0.5
+    steer_lag_s: float = 0.12
+    pedal_lag_s: float = 0.15
+    grip_fraction: float = 0.85
+    grip_ceiling: float = 0.95
+    brake_decel_mps2: float = 7.0
+    brake_point_sd_m: float = 8.0
+    turn_in_sd_m: float = 4.0
+    line_bias_sd_m: float = 0.8
+    track_use: float = 0.85
+    slow_in: float = 0.6
+    consistency_sd: float = 0.02
+    learning_rate: float = 0.15
+    compliance: float = 0.8
+    instruction_latency_s: float = 0.6
+    instruction_gain: float = 1.0
+    retention: float = 0.7
+
+    def validate(self) -> DriverProfile:
+        """The profile itself; a value out of range is a ``ProfileError`` naming it."""
+        for name, (lo, hi) in _RANGES.items():
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and lo <= value <= hi):
+                raise ProfileError(f"profile {self.name!r}: {name} = {value!r} is outside "
+                                   f"[{lo:g}, {hi:g}]")
+        if self.grip_ceiling < self.grip_fraction:
+            raise ProfileError(f"profile {self.name!r}: grip_ceiling {self.grip_ceiling:g} is "
+                               f"below grip_fraction {self.grip_fraction:g}")
+        return self
+
+
+PROFILES: dict[str, DriverProfile] = {
+    "novice": DriverProfile(
+        name="novice", reaction_s=0.3, steer_noise_rad=0.006, pedal_noise=0.06,
+        steer_lag_s=0.18, pedal_lag_s=0.25, grip_fraction=0.72, grip_ceiling=0.86,
+        brake_decel_mps2=6.0, brake_point_sd_m=14.0, turn_in_sd_m=6.0, line_bias_sd_m=1.2,
+        track_use=0.75, slow_in=0.8, consistency_sd=0.03, learning_rate=0.12,
+        compliance=0.75, instruction_latency_s=0.8),
+    "intermediate": DriverProfile(
+        name="intermediate", reaction_s=0.22, steer_noise_rad=0.004, pedal_noise=0.04,
+        steer_lag_s=0.12, pedal_lag_s=0.15, grip_fraction=0.86, grip_ceiling=0.94,
+        brake_decel_mps2=7.5, brake_point_sd_m=7.0, turn_in_sd_m=4.0, line_bias_sd_m=0.6,
+        track_use=0.9, slow_in=0.5, consistency_sd=0.02, learning_rate=0.15, compliance=0.8,
+        instruction_latency_s=0.6),
+    "advanced": DriverProfile(
+        name="advanced", reaction_s=0.16, steer_noise_rad=0.002, pedal_noise=0.02,
+        steer_lag_s=0.08, pedal_lag_s=0.1, grip_fraction=0.93, grip_ceiling=0.98,
+        brake_decel_mps2=9.0, brake_point_sd_m=3.0, turn_in_sd_m=2.0, line_bias_sd_m=0.3,
+        track_use=0.97, slow_in=0.3, consistency_sd=0.01, learning_rate=0.2, compliance=0.85,
+        instruction_latency_s=0.5),
+}
+
+
+def profile(name: str) -> DriverProfile:
+    """A named profile; an unknown name is a ``ProfileError`` listing the known ones."""
+    try:
+        return PROFILES[name]
+    except KeyError:
+        raise ProfileError(f"unknown driver profile {name!r}; known: "
+                           f"{', '.join(PROFILES)}") from None
+
+
+def sample_population(n: int, seed: int, skill_range: tuple[float, float] = (0.0, 1.0)
+                      ) -> list[DriverProfile]:
+    """``n`` students from novice (skill 0) to intermediate (skill 1), the paper's students:
+    each field interpolated at the student's skill between the two named profiles, then spread
+    by a tenth (log-normally) of its own, within its range."""
+    rng = np.random.default_rng([seed, 7])
+    lo, hi = PROFILES["novice"], PROFILES["intermediate"]
+    out = []
+    for i, skill in enumerate(rng.uniform(*skill_range, size=n)):
+        values = {}
+        for f in dataclasses.fields(DriverProfile):
+            if f.name == "name":
+                continue
+            a, b = getattr(lo, f.name), getattr(hi, f.name)
+            value = (a + skill * (b - a)) * float(np.exp(0.1 * rng.standard_normal()))
+            r_lo, r_hi = _RANGES[f.name]
+            values[f.name] = float(np.clip(value, r_lo, r_hi))
+        values["grip_ceiling"] = max(values["grip_ceiling"], values["grip_fraction"])
+        out.append(DriverProfile(name=f"student_{seed}_{i:03d}_skill_{skill:.2f}",
+                                 **values).validate())
+    return out
+
+
+def _arrays(profiles: list[DriverProfile]) -> dict[str, np.ndarray]:
+    return {f.name: np.array([getattr(p, f.name) for p in profiles], dtype=float)
+            for f in dataclasses.fields(DriverProfile) if f.name != "name"}
+
+
+@dataclass
+class Memory:
+    """What each student has chosen per corner, arrays [cars, corners].
+
+    Attributes:
+      bias_m: lateral offset of its intended line from the racing line (positive left).
+      grip: share of the line's cornering grip it uses.
+      brake_late_m: how much later than its own braking curve it brakes (negative: earlier).
+      turn_early_m: how much earlier than the racing line it turns in (negative: later).
+    """
+
+    bias_m: np.ndarray
+    grip: np.ndarray
+    brake_late_m: np.ndarray
+    turn_early_m: np.ndarray
+
+    def copy(self) -> Memory:
+        return Memory(**{k: v.copy() for k, v in dataclasses.asdict(self).items()})
+
+
+@dataclass
+class _Pending:
+    t_s: float
+    car: int
+    category: str
+
+
+@dataclass
+class LapOutcome:
+    """What one student did on one lap, per corner (arrays over corners).
+
+    Attributes:
+      car: the student.
+      lap: the lap just completed (0-based).
+      time_lost_s: time in each corner's section beyond the racing line's.
+      off_samples: samples with two or more wheels off in each section.
+      instructed: instructions acted on in each section.
+    """
+
+    car: int
+    lap: int
+    time_lost_s: np.ndarray
+    off_samples: np.ndarray
+    instructed: np.ndarray
+
+
+class HumanDriver:
+    """A batch of human-proxy students (one per car), with their memories, hearing and learning.
+
+    ``act`` drives; ``hear`` passes spoken instructions; ``outcomes`` and ``memory`` say what they
+    did and learned.
+    """
+
+    name = "human"
+
+    def __init__(self, track: Track, line, params: VehicleParams,
+                 profiles: list[DriverProfile], seed: int = 0, control_dt_s: float = 0.02,
+                 planner: ExpertDriver | None = None) -> None:
+        """``line`` is the racing line (``drivers.raceline.RacingLine``); ``planner`` an
+        expert planning every ``PLAN_PERIOD_S`` whose compiled solver the students share (built,
+        or loaded from the cache, when not given)."""
+        if not profiles:
+            raise ProfileError("a human-proxy batch needs at least one profile")
+        self.profiles = [p.validate() for p in profiles]
+        self.track, self.line, self.params = track, line, params
+        self.n = len(profiles)
+        self.dt = control_dt_s
+        self.p = _arrays(self.profiles)
+        self.corners: Corners = find_corners(line.s_m, line.vx_mps, line.kappa_radpm,
+                                             track.length_m)
+        self._s = np.asarray(line.s_m, dtype=float)
+        self._ds = float(track.length_m / self._s.size)
+        self._section = self.corners.section(self._s)
+        self._n_line = np.asarray(line.n_m, dtype=float)
+        self._v_line = np.asarray(line.vx_mps, dtype=float)
+        self._kappa_line = np.asarray(line.kappa_radpm, dtype=float)
+        lateral = self._v_line ** 2 * np.abs(np.asarray(line.kappa_radpm, dtype=float))
+        self._cornering = lateral > CORNERING_MPS2
+        # the grip the line finds at each station (its peak nearby: the line eases off the
+        # limit where it straightens, the road's grip does not)
+        reach = max(1, int(round(BLEND_M / (track.length_m / lateral.size))))
+        wrapped = np.concatenate([lateral[-reach:], lateral, lateral[:reach]])
+        self._lateral_line = np.lib.stride_tricks.sliding_window_view(
+            wrapped, 2 * reach + 1).max(axis=1)
+        self._kappa_track = track.curvature(self._s)
+        self._accel_line = np.maximum(np.asarray(line.ax_mps2, dtype=float), ACCEL_FLOOR_MPS2)
+        self._sideslip_line = np.arctan2(np.asarray(line.vy_mps), self._v_line)
+        wl, wr = track.widths(self._s)
+        keep = params.chassis.width_m / 2 + EDGE_KEEP_M
+        self._n_lo, self._n_hi = -(wr - keep), wl - keep
+        self._line_section_s = np.bincount(self._section, weights=self._ds / self._v_line,
+                                           minlength=self.corners.count)
+        # where in each section the braking zone is (from the braking point to the apex)
+        to_apex = self.corners.ahead_m(self._s, self.corners.apex_s_m)
+        self._braking_zone = to_apex >= 0.0
+        self._turning_zone = (self.corners.ahead_m(self._s, self.corners.turn_in_s_m) <= 5.0) & \
+            self._braking_zone
+        self.max_steer_rad = params.steering.max_angle_rad
+        # one random stream per student and purpose: a student drives the same whatever batch it
+        # is in, and hearing an instruction draws nothing from its motor noise
+        self._noise_rng = [np.random.default_rng([seed, i, 0]) for i in range(self.n)]
+        self._hear_rng = [np.random.default_rng([seed, i, 1]) for i in range(self.n)]
+        self._lap_rng = [np.random.default_rng([seed, i, 2]) for i in range(self.n)]
+        k = self.corners.count
+        # personal errors per corner, within two spreads (a 4-sigma bias is not a style)
+        personal = np.clip(np.array([r.standard_normal((3, k)) for r in self._lap_rng]), -2, 2)
+        self.memory = Memory(
+            bias_m=personal[:, 0] * self.p["line_bias_sd_m"][:, None],
+            grip=np.repeat(self.p["grip_fraction"][:, None], k, axis=1),
+            brake_late_m=personal[:, 1] * self.p["brake_point_sd_m"][:, None],
+            turn_early_m=personal[:, 2] * self.p["turn_in_sd_m"][:, None])
+        # the part of each memory entry an instruction put there this lap (kept at the lap's end
+        # by the retention share, if the corner went well)
+        self._from_instruction = Memory(*(np.zeros((self.n, k)) for _ in range(4)))
+        self._lap_grip = self.memory.grip.copy()
+        # the motor program: one preview controller per student on one compiled solver
+        first = planner if planner is not None else ExpertDriver(
+            track, line, params, ExpertSettings(plan_period_s=PLAN_PERIOD_S))
+        self._planners = [first.clone() for _ in range(self.n)]
+        self._plan_all()
+        self._delay = np.maximum(np.round(self.p["reaction_s"] / self.dt).astype(int), 1)
+        self._seen: list[Observation] = []
+        self._steer = np.zeros(self.n)
+        self._throttle = np.zeros(self.n)
+        self._brake = np.zeros(self.n)
+        self._noise = np.zeros((3, self.n))
+        self._noise_block = None
+        self._noise_at = 0
+        self._pending: list[_Pending] = []
+        self._boost_until = np.full((len(CATEGORIES), self.n), -np.inf)
+        self._lap = None
+        self._lap_time = np.zeros((self.n, k))
+        self._lap_off = np.zeros((self.n, k))
+        self._lap_heard = np.zeros((self.n, k))
+        self.outcomes: list[LapOutcome] = []
+        self.heard: list[Instruction] = []
+        self.acted: list[tuple[float, int, str]] = []
+
+    # ------------------------------------------------------------------ planning
+    def _plan_all(self) -> None:
+        self._intended = np.zeros((self.n, self._s.size))
+        self._v_target = np.zeros((self.n, self._s.size))
+        self._plan(np.arange(self.n))
+
+    def _path_curvature(self, n_m: np.ndarray) -> np.ndarray:
+        """Curvature [cars, stations] of lines given by their offsets ``n_m`` at the stations,
+        smoothed over a few metres (a line is driven, not its station-to-station wiggle)."""
+        xy = self.track.to_xy(self._s[None, :], n_m)
+        d1 = (np.roll(xy, -1, axis=1) - np.roll(xy, 1, axis=1)) / (2 * self._ds)
+        d2 = (np.roll(xy, -1, axis=1) - 2 * xy + np.roll(xy, 1, axis=1)) / self._ds ** 2
+        k = (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]) / \
+            np.maximum(np.hypot(d1[..., 0], d1[..., 1]), 1e-6) ** 3
+        width = max(1, int(round(CURVATURE_SMOOTH_M / self._ds)))
+        kernel = np.ones(width) / width
+        return np.array([np.convolve(np.concatenate([r[-width:], r, r[:width]]), kernel,
+                                     mode="same")[width:-width] for r in k])
+
+    def _plan(self, cars: np.ndarray) -> None:
+        """Each student's intended line and speed target along the lap from its memory."""
+        if cars.size == 0:
+            return
+        sec = self._section
+        bias = self.memory.bias_m[cars][:, sec]
+        width = max(1, int(round(BLEND_M / self._ds)))
+        kernel = np.ones(width) / width
+        pad = np.concatenate([bias[:, -width:], bias, bias[:, :width]], axis=1)
+        smooth = np.apply_along_axis(lambda r: np.convolve(r, kernel, mode="same"), 1, pad)
+        bias = smooth[:, width:-width]
+        use = self.p["track_use"][cars][:, None]
+        base = self._n_line * use
+        # its turn-in: in a braking zone its line is the one ``turn_early_m`` further on
+        early = self.memory.turn_early_m[cars][:, sec] * self._braking_zone
+        at = np.mod(self._s[None, :] + early, self.track.length_m)
+        base = np.array([np.interp(a, self._s, b, period=self.track.length_m)
+                         for a, b in zip(at, base)])
+        self._intended[cars] = np.clip(base + bias, self._n_lo, self._n_hi)
+        grip = self._lap_grip[cars][:, sec]
+        # as fast as the grip it dares holds on its own path: the share of the lateral
+        # acceleration the racing line uses there, on its own line's curvature
+        curvature = self._path_curvature(self._intended[cars])
+        cap = np.sqrt(grip * self._lateral_line / np.maximum(np.abs(curvature), 1e-4))
+        cap = np.where(self._cornering, cap, np.inf)
+        # slow in: from turn-in to the apex no faster than a share SLOW_IN of the way from
+        # the line's speed down to its apex speed (a student's brakes are mostly off before the
+        # wheel goes in; in this car, whose rear brakes lock first, trail braking at the limit
+        # turns a slide into a spin)
+        apex = self.corners.apex_speed_mps[sec]
+        early = (apex + (1.0 - self.p["slow_in"][cars][:, None]) * (self._v_line - apex)) \
+            * np.sqrt(grip)
+        cap = np.where(self._turning_zone, np.minimum(cap, early), cap)
+        decel = self.p["brake_decel_mps2"][cars]
+        # never faster than the racing line anywhere (on a straight the line's speed is the
+        # car's own acceleration from the corner before: a student gets there no sooner)
+        v = np.minimum(cap, self._v_line)
+        # forward pass: out of a slower corner the car gathers speed no faster than it does on
+        # the racing line (where that accelerates, the powertrain's most), then the backward
+        # pass at the deceleration the student dares (each twice round: the lap is closed)
+        two_ds_up = 2.0 * self._ds * self._accel_line
+        for _ in range(2):
+            prev = v[:, -1].copy()
+            for i in range(self._s.size):
+                v[:, i] = np.minimum(v[:, i], np.sqrt(prev * prev + two_ds_up[i - 1]))
+                prev = v[:, i]
+        two_ds_a = 2.0 * self._ds * decel
+        for _ in range(2):
+            nxt = v[:, 0].copy()
+            for i in range(self._s.size - 1, -1, -1):
+                v[:, i] = np.minimum(v[:, i], np.sqrt(nxt * nxt + two_ds_a))
+                nxt = v[:, i]
+        # its braking-point error: in a braking zone it aims for the speed of a station
+        # ``brake_late_m`` behind it (late: faster than its own curve)
+        late = self.memory.brake_late_m[cars][:, sec] * self._braking_zone
+        shifted = np.mod(self._s[None, :] - late, self.track.length_m)
+        idx = np.clip(np.round(shifted / self._ds).astype(int), 0, self._s.size - 1)
+        self._v_target[cars] = np.take_along_axis(v, idx, axis=1)
+        # what its preview controller tracks: its line, the heading along it (less the racing
+        # line's sideslip: the body points off the path by that), its speed, its rotation
+        n = self._intended[cars]
+        dn = (np.roll(n, -1, axis=1) - np.roll(n, 1, axis=1)) / (2 * self._ds)
+        path_xi = np.arctan2(dn, 1.0 - n * self._kappa_track)
+        for j, car in enumerate(cars):
+            self._planners[car].follow(n[j], path_xi[j] - self._sideslip_line,
+                                       self._v_target[car], curvature[j])
+
+    # ------------------------------------------------------------------ hearing
+    def hear(self, instructions: list[Instruction]) -> None:
+        """Instructions spoken to the students; each is acted on after the student's latency,
+        if it complies."""
+        for ins in instructions:
+            category_index(ins.category)
+            if not 0 <= ins.car < self.n:
+                raise ValueError(f"instruction for car {ins.car}, batch of {self.n}")
+            self.heard.append(ins)
+            if self._hear_rng[ins.car].uniform() < self.p["compliance"][ins.car]:
+                t = ins.t_s + self.p["instruction_latency_s"][ins.car]
+                self._pending.append(_Pending(t, ins.car, ins.category))
+
+    def _act_on(self, car: int, category: str, s_m: float, t_s: float) -> None:
+        """Change the student's own state for one instruction."""
+        gain = self.p["instruction_gain"][car]
+        k_now = int(self.corners.section(np.array([s_m]))[0])
+        past_apex = float(self.corners.ahead_m(np.array([s_m]), self.corners.apex_s_m)[0]) < 0
+        # the corner an instruction is about: this one until its apex, then the next
+        k = (k_now + 1) % self.corners.count if past_apex and category != "accelerate" else k_now
+        m, f = self.memory, self._from_instruction
+        if category == "brake":
+            change = -8.0 * gain
+            m.brake_late_m[car, k] += change
+            f.brake_late_m[car, k] += change
+            m.grip[car, k] -= 0.02 * gain
+            f.grip[car, k] -= 0.02 * gain
+        elif category == "accelerate":
+            m.grip[car, k] += 0.02 * gain
+            f.grip[car, k] += 0.02 * gain
+        elif category in ("stay_left", "stay_right"):
+            change = (0.6 if category == "stay_left" else -0.6) * gain
+            m.bias_m[car, k] += change
+            f.bias_m[car, k] += change
+        elif category == "turn":
+            change = 5.0 * gain
+            m.turn_early_m[car, k] += change
+            f.turn_early_m[car, k] += change
+        self._lap_grip[car, k] = m.grip[car, k]
+        self._boost_until[category_index(category), car] = t_s + INSTRUCTION_EFFECT_S
+        self._lap_heard[car, k_now] += 1
+        self.acted.append((t_s, car, category))
+        self._plan(np.array([car]))
+
+    # ------------------------------------------------------------------ learning
+    def _learn(self, car: int, lap: int) -> None:
+        """After a lap: each corner's choices move along the student's practice curve from what
+        happened there (and what it heard there)."""
+        lost = self._lap_time[car] - self._line_section_s
+        off = self._lap_off[car]
+        heard = self._lap_heard[car]
+        self.outcomes.append(LapOutcome(car, lap, lost, off.copy(), heard.copy()))
+        m, f, p = self.memory, self._from_instruction, self.p
+        rate = p["learning_rate"][car] * np.where(heard > 0, 2.0, 1.0)
+        went_off = off > 0
+        keep = np.where(went_off, 0.0, p["retention"][car])
+        # an instruction's change that did not end off the track is kept by the retention share
+        for name in ("bias_m", "grip", "brake_late_m", "turn_early_m"):
+            getattr(m, name)[car] -= (1.0 - keep) * getattr(f, name)[car]
+        ceiling = p["grip_ceiling"][car]
+        grip = m.grip[car]
+        m.grip[car] = np.where(went_off, grip - 0.04, grip + rate * (ceiling - grip))
+        m.grip[car] = np.clip(m.grip[car], GRIP_FLOOR, 1.05)
+        m.brake_late_m[car] = np.where(went_off, m.brake_late_m[car] - 6.0,
+                                       m.brake_late_m[car] * (1.0 - rate))
+        m.bias_m[car] = m.bias_m[car] * np.where(went_off, 0.5, 1.0 - rate)
+        m.turn_early_m[car] = m.turn_early_m[car] * (1.0 - rate)
+        for arr in (f.bias_m, f.grip, f.brake_late_m, f.turn_early_m):
+            arr[car] = 0.0
+        # this lap's grip: the remembered one, give or take the student's consistency
+        spread = p["consistency_sd"][car] * self._lap_rng[car].standard_normal(grip.size)
+        self._lap_grip[car] = np.clip(m.grip[car] + spread, GRIP_FLOOR, 1.05)
+        self._lap_time[car] = 0.0
+        self._lap_off[car] = 0.0
+        self._lap_heard[car] = 0.0
+        self._plan(np.array([car]))
+
+    # ------------------------------------------------------------------ driving
+    def _motor_noise(self) -> np.ndarray:
+        """Ornstein-Uhlenbeck noise [3, cars] (steer, throttle, brake), stationary spread as
+        the profiles say, drawn in blocks per student."""
+        if self._noise_block is None or self._noise_at >= self._noise_block.shape[1]:
+            self._noise_block = np.stack([r.standard_normal((500, 3)) for r in self._noise_rng],
+                                         axis=2).transpose(1, 0, 2)  # [3, 500, cars]
+            self._noise_at = 0
+        w = self._noise_block[:, self._noise_at]
+        self._noise_at += 1
+        a = self.dt / self.p["noise_tau_s"]
+        scale = np.vstack([self.p["steer_noise_rad"], self.p["pedal_noise"], self.p["pedal_noise"]])
+        self._noise += -a * self._noise + np.sqrt(2 * a) * scale * w
+        return self._noise
+
+    def _sees(self, car: int, t_s: float) -> Observation:
+        """What student ``car`` makes of the car now: what it saw a reaction time ago, carried
+        on as it was going (its own expectation, wrong by whatever changed since)."""
+        back = min(int(self._delay[car]), len(self._seen) - 1)
+        obs = self._seen[-1 - back]
+        one = lambda a: a[car:car + 1].copy() if isinstance(a, np.ndarray) and a.ndim else a  # noqa: E731
+        st = dataclasses.replace(obs.state, **{f.name: one(getattr(obs.state, f.name))
+                                               for f in dataclasses.fields(obs.state)})
+        pos = dataclasses.replace(obs.position, **{f.name: one(getattr(obs.position, f.name))
+                                                   for f in dataclasses.fields(obs.position)})
+        lag = back * self.dt
+        if lag > 0.0:
+            heading = self.track.heading(pos.s)
+            xi = st.yaw - heading
+            forward = st.vx * np.cos(xi) - st.vy * np.sin(xi)
+            st.x = st.x + (st.vx * np.cos(st.yaw) - st.vy * np.sin(st.yaw)) * lag
+            st.y = st.y + (st.vx * np.sin(st.yaw) + st.vy * np.cos(st.yaw)) * lag
+            st.yaw = st.yaw + st.yaw_rate * lag
+            pos.n = pos.n + (st.vx * np.sin(xi) + st.vy * np.cos(xi)) * lag
+            pos.s = np.mod(pos.s + forward * lag, self.track.length_m)
+            pos.distance = pos.distance + forward * lag
+        st.t = np.full(1, t_s)
+        # the gear and revs it hears now (its feet work on the car as it is)
+        now = self._seen[-1].state
+        st.gear, st.engine_rpm = now.gear[car:car + 1].copy(), now.engine_rpm[car:car + 1].copy()
+        return Observation(st, pos)
+
+    def act(self, obs: Observation) -> Controls:
+        st, pos = obs.state, obs.position
+        t = float(st.t[0])
+        self._seen.append(obs)
+        if len(self._seen) > int(self._delay.max()) + 1:
+            self._seen.pop(0)
+        if self._lap is None:
+            self._lap = pos.lap.copy()
+        # outcomes of the lap under way, per corner, from what really happened
+        sec_now = self.corners.section(pos.s)
+        cars = np.arange(self.n)
+        self._lap_time[cars, sec_now] += self.dt
+        self._lap_off[cars, sec_now] += pos.wheels_off >= 2
+        for car in np.flatnonzero(pos.lap > self._lap):
+            self._learn(int(car), int(self._lap[car]))
+        self._lap = pos.lap.copy()
+        due = [q for q in self._pending if q.t_s <= t + 1e-9]
+        self._pending = [q for q in self._pending if q.t_s > t + 1e-9]
+        for q in due:
+            self._act_on(q.car, q.category, float(pos.s[q.car]), t)
+
+        steer_cmd = np.zeros(self.n)
+        throttle_cmd = np.zeros(self.n)
+        brake_cmd = np.zeros(self.n)
+        for car in range(self.n):
+            u = self._planners[car].act(self._sees(car, t))
+            steer_cmd[car], throttle_cmd[car], brake_cmd[car] = \
+                u.steer_rad[0], u.throttle[0], u.brake[0]
+        # an instruction's immediate effect: a little more brake now, or more throttle
+        brake_now = t < self._boost_until[category_index("brake")]
+        accel_now = t < self._boost_until[category_index("accelerate")]
+        brake_cmd = np.where(brake_now & (throttle_cmd < 0.5), np.maximum(brake_cmd, 0.15), brake_cmd)
+        throttle_cmd = np.where(brake_now, throttle_cmd * 0.5, throttle_cmd)
+        throttle_cmd = np.where(accel_now & (brake_cmd <= 0.0), np.minimum(throttle_cmd + 0.2, 1.0),
+                                throttle_cmd)
+
+        noise = self._motor_noise()
+        a_s = np.minimum(self.dt / self.p["steer_lag_s"], 1.0)
+        a_p = np.minimum(self.dt / self.p["pedal_lag_s"], 1.0)
+        self._steer += a_s * (steer_cmd - self._steer)
+        self._throttle += a_p * (throttle_cmd - self._throttle)
+        self._brake += a_p * (brake_cmd - self._brake)
+        steer = np.clip(self._steer + noise[0], -self.max_steer_rad, self.max_steer_rad)
+        # a foot off a pedal does not tremble on it; one foot: on the brake, off the throttle
+        on_brake = self._brake > 0.02
+        throttle = np.where(on_brake | (self._throttle < 0.01), 0.0,
+                            np.clip(self._throttle + noise[1], 0.0, 1.0))
+        brake = np.where(on_brake, np.clip(self._brake + noise[2], 0.0, 1.0), 0.0)
+        return Controls(steer, throttle, brake)
+
+    @property
+    def planner_stats(self):
+        """The motor programs' solve statistics, one per student."""
+        return [p.stats for p in self._planners]
