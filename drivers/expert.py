@@ -43,6 +43,8 @@ LOST_HEADING_RAD = 0.8  # turned this far from the line's direction: recover, do
 RECOVERY_THROTTLE = 0.25
 SPLIT_KN = 0.05  # smoothing of the drive / brake split of the longitudinal force
 REACHABLE_ACCEL_MPS2 = 5.0  # the speed asked for rises from the car's own at most this fast
+PREDICT_DT_S = 0.02  # step of ``predicted``'s integration
+APPLIED_KEPT = 20  # plans whose controls ``predicted`` can replay
 FORMULATION = 5  # bump when the NMPC's problem changes: compiled solvers in the cache rebuild
 
 
@@ -166,6 +168,7 @@ class ExpertDriver:
         n, dt = settings.horizon_steps, settings.step_s
         step = _time_model(v, settings.substeps, dt, settings.grip_scale)
         first = _time_model(v, settings.substeps, settings.plan_period_s, settings.grip_scale)
+        self._predict = _time_model(v, 1, PREDICT_DT_S, settings.grip_scale)
         # stage start times: a short first stage (the plan period), then uniform stages
         self._tau = np.concatenate([[0.0], settings.plan_period_s + dt * np.arange(n)])
         half = v.width_m / 2 + margin_m - settings.bound_margin_m
@@ -248,6 +251,7 @@ class ExpertDriver:
         self._x_guess = None
         self._u_guess = None
         self._u_prev = np.zeros(NC)
+        self._applied: list[tuple[float, np.ndarray]] = []  # (time, control) of recent plans
         self._last_plan_t = -np.inf
         self._controls = None
         gb, e = params.gearbox, params.engine
@@ -278,6 +282,7 @@ class ExpertDriver:
         other._n_line, other._xi_line = other._ref_line[0], other._ref_line[1]
         other._x_guess = other._u_guess = other._controls = None
         other._u_prev = np.zeros(NC)
+        other._applied = []
         other._last_plan_t = -np.inf
         return other
 
@@ -343,7 +348,28 @@ class ExpertDriver:
         turned = abs(float(np.angle(np.exp(1j * (self._heading_error(obs) - line_xi)))))
         return off_m > LOST_OFF_TRACK_M or turned > LOST_HEADING_RAD
 
-    def act(self, obs: Observation) -> Controls:
+    def predicted(self, obs: Observation, ahead_s: float) -> np.ndarray:
+        """The NMPC state of the car of ``obs`` carried ``ahead_s`` further on by the planning
+        model under the control being applied: what a driver who saw the car that long ago
+        expects it to be doing now."""
+        x = self._state(obs)
+        steps = int(round(ahead_s / PREDICT_DT_S))
+        t_now = float(obs.state.t[0])
+        times = np.array([t for t, _ in self._applied]) if self._applied else np.zeros(0)
+        for i in range(steps):
+            # the control that was being applied then (the plan of that moment)
+            t = t_now - ahead_s + i * PREDICT_DT_S
+            j = int(np.searchsorted(times, t + 1e-9)) - 1
+            u = self._applied[j][1] if j >= 0 else self._u_prev
+            s = np.array([np.mod(x[0], self.track.length_m)])
+            kap = float(self.track.curvature(s)[0])
+            road = self.track.road_profile(s)[0]
+            x = np.asarray(self._predict(x, u, kap, road)[0]).ravel()
+        return x
+
+    def act(self, obs: Observation, state: np.ndarray | None = None) -> Controls:
+        """Controls for the car of ``obs``: planned from its state, or from ``state`` (the
+        NMPC state, e.g. ``predicted``) where given."""
         t = float(obs.state.t[0])
         if self._controls is not None and t < self._last_plan_t + self.cfg.plan_period_s - 1e-9:
             return self._controls  # hold between plans (the simulator samples at 50 Hz)
@@ -356,7 +382,7 @@ class ExpertDriver:
             self._controls = self._starter(obs, RECOVERY_THROTTLE if lost else 1.0)
             self._u_prev = np.array([self._controls.steer_rad[0], 0.0])
             return self._controls
-        x0 = self._state(obs)
+        x0 = self._state(obs) if state is None else np.asarray(state, dtype=float)
         n = self._n
         if self._x_guess is None:
             s_pred = x0[0] + np.maximum(x0[3], 1.0) * self._tau
@@ -393,6 +419,9 @@ class ExpertDriver:
         self._x_guess, self._u_guess = xs, us
         u = us[:, 0]
         self._u_prev = u
+        self._applied.append((t, u.copy()))
+        if len(self._applied) > APPLIED_KEPT:
+            self._applied.pop(0)
         throttle, brake = self._to_pedals(u, obs)
         self._controls = Controls(np.array([u[0]]), np.array([throttle]), np.array([brake]))
         return self._controls

@@ -519,9 +519,10 @@ class HumanDriver:
         self._noise += -a * self._noise + np.sqrt(2 * a) * scale * w
         return self._noise
 
-    def _sees(self, car: int, t_s: float) -> Observation:
-        """What student ``car`` makes of the car now: what it saw a reaction time ago, carried
-        on as it was going (its own expectation, wrong by whatever changed since)."""
+    def _sees(self, car: int, t_s: float) -> tuple[Observation, float]:
+        """What student ``car`` saw a reaction time ago (stamped now), and how long ago: its
+        motor program carries that on by its own model of the car (``ExpertDriver.predicted``),
+        wrong by whatever its hands, feet and the road did meanwhile."""
         back = min(int(self._delay[car]), len(self._seen) - 1)
         obs = self._seen[-1 - back]
         one = lambda a: a[car:car + 1].copy() if isinstance(a, np.ndarray) and a.ndim else a  # noqa: E731
@@ -530,21 +531,11 @@ class HumanDriver:
         pos = dataclasses.replace(obs.position, **{f.name: one(getattr(obs.position, f.name))
                                                    for f in dataclasses.fields(obs.position)})
         lag = back * self.dt
-        if lag > 0.0:
-            heading = self.track.heading(pos.s)
-            xi = st.yaw - heading
-            forward = st.vx * np.cos(xi) - st.vy * np.sin(xi)
-            st.x = st.x + (st.vx * np.cos(st.yaw) - st.vy * np.sin(st.yaw)) * lag
-            st.y = st.y + (st.vx * np.sin(st.yaw) + st.vy * np.cos(st.yaw)) * lag
-            st.yaw = st.yaw + st.yaw_rate * lag
-            pos.n = pos.n + (st.vx * np.sin(xi) + st.vy * np.cos(xi)) * lag
-            pos.s = np.mod(pos.s + forward * lag, self.track.length_m)
-            pos.distance = pos.distance + forward * lag
         st.t = np.full(1, t_s)
         # the gear and revs it hears now (its feet work on the car as it is)
         now = self._seen[-1].state
         st.gear, st.engine_rpm = now.gear[car:car + 1].copy(), now.engine_rpm[car:car + 1].copy()
-        return Observation(st, pos)
+        return Observation(st, pos), lag
 
     def act(self, obs: Observation) -> Controls:
         st, pos = obs.state, obs.position
@@ -571,7 +562,12 @@ class HumanDriver:
         throttle_cmd = np.zeros(self.n)
         brake_cmd = np.zeros(self.n)
         for car in range(self.n):
-            u = self._planners[car].act(self._sees(car, t))
+            seen, lag = self._sees(car, t)
+            planner = self._planners[car]
+            replans = t >= planner._last_plan_t + planner.cfg.plan_period_s - 1e-9
+            state = planner.predicted(seen, lag) \
+                if replans and lag > 0.0 and planner._x_guess is not None else None
+            u = planner.act(seen, state)
             steer_cmd[car], throttle_cmd[car], brake_cmd[car] = \
                 u.steer_rad[0], u.throttle[0], u.brake[0]
         # an instruction's immediate effect: a little more brake now, or more throttle
