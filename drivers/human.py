@@ -46,6 +46,7 @@ EDGE_KEEP_M = 0.3  # the intended line keeps this far inside the edge (beyond ha
 CURVATURE_SMOOTH_M = 10.0  # a line's curvature is judged over this length
 INSTRUCTION_EFFECT_S = 1.5  # an instruction's immediate effect lasts this long
 GRIP_FLOOR = 0.5
+BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the line's braking point
 ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
 
@@ -146,22 +147,22 @@ class DriverProfile:
 
 PROFILES: dict[str, DriverProfile] = {
     "novice": DriverProfile(
-        name="novice", reaction_s=0.3, steer_noise_rad=0.006, pedal_noise=0.06,
-        steer_lag_s=0.18, pedal_lag_s=0.25, grip_fraction=0.72, grip_ceiling=0.86,
-        brake_decel_mps2=6.0, brake_point_sd_m=14.0, turn_in_sd_m=6.0, line_bias_sd_m=1.2,
-        track_use=0.75, slow_in=0.8, consistency_sd=0.03, learning_rate=0.12,
+        name="novice", reaction_s=0.22, steer_noise_rad=0.003, pedal_noise=0.03,
+        steer_lag_s=0.05, pedal_lag_s=0.07, grip_fraction=0.88, grip_ceiling=0.94,
+        brake_decel_mps2=8.0, brake_point_sd_m=8.0, turn_in_sd_m=4.0, line_bias_sd_m=0.7,
+        track_use=0.9, slow_in=0.45, consistency_sd=0.02, learning_rate=0.12,
         compliance=0.75, instruction_latency_s=0.8),
     "intermediate": DriverProfile(
-        name="intermediate", reaction_s=0.22, steer_noise_rad=0.004, pedal_noise=0.04,
-        steer_lag_s=0.12, pedal_lag_s=0.15, grip_fraction=0.86, grip_ceiling=0.94,
-        brake_decel_mps2=7.5, brake_point_sd_m=7.0, turn_in_sd_m=4.0, line_bias_sd_m=0.6,
-        track_use=0.9, slow_in=0.5, consistency_sd=0.02, learning_rate=0.15, compliance=0.8,
+        name="intermediate", reaction_s=0.18, steer_noise_rad=0.002, pedal_noise=0.02,
+        steer_lag_s=0.04, pedal_lag_s=0.06, grip_fraction=0.93, grip_ceiling=0.97,
+        brake_decel_mps2=9.0, brake_point_sd_m=3.0, turn_in_sd_m=2.0, line_bias_sd_m=0.3,
+        track_use=0.97, slow_in=0.3, consistency_sd=0.01, learning_rate=0.15, compliance=0.8,
         instruction_latency_s=0.6),
     "advanced": DriverProfile(
-        name="advanced", reaction_s=0.16, steer_noise_rad=0.002, pedal_noise=0.02,
-        steer_lag_s=0.08, pedal_lag_s=0.1, grip_fraction=0.93, grip_ceiling=0.98,
-        brake_decel_mps2=9.0, brake_point_sd_m=3.0, turn_in_sd_m=2.0, line_bias_sd_m=0.3,
-        track_use=0.97, slow_in=0.3, consistency_sd=0.01, learning_rate=0.2, compliance=0.85,
+        name="advanced", reaction_s=0.15, steer_noise_rad=0.001, pedal_noise=0.01,
+        steer_lag_s=0.03, pedal_lag_s=0.05, grip_fraction=0.97, grip_ceiling=1.0,
+        brake_decel_mps2=9.5, brake_point_sd_m=1.5, turn_in_sd_m=1.0, line_bias_sd_m=0.15,
+        track_use=1.0, slow_in=0.1, consistency_sd=0.005, learning_rate=0.2, compliance=0.85,
         instruction_latency_s=0.5),
 }
 
@@ -298,6 +299,12 @@ class HumanDriver:
         # where in each section the braking zone is (from the braking point to the apex)
         to_apex = self.corners.ahead_m(self._s, self.corners.apex_s_m)
         self._braking_zone = to_apex >= 0.0
+        # the corner each station's braking is for: its own from the braking point to the apex,
+        # the next one over the approach to that one's braking point (-1: none)
+        nxt = (self._section + 1) % self.corners.count
+        to_next = np.mod(self.corners.brake_s_m[nxt] - self._s, track.length_m)
+        self._braking_for = np.where(to_next <= BRAKE_APPROACH_M, nxt,
+                                     np.where(self._braking_zone, self._section, -1))
         self._turning_zone = (self.corners.ahead_m(self._s, self.corners.turn_in_s_m) <= 5.0) & \
             self._braking_zone
         self.max_steer_rad = params.steering.max_angle_rad
@@ -414,7 +421,7 @@ class HumanDriver:
                 nxt = v[:, i]
         # its braking-point error: in a braking zone it aims for the speed of a station
         # ``brake_late_m`` behind it (late: faster than its own curve)
-        late = self.memory.brake_late_m[cars][:, sec] * self._braking_zone
+        late = self.memory.brake_late_m[cars][:, self._braking_for] * (self._braking_for >= 0)
         shifted = np.mod(self._s[None, :] - late, self.track.length_m)
         idx = np.clip(np.round(shifted / self._ds).astype(int), 0, self._s.size - 1)
         self._v_target[cars] = np.take_along_axis(v, idx, axis=1)

@@ -43,6 +43,10 @@ class Observation:
 
 
 class Driver(Protocol):
+    """What drives: ``act`` gives the controls for an observation. A driver may also have a
+    ``messages()`` method returning what it wants logged since its last call, as (car, topic,
+    time in s, message) tuples (a coach's instructions)."""
+
     name: str
 
     def act(self, obs: Observation) -> Controls: ...
@@ -165,6 +169,12 @@ class _Logs:
         w.write_many(TOPIC_TF, t, frame_transform_columns(
             t, block["x"][:, car], block["y"][:, car], block["z"][:, car], block["quat"][:, car]))
 
+    def message(self, car: int, topic: str, t_s: float, payload: dict) -> None:
+        """A message of the driver's own (an instruction) in car ``car``'s log."""
+        if self.alive[car]:
+            self.flush()
+            self.writers[car].write(topic, int(round(t_s * 1e9)), payload)
+
     def lap(self, event: LapEvent) -> None:
         self.flush()
         self.writers[event.car].write(TOPIC_LAP, int(round(event.t * 1e9)), {
@@ -204,6 +214,9 @@ def drive(world: World, driver: Driver, duration_s: float, *, n_cars: int = 1,
         for _ in range(int(math.ceil(duration_s / dt - 1e-9))):
             obs = Observation(state, pos)
             controls = driver.act(obs)
+            if logs and hasattr(driver, "messages"):
+                for car, topic, t_msg, payload in driver.messages():
+                    logs.message(car, topic, t_msg, payload)
             cars.set_controls(controls)
             ax, ay, v_prev = _body_acceleration(state, v_prev, dt)
             cols = _sample_columns(state, pos, controls, ax, ay)

@@ -16,7 +16,8 @@ from tracks.errors import TrackFileError
 from tracks.geometry import Track
 from vehicles.params import ParameterError, load_vehicle
 
-DRIVERS = ("path_follower", "accel", "braking", "step_steer", "rest", "expert")
+DRIVERS = ("path_follower", "accel", "braking", "step_steer", "rest", "expert", "human")
+COACHES = ("none", "oracle")
 
 EXIT_BAD_INPUT = 2
 
@@ -140,12 +141,19 @@ def _drive(args: argparse.Namespace) -> int:
         "rest": lambda: PedalSchedule(lambda t: 0.0 * t, lambda t: 0.3 + 0.0 * t, name="rest"),
         "expert": lambda: _expert(track, params),
     }
-    driver = drivers[args.driver]()
+    metadata = {}
+    if args.driver == "human":
+        driver, line_csv = _human(track, params, world, args)
+        metadata = {"coach": args.coach, "driver_profile": args.profile}
+    else:
+        driver = drivers[args.driver]()
     attachments = {}
     if args.driver == "expert":
         attachments["raceline.csv"] = ("text/csv", driver.line_csv)
+    if args.driver == "human":
+        attachments["raceline.csv"] = ("text/csv", line_csv)
     result = drive(world, driver, args.duration, log_paths=[Path(args.out)], laps=args.laps,
-                   seed=args.seed, attachments=attachments)
+                   seed=args.seed, attachments=attachments, metadata=metadata)
     if args.driver == "expert":
         ms = np.array(driver.stats.solve_ms)
         print(f"expert     {ms.size} solves, median {np.median(ms):.1f} ms, 99th percentile "
@@ -188,20 +196,45 @@ def _raceline(args: argparse.Namespace) -> int:
     return 0
 
 
-def _expert(track: Track, params):
-    """The expert on the track's racing line: the shipped one, else a cached or fresh solve."""
-    from drivers.expert import ExpertDriver, cache_dir
+def _human(track: Track, params, world, args):
+    """A human-proxy student of the named profile, taught by the named coach."""
+    from coach.oracle import OracleTeacher
+    from drivers.human import HumanDriver, ProfileError, profile
+    from study.coaching import CoachedDriver
+
+    if args.coach not in COACHES:
+        raise CliError(f"unknown coach {args.coach!r}; known: {', '.join(COACHES)}")
+    try:
+        student_profile = profile(args.profile)
+    except ProfileError as exc:
+        raise CliError(str(exc)) from None
+    line, path = _racing_line(track, params)
+    students = HumanDriver(track, line, params, [student_profile], seed=args.seed,
+                           control_dt_s=world.config.control_dt_s)
+    teacher = OracleTeacher(line, track.length_m, 1) if args.coach == "oracle" else None
+    return CoachedDriver(students, teacher), path.read_bytes()
+
+
+def _racing_line(track: Track, params):
+    """The track's racing line: the shipped one, else a cached or fresh solve; and its file."""
+    from drivers.expert import cache_dir
     from drivers.raceline import (RacelineSettings, cache_key, cached_raceline, read_meta,
                                   read_raceline_csv, shipped_path)
 
     shipped = shipped_path(track.name, params.name)
     if shipped.exists() and read_meta(shipped).get("key") == cache_key(track, params,
                                                                        RacelineSettings()):
-        path = shipped
-        line = read_raceline_csv(path)
-    else:
-        print(f"solving the racing line of {track.name} ...", file=sys.stderr, flush=True)
-        line, _, path = cached_raceline(track, params, cache_dir().parent / "racelines")
+        return read_raceline_csv(shipped), shipped
+    print(f"solving the racing line of {track.name} ...", file=sys.stderr, flush=True)
+    line, _, path = cached_raceline(track, params, cache_dir().parent / "racelines")
+    return line, path
+
+
+def _expert(track: Track, params):
+    """The expert on the track's racing line."""
+    from drivers.expert import ExpertDriver
+
+    line, path = _racing_line(track, params)
     driver = ExpertDriver(track, line, params)
     driver.line_csv = path.read_bytes()
     return driver
@@ -262,6 +295,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=300.0, help="longest run, s")
     p.add_argument("--laps", type=int, default=None, help="stop after this many laps")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--profile", default="intermediate",
+                   help="the human proxy's profile (novice, intermediate, advanced)")
+    p.add_argument("--coach", default="none",
+                   help="who teaches the human proxy: none or oracle")
     p.add_argument("--out", required=True, help="MCAP log to write")
     p.set_defaults(func=_drive)
 

@@ -1,0 +1,112 @@
+"""Human-proxy students: profiles checked, a seeded population, the same student driving the same
+way twice, instructions changing its own state the way they say, and its practice curve."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from coach.instructions import Instruction
+from drivers.human import (PROFILES, DriverProfile, HumanDriver, ProfileError, profile,
+                           sample_population)
+from drivers.raceline import read_raceline_csv, shipped_path
+from sim.run import drive
+from sim.world import build_world
+from tracks.catalog import load_track
+from vehicles.params import load_vehicle
+
+
+@pytest.fixture(scope="module")
+def setup():
+    track, params = load_track("thunderhill_west"), load_vehicle()
+    line = read_raceline_csv(shipped_path(track.name, params.name))
+    return track, params, line
+
+
+def test_profiles_out_of_range_or_unknown_are_named() -> None:
+    with pytest.raises(ProfileError, match="reaction_s"):
+        DriverProfile(name="slowpoke", reaction_s=2.0).validate()
+    with pytest.raises(ProfileError, match="grip_ceiling"):
+        DriverProfile(grip_fraction=0.9, grip_ceiling=0.8).validate()
+    with pytest.raises(ProfileError, match="novice, intermediate, advanced"):
+        profile("pro")
+    for p in PROFILES.values():
+        p.validate()
+
+
+def test_the_population_is_seeded_and_spans_novice_to_intermediate() -> None:
+    a, b = sample_population(20, seed=4), sample_population(20, seed=4)
+    assert a == b and a != sample_population(20, seed=5)
+    grip = np.array([p.grip_fraction for p in a])
+    lo, hi = PROFILES["novice"].grip_fraction, PROFILES["intermediate"].grip_fraction
+    assert grip.min() < lo + 0.3 * (hi - lo) and grip.max() > hi - 0.3 * (hi - lo)
+    for p in a:
+        p.validate()
+
+
+class _Speaker:
+    """A student driven with instructions spoken at given times (a scripted teacher)."""
+
+    def __init__(self, student: HumanDriver, script: dict[float, str]) -> None:
+        self.student, self.script, self.name = student, dict(script), "human"
+
+    def act(self, obs):
+        t = float(obs.state.t[0])
+        for at, category in list(self.script.items()):
+            if t >= at:
+                self.student.hear([Instruction(t, 0, category, "oracle")])
+                del self.script[at]
+        return self.student.act(obs)
+
+
+def _run(setup, seconds, script=None, seed=0, **change):
+    track, params, line = setup
+    world = build_world(track, params)
+    p = dataclasses.replace(profile("intermediate"), compliance=1.0, **change)
+    student = HumanDriver(track, line, params, [p], seed=seed,
+                          control_dt_s=world.config.control_dt_s)
+    driver = _Speaker(student, script or {})
+    return drive(world, driver, seconds).samples, student
+
+
+def test_the_same_student_and_seed_drive_the_same(setup) -> None:
+    a, _ = _run(setup, 8.0, seed=3)
+    b, _ = _run(setup, 8.0, seed=3)
+    c, _ = _run(setup, 8.0, seed=4)
+    np.testing.assert_array_equal(a["steer_cmd"], b["steer_cmd"])
+    assert not np.array_equal(a["steer_cmd"], c["steer_cmd"])
+
+
+def test_stay_left_moves_its_line_left_and_brake_makes_it_brake_earlier(setup) -> None:
+    track, params, line = setup
+    quiet, _ = _run(setup, 30.0)
+    # spoken on the straight before the first corner's braking point (s about 160 m)
+    left, student = _run(setup, 30.0, {6.0: "stay_left"})
+    assert student.acted and student.acted[0][2] == "stay_left"
+    t = quiet["t"][:, 0]
+    after = (t > 8.0) & (t < 14.0)
+    shift = np.mean(left["n"][after, 0] - quiet["n"][after, 0])
+    assert shift > 0.2  # left is positive
+    braked, _ = _run(setup, 30.0, {6.0: "brake"})
+
+    def first_braking(samples):
+        on = np.flatnonzero((samples["brake"][:, 0] > 0.05) & (samples["t"][:, 0] > 6.0))
+        return float(samples["s"][on[0], 0]) if on.size else np.inf
+
+    assert first_braking(braked) < first_braking(quiet) - 2.0
+
+
+def test_the_practice_curve_closes_the_gap_to_the_ceiling(setup) -> None:
+    track, params, line = setup
+    p = dataclasses.replace(profile("novice"), consistency_sd=0.0)
+    student = HumanDriver(track, line, params, [p])
+    grip0 = student.memory.grip[0].copy()
+    student._lap_off[0, 0] = 10  # the first corner ended off the track
+    student._learn(0, 0)
+    g = student.memory.grip[0]
+    rate = p.learning_rate
+    np.testing.assert_allclose(g[1:], grip0[1:] + rate * (p.grip_ceiling - grip0[1:]))
+    assert g[0] < grip0[0]  # where it went off it backs off
+    assert student.outcomes[0].off_samples[0] == 10
