@@ -1,0 +1,187 @@
+"""The oracle teacher: a rule-based instructor that watches a student against the racing line and speaks.
+
+Ten times a second it judges, for every car of a batch, the student's last half second against
+the racing line at the same station: lateral offset, speed, and rotation, in the context of the
+corner ahead (``tracks.corners``: approach and braking zone, turn-in, exit). Each instruction of
+the vocabulary gets a score, about 1 for a clear error:
+
+- ``brake``: faster than the line from the braking point to the apex, or off the brake where the
+  line brakes hard;
+- ``accelerate``: slower than the line past the apex or on a straight, and not at full throttle;
+- ``stay_left`` / ``stay_right``: right / left of the line, more so where the line matters (from
+  the braking point through the apex);
+- ``turn``: at turn-in, rotating less than the line does.
+
+The teacher also keeps a running estimate of each student's habitual errors (the same scores,
+averaged over about half a minute). ``gamma`` weighs that skill estimate against the immediate
+error, as the paper's semi-synthetic teachers weigh the skill vector against the scenario's label:
+0 speaks about what just happened, 1 about what the student usually does wrong (where it applies
+now). The most urgent category is spoken when its weighted score clears a bar that the teacher
+moves to speak about once every ``interval_s`` on average (lowered while silent, raised after
+speaking), and never within ``min_gap_s`` of its last instruction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coach.instructions import CATEGORIES, INDEX, Instruction
+from tracks.corners import Corners, find_corners
+
+JUDGE_S = 0.5  # the stretch of driving each judgement averages
+SPEED_ERROR_MPS = 3.0  # a speed error of this much scores 1
+LATERAL_ERROR_M = 1.0  # a lateral error of this much scores 1
+ROTATION_ERROR_RADPS = 0.1  # a rotation short of the line's by this much scores 1
+LINE_BRAKES_MPS2 = -3.0  # the line brakes hard below this deceleration
+APPROACH_S = 1.5  # the approach to a braking point, in time at the student's speed
+TURN_IN_WINDOW_S = (0.8, 0.4)  # turn-in: from this long before it to this long after
+BAR_LIMITS = (0.05, 20.0)  # the speaking bar stays within these scores
+
+
+@dataclass(frozen=True)
+class OracleSettings:
+    """How the oracle teacher speaks.
+
+    Attributes:
+      gamma: weight of the student's habitual errors against the immediate one (0 to 1).
+      interval_s: mean interval between instructions it aims for.
+      min_gap_s: shortest interval between two instructions.
+      decide_hz: how often it considers speaking.
+      skill_memory_s: time constant of its running estimate of a student's habitual errors.
+      bar_step: how far (log) its speaking bar moves after an instruction; the bar falls by
+        the same amount over ``interval_s`` of silence.
+      start_bar: the score an instruction needs at first.
+    """
+
+    gamma: float = 0.0
+    interval_s: float = 4.0
+    min_gap_s: float = 1.5
+    decide_hz: float = 10.0
+    skill_memory_s: float = 30.0
+    bar_step: float = 0.3
+    start_bar: float = 1.0
+
+    def validate(self) -> OracleSettings:
+        checks = {"gamma": 0.0 <= self.gamma <= 1.0, "interval_s": self.interval_s > 0.0,
+                  "min_gap_s": 0.0 <= self.min_gap_s < self.interval_s,
+                  "decide_hz": 0.5 <= self.decide_hz <= 100.0,
+                  "skill_memory_s": self.skill_memory_s > 0.0, "bar_step": self.bar_step > 0.0,
+                  "start_bar": BAR_LIMITS[0] <= self.start_bar <= BAR_LIMITS[1]}
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"oracle settings: {name} = {getattr(self, name)!r} is out of "
+                                 "range")
+        return self
+
+
+class OracleTeacher:
+    """The rule-based instructor for a batch of students (one per car)."""
+
+    source = "oracle"
+
+    def __init__(self, line, track_length_m: float, n_cars: int,
+                 settings: OracleSettings = OracleSettings()) -> None:
+        """``line`` is the racing line (any object with the arrays ``s_m``, ``n_m``, ``vx_mps``,
+        ``ax_mps2``, ``r_radps`` and ``kappa_radpm`` along the lap)."""
+        self.cfg = settings.validate()
+        self.length_m = float(track_length_m)
+        self.n = int(n_cars)
+        self._s = np.asarray(line.s_m, dtype=float)
+        self._ds = self.length_m / self._s.size
+        self._n_line = np.asarray(line.n_m, dtype=float)
+        self._v_line = np.asarray(line.vx_mps, dtype=float)
+        self._ax_line = np.asarray(line.ax_mps2, dtype=float)
+        self._r_line = np.asarray(line.r_radps, dtype=float)
+        self.corners: Corners = find_corners(self._s, self._v_line, line.kappa_radpm,
+                                             self.length_m)
+        self._period_s = 1.0 / self.cfg.decide_hz
+        self._next_t = -np.inf
+        self._samples: list[tuple[float, np.ndarray]] = []  # judged stretch: (t, [fields, cars])
+        self._skill = np.zeros((len(CATEGORIES), self.n))
+        self._bar = np.full(self.n, self.cfg.start_bar)
+        self._last_spoken = np.full(self.n, -np.inf)
+        self.spoken: list[Instruction] = []
+
+    def _at(self, values: np.ndarray, s: np.ndarray) -> np.ndarray:
+        return values[np.round(np.mod(s, self.length_m) / self._ds).astype(int) % self._s.size]
+
+    def scores(self, stretch: np.ndarray) -> np.ndarray:
+        """Immediate scores [categories, cars] of a judged stretch [samples, fields, cars]
+        (fields: station, offset, speed, yaw rate, throttle, brake): each error against the
+        line at the sample's own station, averaged over the stretch, in the context of the
+        latest sample's place on the lap."""
+        s_all, n_all, v_all, r_all, throttle, brake = (stretch[:, i] for i in range(6))
+        speed_all = np.maximum(v_all, 1.0)
+        e_n = (n_all - self._at(self._n_line, s_all)).mean(axis=0)  # positive: left of it
+        e_v = (speed_all - self._at(self._v_line, s_all)).mean(axis=0)  # positive: faster
+        r_line_all = self._at(self._r_line, s_all)
+        short = np.maximum(np.abs(r_line_all) - r_all * np.sign(r_line_all), 0.0).mean(axis=0)
+        s, speed = s_all[-1], speed_all[-1]
+        c = self.corners
+        k = c.section(s)
+        to_apex = c.ahead_m(s, c.apex_s_m)
+        to_turn_in = c.ahead_m(s, c.turn_in_s_m)
+        # the next corner's braking point, seen from the end of this section
+        to_next_brake = np.mod(c.brake_s_m[(k + 1) % c.count] - s, self.length_m)
+        braking_zone = to_apex >= 0.0
+        approach = to_next_brake <= speed * APPROACH_S
+        past_apex = to_apex < 0.0
+        # off the brake all through a stretch where the line brakes hard all through it
+        idle = ((self._at(self._ax_line, s_all) < LINE_BRAKES_MPS2) & (brake < 0.05)).all(axis=0)
+        out = np.zeros((len(CATEGORIES), s.size))
+        out[INDEX["brake"]] = (braking_zone | approach) * (
+            np.maximum(e_v, 0.0) / SPEED_ERROR_MPS
+            + 0.5 * idle)
+        out[INDEX["accelerate"]] = (past_apex & ~approach) * (throttle.mean(axis=0) < 0.8) * \
+            np.maximum(-e_v, 0.0) / SPEED_ERROR_MPS
+        where = np.where(braking_zone, 1.0, 0.5)  # the line matters most into a corner
+        out[INDEX["stay_left"]] = where * np.maximum(-e_n, 0.0) / LATERAL_ERROR_M
+        out[INDEX["stay_right"]] = where * np.maximum(e_n, 0.0) / LATERAL_ERROR_M
+        before, after = TURN_IN_WINDOW_S
+        turning = (to_turn_in <= speed * before) & (to_turn_in >= -speed * after)
+        out[INDEX["turn"]] = turning * (np.abs(self._at(self._r_line, s)) > 0.05) * \
+            short / ROTATION_ERROR_RADPS
+        return out
+
+    def observe(self, t_s: float, s_m, n_m, vx_mps, yaw_rate_radps, throttle, brake
+                ) -> list[Instruction]:
+        """One sample of every car (arrays over cars; s is the lap station); returns the
+        instructions spoken at this sample (at most one per car)."""
+        sample = np.vstack([np.mod(np.asarray(s_m, dtype=float), self.length_m), n_m, vx_mps,
+                            yaw_rate_radps, throttle, brake]).astype(float)
+        if sample.shape[1] != self.n:
+            raise ValueError(f"oracle: {sample.shape[1]} cars observed, {self.n} expected")
+        self._samples.append((float(t_s), sample))
+        while self._samples[0][0] < t_s - JUDGE_S:
+            self._samples.pop(0)
+        if t_s < self._next_t - 1e-9:
+            return []
+        dt = self._period_s if np.isfinite(self._next_t) else 0.0
+        self._next_t = t_s + self._period_s
+        now = self.scores(np.stack([x for _, x in self._samples]))
+        alpha = dt / self.cfg.skill_memory_s
+        self._skill += alpha * (now - self._skill)
+        # the habitual error counts where its category applies now
+        applies = now > 0.0
+        applies[INDEX["stay_left"]] = applies[INDEX["stay_right"]] = True
+        g = self.cfg.gamma
+        weighted = (1.0 - g) * now + g * self._skill * applies
+        best = np.argmax(weighted, axis=0)
+        score = weighted[best, np.arange(self.n)]
+        # the bar falls while silent, so that it speaks every interval_s on average
+        self._bar *= np.exp(-self.cfg.bar_step * dt / self.cfg.interval_s)
+        ready = (t_s - self._last_spoken >= self.cfg.min_gap_s - 1e-9) & (score > self._bar)
+        out = []
+        for car in np.flatnonzero(ready):
+            total = float(weighted[:, car].sum())
+            probs = tuple(float(x) for x in weighted[:, car] / total)
+            ins = Instruction(t_s=float(t_s), car=int(car), category=CATEGORIES[best[car]],
+                              source=self.source, probabilities=probs)
+            out.append(ins)
+            self._last_spoken[car] = t_s
+            self._bar[car] *= np.exp(self.cfg.bar_step)
+        np.clip(self._bar, *BAR_LIMITS, out=self._bar)
+        self.spoken.extend(out)
+        return out

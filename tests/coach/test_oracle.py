@@ -1,0 +1,133 @@
+"""The oracle teacher on synthetic students along Thunderhill's racing line: it says what the
+student does wrong, where it does it, at a human rate, and gamma moves it from the moment to the
+habit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coach.instructions import CATEGORIES
+from coach.oracle import OracleSettings, OracleTeacher
+from drivers.raceline import read_raceline_csv, shipped_path
+
+DT = 0.02
+
+
+@pytest.fixture(scope="module")
+def line():
+    return read_raceline_csv(shipped_path("thunderhill_west", "lc500"))
+
+
+def _drive(line, seconds, offset=lambda s, t: 0.0 * s, faster=lambda s, t: 0.0 * s,
+           cars=1, settings=OracleSettings()):
+    """A synthetic student per car: the racing line's path and speed, plus an offset (m, left
+    positive) and a speed error (m/s) as functions of station and time; returns the teacher."""
+    length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
+    teacher = OracleTeacher(line, length, cars, settings)
+    teacher.trace = []  # (t, stations) of the drive, for where an instruction was spoken
+    s = np.zeros(cars)
+    for step in range(int(seconds / DT)):
+        t = step * DT
+        v_line = np.interp(s, line.s_m, line.vx_mps, period=length)
+        v = np.maximum(v_line + faster(s, t), 3.0)
+        n = np.interp(s, line.s_m, line.n_m, period=length) + offset(s, t)
+        r = v * np.interp(s, line.s_m, line.r_radps / line.vx_mps, period=length)
+        accel = np.interp(s, line.s_m, line.ax_mps2, period=length)
+        throttle = np.where(accel > 0.5, 1.0, 0.2)
+        brake = np.where(accel < -3.0, 0.6, 0.0)
+        teacher.observe(t, s, n, v, r, throttle, brake)
+        teacher.trace.append((t, s.copy()))
+        s = np.mod(s + v * DT, length)
+    return teacher
+
+
+def _categories(teacher, car=0):
+    return [i.category for i in teacher.spoken if i.car == car]
+
+
+def test_a_student_right_of_the_line_is_told_to_stay_left(line) -> None:
+    teacher = _drive(line, 200.0, offset=lambda s, t: -2.0 + 0.0 * s)
+    said = _categories(teacher)
+    assert said.count("stay_left") > 0.8 * len(said) and "stay_right" not in said
+
+
+def test_a_student_too_fast_into_one_corner_is_told_to_brake_there(line) -> None:
+    length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
+    teacher = OracleTeacher(line, length, 1)
+    k = int(np.argmin(teacher.corners.apex_speed_mps))  # the slowest corner
+    brake_s, apex_s = teacher.corners.brake_s_m[k], teacher.corners.apex_s_m[k]
+
+    def faster(s, t):
+        into = np.mod(s - brake_s, length) <= np.mod(apex_s - brake_s, length)
+        return np.where(into, 6.0, 0.0)
+
+    teacher = _drive(line, 300.0, faster=faster)
+    brakes = [i for i in teacher.spoken if i.category == "brake"]
+    assert len(brakes) >= 2  # once a lap at least
+    t_trace = np.array([t for t, _ in teacher.trace])
+    s_trace = np.array([s[0] for _, s in teacher.trace])
+    for ins in brakes:  # where the error is, or on the approach to it
+        at = s_trace[np.searchsorted(t_trace, ins.t_s)]
+        into = np.mod(at - brake_s, length)
+        assert into <= np.mod(apex_s - brake_s, length) or into >= length - 60.0
+
+
+def test_a_student_slow_out_of_the_corners_is_told_to_accelerate(line) -> None:
+    length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
+    teacher = OracleTeacher(line, length, 1)
+    corners = teacher.corners
+
+    def slower(s, t):
+        past_apex = corners.ahead_m(s, corners.apex_s_m) < 0.0
+        return np.where(past_apex, -6.0, 0.0)
+
+    said = _categories(_drive(line, 300.0, faster=slower))
+    assert said.count("accelerate") > 0.5 * len(said)
+
+
+def test_it_speaks_about_every_four_seconds_and_never_twice_within_one_and_a_half(line) -> None:
+    rng = np.random.default_rng(3)
+    # a wandering student: offset and speed errors that drift on a few seconds' scale
+    times = np.arange(0.0, 620.0, 1.0)
+    drift_n = np.cumsum(rng.normal(0.0, 0.4, times.size)) * 0.3
+    drift_v = np.cumsum(rng.normal(0.0, 0.6, times.size)) * 0.3
+    offset = lambda s, t: np.interp(t, times, np.clip(drift_n, -2.5, 2.5)) + 0.0 * s  # noqa: E731
+    faster = lambda s, t: np.interp(t, times, np.clip(drift_v, -5, 5)) + 0.0 * s  # noqa: E731
+    teacher = _drive(line, 600.0, offset=offset, faster=faster)
+    t = np.array([i.t_s for i in teacher.spoken])
+    gaps = np.diff(t)
+    assert gaps.min() >= 1.5 - 1e-9
+    assert 3.0 <= gaps.mean() <= 5.0
+    assert all(abs(sum(i.probabilities) - 1.0) < 1e-9 for i in teacher.spoken)
+
+
+def test_gamma_moves_it_from_the_moment_to_the_habit(line) -> None:
+    # mostly 1.5 m left of the line, but right of it for 3 s in every 12
+    def offset(s, t):
+        return np.where(np.mod(t, 12.0) < 3.0, -1.2, 1.5) + 0.0 * s
+
+    share = {}
+    for gamma in (0.0, 1.0):
+        teacher = _drive(line, 400.0, offset=offset, settings=OracleSettings(gamma=gamma))
+        moments = [i for i in teacher.spoken if np.mod(i.t_s, 12.0) < 3.0 and i.t_s > 60.0]
+        lateral = [i.category for i in moments if i.category in ("stay_left", "stay_right")]
+        share[gamma] = lateral.count("stay_right") / max(len(lateral), 1)
+    # in the moments the student is right of the line: the moment says "left", the habit "right"
+    assert share[0.0] < 0.2 and share[1.0] > 0.6
+
+
+def test_cars_are_taught_independently(line) -> None:
+    offsets = np.array([-2.0, 2.0])
+    teacher = _drive(line, 120.0, offset=lambda s, t: offsets + 0.0 * s, cars=2)
+    assert set(_categories(teacher, 0)) <= {"stay_left", "brake", "accelerate", "turn"}
+    assert "stay_left" in _categories(teacher, 0) and "stay_right" in _categories(teacher, 1)
+    assert "stay_left" not in _categories(teacher, 1)
+
+
+def test_settings_out_of_range_are_named() -> None:
+    with pytest.raises(ValueError, match="gamma"):
+        OracleSettings(gamma=1.5).validate()
+    with pytest.raises(ValueError, match="min_gap_s"):
+        OracleSettings(min_gap_s=5.0).validate()
+    assert CATEGORIES[0] == "brake"
