@@ -1,0 +1,199 @@
+"""Training windows cut from driving logs: ego history, local map, future, skill and teacher labels.
+
+A window is anchored at a time t0 of a logged session, resampled at 10 Hz: the history is the
+4 s up to and including t0, the future the 4 s after it. Everything is in the car's frame at t0
+(x forward, y left):
+
+- ``history`` [H, 10]: position x, y; heading relative to t0 as cos and sin; vx, vy and yaw rate;
+  steer, throttle and brake.
+- ``map`` [4, P, 2] with ``map_mask`` [4, P]: the left edge, centre line, right edge and racing
+  line as polylines of P points from ``MAP_BEHIND_M`` behind the car's station to
+  ``MAP_AHEAD_M`` ahead of it (the mask marks points that exist; here all do, the layout of
+  MTR's polyline encoders).
+- ``future`` [F, 2]: positions after t0.
+- ``skill`` [4]: computed offline from the whole window (history and future): steering
+  smoothness (RMS of the steering rate, rad/s), mean distance from the racing line (m), mean
+  speed over the racing line's at the same stations, and the share of time out of bounds (two or
+  more wheels off).
+- ``labels`` [5]: the instructions spoken in the future horizon (t0, t0 + 4 s], one per category
+  of ``coach.instructions.CATEGORIES``; ``labelled`` says whether the session had a teacher at all
+  (an uncoached session's windows are unlabelled, not "no instruction").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coach.instructions import CATEGORIES, INDEX
+from sim.recording import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_STATE, RunLog
+from tracks.geometry import Track
+
+RATE_HZ = 10.0
+HISTORY_S = 4.0
+FUTURE_S = 4.0
+MAP_POINTS = 32
+MAP_BEHIND_M = 20.0
+MAP_AHEAD_M = 150.0
+HISTORY_FEATURES = ("x_m", "y_m", "cos_dpsi", "sin_dpsi", "vx_mps", "vy_mps", "yaw_rate_radps",
+                    "steer_rad", "throttle", "brake")
+POLYLINES = ("left_edge", "centre_line", "right_edge", "racing_line")
+SKILL_FEATURES = ("steering_rate_rms_radps", "line_distance_m", "speed_over_line",
+                  "out_of_bounds_share")
+
+
+@dataclass
+class Windows:
+    """A batch of windows (arrays over windows first).
+
+    Attributes:
+      history: [N, H, 10] ego history in the car's frame at t0 (``HISTORY_FEATURES``).
+      map: [N, 4, P, 2] polylines in the car's frame at t0 (``POLYLINES``).
+      map_mask: [N, 4, P] True where a polyline point exists.
+      future: [N, F, 2] future positions in the car's frame at t0.
+      skill: [N, 4] skill vector (``SKILL_FEATURES``).
+      labels: [N, 5] instructions in the future horizon (``CATEGORIES``), 0 or 1.
+      labelled: [N] True where the session had a teacher.
+      t0_s: [N] anchor times.
+      lap: [N] lap under way at t0.
+      driver: [N] the session's driver (its profile or name).
+    """
+
+    history: np.ndarray
+    map: np.ndarray
+    map_mask: np.ndarray
+    future: np.ndarray
+    skill: np.ndarray
+    labels: np.ndarray
+    labelled: np.ndarray
+    t0_s: np.ndarray
+    lap: np.ndarray
+    driver: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="U64"))
+
+    @property
+    def count(self) -> int:
+        return int(self.history.shape[0])
+
+    def validate(self) -> Windows:
+        """The batch itself; inconsistent shapes or non-finite values are a ``ValueError``."""
+        n = self.count
+        h, f = int(round(HISTORY_S * RATE_HZ)), int(round(FUTURE_S * RATE_HZ))
+        shapes = {"history": (n, h, len(HISTORY_FEATURES)), "map": (n, 4, MAP_POINTS, 2),
+                  "map_mask": (n, 4, MAP_POINTS), "future": (n, f, 2),
+                  "skill": (n, len(SKILL_FEATURES)), "labels": (n, len(CATEGORIES)),
+                  "labelled": (n,), "t0_s": (n,), "lap": (n,), "driver": (n,)}
+        for name, shape in shapes.items():
+            value = getattr(self, name)
+            if value.shape != shape:
+                raise ValueError(f"windows: {name} has shape {value.shape}, expected {shape}")
+        for name in ("history", "map", "future", "skill", "labels", "t0_s"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ValueError(f"windows: {name} holds non-finite values")
+        return self
+
+    @staticmethod
+    def concatenate(parts: list[Windows]) -> Windows:
+        names = [f for f in Windows.__dataclass_fields__]
+        return Windows(**{k: np.concatenate([getattr(p, k) for p in parts]) for k in names})
+
+
+def _to_frame(x, y, x0, y0, yaw0):
+    """World points to the car's frame at (x0, y0, yaw0); broadcasting over leading axes."""
+    dx, dy = x - x0, y - y0
+    c, s = np.cos(yaw0), np.sin(yaw0)
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
+
+
+def cut_windows(log: RunLog, track: Track, line, stride_s: float = 1.0,
+                driver: str | None = None) -> Windows:
+    """Every window of ``log`` whose history and future lie inside the session, anchored every
+    ``stride_s``; ``line`` is the session's racing line (``drivers.raceline.RacingLine``).
+    Samples after a run diverged are not used."""
+    state = log.topics.get(TOPIC_STATE)
+    controls = log.topics.get(TOPIC_CONTROLS)
+    if state is None or controls is None or len(state["t"]) < 2:
+        raise ValueError(f"{log.path}: no vehicle state and controls to cut windows from")
+    valid = state["valid"].astype(bool) if "valid" in state else np.ones(len(state["t"]), bool)
+    t_all = state["t"][valid]
+    h_n, f_n = int(round(HISTORY_S * RATE_HZ)), int(round(FUTURE_S * RATE_HZ))
+    dt = 1.0 / RATE_HZ
+    first, last = t_all[0] + (h_n - 1) * dt, t_all[-1] - f_n * dt
+    t0 = np.arange(first, last + 1e-9, stride_s)
+    empty = driver or log.metadata.get("driver", "unknown")
+    if t0.size == 0:
+        return _empty(empty)
+    # 10 Hz grid per window: [N, H + F]
+    offsets = np.arange(-(h_n - 1), f_n + 1) * dt
+    grid = t0[:, None] + offsets[None, :]
+    length = track.length_m
+
+    state = {k: v[valid] for k, v in state.items() if len(v) == len(valid)}
+
+    def at(cols, name):
+        return np.interp(grid, cols["t"], cols[name])
+
+    yaw_g = np.interp(grid, t_all, np.unwrap(state["yaw"]))
+    x_g, y_g = at(state, "x"), at(state, "y")
+    # stations unwrapped before interpolating (the lap wraps at the start line)
+    s_unwrapped = np.concatenate([[0.0], np.cumsum((np.diff(state["s"]) + length / 2)
+                                                   % length - length / 2)]) + state["s"][0]
+    s_g = np.mod(np.interp(grid, t_all, s_unwrapped), length)
+    h = slice(0, h_n)
+    i0 = h_n - 1  # t0's column
+    x0, y0, yaw0 = x_g[:, i0:i0 + 1], y_g[:, i0:i0 + 1], yaw_g[:, i0:i0 + 1]
+    pos = _to_frame(x_g, y_g, x0, y0, yaw0)
+    dpsi = yaw_g - yaw0
+    history = np.concatenate([
+        pos[:, h], np.cos(dpsi[:, h, None]), np.sin(dpsi[:, h, None]),
+        at(state, "vx")[:, h, None], at(state, "vy")[:, h, None],
+        at(state, "yaw_rate")[:, h, None], at(controls, "steer")[:, h, None],
+        at(controls, "throttle")[:, h, None], at(controls, "brake")[:, h, None]], axis=2)
+    future = pos[:, h_n:]
+
+    # the map around the car's station at t0
+    s0 = s_g[:, i0]
+    stations = s0[:, None] + np.linspace(-MAP_BEHIND_M, MAP_AHEAD_M, MAP_POINTS)[None, :]
+    wl, wr = track.widths(np.mod(stations, length))
+    n_line = np.interp(np.mod(stations, length), line.s_m, line.n_m, period=length)
+    polylines = []
+    for n in (wl, np.zeros_like(wl), -wr, n_line):
+        xy = track.to_xy(np.mod(stations, length), n)
+        polylines.append(_to_frame(xy[..., 0], xy[..., 1], x0, y0, yaw0))
+    local_map = np.stack(polylines, axis=1)
+
+    # skill over the whole window
+    steer = at(controls, "steer")
+    steer_rate = np.diff(steer, axis=1) / dt
+    n_g = at(state, "n")
+    v_g = at(state, "vx")
+    line_n = np.interp(s_g, line.s_m, line.n_m, period=length)
+    line_v = np.interp(s_g, line.s_m, line.vx_mps, period=length)
+    off = np.interp(grid, t_all, (state["wheels_off"] >= 2).astype(float)) >= 0.5
+    skill = np.stack([np.sqrt(np.mean(steer_rate ** 2, axis=1)),
+                      np.mean(np.abs(n_g - line_n), axis=1),
+                      np.mean(v_g / np.maximum(line_v, 1.0), axis=1),
+                      np.mean(off, axis=1)], axis=1)
+
+    # teacher labels in the future horizon
+    labels = np.zeros((t0.size, len(CATEGORIES)))
+    spoken = log.topics.get(TOPIC_INSTRUCTION)
+    coached = log.metadata.get("coach", "none") not in ("", "none")
+    if spoken is not None:
+        for t_spoken, category in zip(spoken["t"], spoken["category"]):
+            inside = (t_spoken > t0) & (t_spoken <= t0 + FUTURE_S + 1e-9)
+            labels[inside, INDEX[str(category)]] = 1.0
+    lap = np.floor(np.interp(t0, t_all, state["lap"])).astype(int)
+    return Windows(history=history, map=local_map, map_mask=np.ones(local_map.shape[:3], bool),
+                   future=future, skill=skill, labels=labels,
+                   labelled=np.full(t0.size, coached or spoken is not None), t0_s=t0, lap=lap,
+                   driver=np.full(t0.size, empty, dtype="U64")).validate()
+
+
+def _empty(driver: str) -> Windows:
+    h_n, f_n = int(round(HISTORY_S * RATE_HZ)), int(round(FUTURE_S * RATE_HZ))
+    return Windows(history=np.zeros((0, h_n, len(HISTORY_FEATURES))),
+                   map=np.zeros((0, 4, MAP_POINTS, 2)), map_mask=np.zeros((0, 4, MAP_POINTS), bool),
+                   future=np.zeros((0, f_n, 2)), skill=np.zeros((0, len(SKILL_FEATURES))),
+                   labels=np.zeros((0, len(CATEGORIES))), labelled=np.zeros(0, bool),
+                   t0_s=np.zeros(0), lap=np.zeros(0, int), driver=np.zeros(0, dtype="U64"))

@@ -1,0 +1,114 @@
+"""Windows cut from a logged session, read back from the session's own MCAP log: frames, map,
+skill and labels against the log's own samples; shards written atomically and read back."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from drivers.raceline import read_raceline_csv, shipped_path
+from drivers.scripted import PathFollower
+from sim.recording import TOPIC_INSTRUCTION, read_log
+from sim.run import drive
+from sim.world import build_world
+from study.shards import ShardError, list_shards, read_shard, write_shard
+from study.windows import (FUTURE_S, HISTORY_S, MAP_BEHIND_M, MAP_AHEAD_M, MAP_POINTS, RATE_HZ,
+                           cut_windows)
+from tracks.catalog import load_track
+from vehicles.params import load_vehicle
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    track, params = load_track("thunderhill_west"), load_vehicle()
+    line = read_raceline_csv(shipped_path(track.name, params.name))
+    path = tmp_path_factory.mktemp("windows") / "follower.mcap"
+    follower = PathFollower(track, speed_mps=22.0, lateral_g=0.5, offset_m=1.0,
+                            wheelbase_m=params.chassis.wheelbase_m)
+    drive(build_world(track, params), follower, 30.0, log_paths=[path])
+    return track, line, read_log(path)
+
+
+def test_windows_span_the_session_in_the_cars_frame(session) -> None:
+    track, line, log = session
+    w = cut_windows(log, track, line, stride_s=1.0)
+    st = log.topics["/vehicle/state"]
+    expected = int(np.floor((st["t"][-1] - st["t"][0] - HISTORY_S + 1 / RATE_HZ - FUTURE_S)
+                            / 1.0 + 1e-9)) + 1
+    assert w.count == expected
+    assert w.history.shape[1:] == (int(HISTORY_S * RATE_HZ), 10)
+    # at t0 the car is at its own origin, pointing along x
+    np.testing.assert_allclose(w.history[:, -1, :4], np.tile([0, 0, 1, 0], (w.count, 1)),
+                               atol=1e-9)
+    # the future runs ahead of the car: after 1 s it is about a second's travel forward
+    k = int(RATE_HZ) - 1
+    i = np.searchsorted(st["t"], w.t0_s[-1])
+    assert w.future[-1, k, 0] == pytest.approx(st["vx"][i], rel=0.1)
+    assert abs(w.future[-1, k, 1]) < 0.2 * w.future[-1, k, 0]
+    # the distance between consecutive history samples is the speed over the sample time
+    step = np.linalg.norm(np.diff(w.history[-1, :, :2], axis=0), axis=1)
+    np.testing.assert_allclose(step, w.history[-1, 1:, 4] / RATE_HZ, rtol=0.1, atol=0.05)
+
+
+def test_the_local_map_is_the_road_around_the_car(session) -> None:
+    track, line, log = session
+    w = cut_windows(log, track, line)
+    at_car = int(round(MAP_BEHIND_M / (MAP_BEHIND_M + MAP_AHEAD_M) * (MAP_POINTS - 1)))
+    left, centre, right, racing = (w.map[:, j, at_car] for j in range(4))
+    # the follower drives 1 m left of the centre line: the centre is about 1 m to its right,
+    # the left edge to its left and the right edge to its right, all about beside the car
+    np.testing.assert_allclose(centre[:, 1], -1.0, atol=0.35)
+    assert np.all(left[:, 1] > 1.0) and np.all(right[:, 1] < -1.0)
+    assert np.all(np.abs(centre[:, 0]) < 3.0)
+    assert w.map_mask.all()
+
+
+def test_skill_is_the_windows_own_driving(session) -> None:
+    track, line, log = session
+    w = cut_windows(log, track, line)
+    st = log.topics["/vehicle/state"]
+    length = track.length_m
+    for j in (0, w.count // 2, w.count - 1):
+        t0 = w.t0_s[j]
+        inside = (st["t"] >= t0 - HISTORY_S + 1 / RATE_HZ - 1e-9) & (st["t"] <= t0 + FUTURE_S + 1e-9)
+        n_line = np.interp(st["s"][inside], line.s_m, line.n_m, period=length)
+        v_line = np.interp(st["s"][inside], line.s_m, line.vx_mps, period=length)
+        assert w.skill[j, 1] == pytest.approx(np.mean(np.abs(st["n"][inside] - n_line)), rel=0.05)
+        assert w.skill[j, 2] == pytest.approx(np.mean(st["vx"][inside] / v_line), rel=0.03)
+        assert w.skill[j, 3] == pytest.approx(np.mean(st["wheels_off"][inside] >= 2), abs=0.05)
+    assert np.all(w.skill[:, 0] >= 0.0)
+
+
+def test_labels_are_the_instructions_in_the_future_horizon(session) -> None:
+    track, line, log = session
+    w = cut_windows(log, track, line)
+    assert not w.labelled.any() and not w.labels.any()  # an uncoached session: unlabelled
+    spoken = {"t": np.array([12.0, 12.5, 20.0]),
+              "category": np.array(["brake", "turn", "stay_left"], dtype=object)}
+    coached = dataclasses.replace(log, topics={**log.topics, TOPIC_INSTRUCTION: spoken},
+                                  metadata={**log.metadata, "coach": "oracle"})
+    w = cut_windows(coached, track, line)
+    assert w.labelled.all()
+    for j, t0 in enumerate(w.t0_s):
+        expect = {c for t, c in zip(spoken["t"], spoken["category"]) if t0 < t <= t0 + FUTURE_S}
+        got = {c for c, on in zip(("brake", "accelerate", "stay_left", "stay_right", "turn"),
+                                  w.labels[j]) if on}
+        assert got == expect
+
+
+def test_shards_round_trip_atomically_and_bad_ones_are_named(session, tmp_path) -> None:
+    track, line, log = session
+    w = cut_windows(log, track, line)
+    path = write_shard(w, tmp_path, 3)
+    assert list_shards(tmp_path) == [path] and [p.name for p in tmp_path.iterdir()] == [path.name]
+    back = read_shard(path)
+    for f in dataclasses.fields(w):
+        np.testing.assert_array_equal(getattr(back, f.name), getattr(w, f.name))
+    cut = tmp_path / "shard-00004.npz"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(ShardError, match="shard-00004.npz"):
+        read_shard(cut)
+    with pytest.raises(ShardError, match="no such shard"):
+        read_shard(tmp_path / "shard-00009.npz")
