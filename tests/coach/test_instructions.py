@@ -24,3 +24,11 @@ def test_an_unknown_category_is_named(category) -> None:
 def test_an_unknown_source_is_named() -> None:
     with pytest.raises(InstructionError, match="'coach'"):
         Instruction(t_s=1.0, car=0, category="brake", source="coach")
+
+
+def test_the_logs_know_the_same_vocabulary() -> None:
+    # sim/ may not import coach/, so the recorder keeps its own copy of the names
+    from sim.recording import INSTRUCTION_CATEGORIES, INSTRUCTION_SOURCES
+    from coach.instructions import SOURCES
+
+    assert INSTRUCTION_CATEGORIES == CATEGORIES and INSTRUCTION_SOURCES == SOURCES

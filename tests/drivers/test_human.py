@@ -110,3 +110,39 @@ def test_the_practice_curve_closes_the_gap_to_the_ceiling(setup) -> None:
     np.testing.assert_allclose(g[1:], grip0[1:] + rate * (p.grip_ceiling - grip0[1:]))
     assert g[0] < grip0[0]  # where it went off it backs off
     assert student.outcomes[0].off_samples[0] == 10
+
+
+def test_a_coached_drive_logs_the_teachers_instructions(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    from coach.instructions import CATEGORIES
+    from sim.recording import read_log
+
+    out = tmp_path / "coached.mcap"
+    run = subprocess.run([sys.executable, "-m", "study.cli", "drive", "--driver", "human",
+                          "--profile", "novice", "--coach", "oracle", "--duration", "40",
+                          "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    log = read_log(out)
+    assert log.metadata["coach"] == "oracle" and log.metadata["driver_profile"] == "novice"
+    spoken = log.topics["/coach/instruction"]
+    gaps = np.diff(spoken["t"])
+    assert len(spoken["t"]) >= 5 and gaps.min() >= 1.5 - 1e-6
+    assert set(spoken["category"]) <= set(CATEGORIES) and set(spoken["source"]) == {"oracle"}
+    assert log.attachments["raceline.csv"].startswith(b"# track: thunderhill_west")
+
+
+@pytest.mark.parametrize("flag, value, message", [("--profile", "pro", "unknown driver profile"),
+                                                  ("--coach", "model", "unknown coach")])
+def test_a_bad_profile_or_coach_is_named_and_writes_nothing(tmp_path, flag, value, message) -> None:
+    import subprocess
+    import sys
+
+    out = tmp_path / "bad.mcap"
+    run = subprocess.run([sys.executable, "-m", "study.cli", "drive", "--driver", "human",
+                          flag, value, "--duration", "5", "--out", str(out)],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode != 0 and message in run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())
