@@ -28,7 +28,7 @@ program plans one car at a time, on one compiled solver shared by the batch.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
