@@ -220,9 +220,6 @@ class Memory:
     brake_late_m: np.ndarray
     turn_early_m: np.ndarray
 
-    def copy(self) -> Memory:
-        return Memory(**{k: v.copy() for k, v in dataclasses.asdict(self).items()})
-
 
 @dataclass
 class _Pending:
@@ -279,7 +276,6 @@ class HumanDriver:
         self._section = self.corners.section(self._s)
         self._n_line = np.asarray(line.n_m, dtype=float)
         self._v_line = np.asarray(line.vx_mps, dtype=float)
-        self._kappa_line = np.asarray(line.kappa_radpm, dtype=float)
         lateral = self._v_line ** 2 * np.abs(np.asarray(line.kappa_radpm, dtype=float))
         self._cornering = lateral > CORNERING_MPS2
         # the grip the line finds at each station (its peak nearby: the line eases off the
