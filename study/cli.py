@@ -240,6 +240,26 @@ def _expert(track: Track, params):
     return driver
 
 
+def _dataset(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from study.dataset import DatasetConfig, DatasetError, generate
+
+    cfg = DatasetConfig(track=args.track, vehicle=args.vehicle, shards=args.shards,
+                        students=args.students, laps=args.laps, seed=args.seed,
+                        coach=args.coach, stride_s=args.stride, gamma=args.gamma)
+    try:
+        cfg.validate()
+        with tqdm(total=cfg.shards, desc="shards", unit="shard") as bar:
+            manifest = generate(cfg, args.out, workers=args.workers,
+                                progress=lambda index, entry: bar.update(1))
+    except DatasetError as exc:
+        raise CliError(str(exc)) from None
+    print(f"data set   {args.out}: {manifest['windows']} windows in {len(manifest['shards'])} "
+          f"shards ({cfg.coach} coach, seed {cfg.seed})")
+    return 0
+
+
 def _bench_sim(args: argparse.Namespace) -> int:
     from study.bench import bench_sim
 
@@ -282,6 +302,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--from", dest="source", required=True, help="folder of survey files")
     p.add_argument("--out", help="output folder (default: the bundled tracks folder)")
     p.set_defaults(func=_track_build)
+
+    p = sub.add_parser("dataset", help="generate a trajectory data set of window shards",
+                       description="Drive proxy students in sessions (shards), log them and cut "
+                       "them into training windows; resumes an interrupted job.")
+    p.add_argument("--out", required=True, help="data-set folder")
+    p.add_argument("--track", default=DEFAULT_TRACK)
+    p.add_argument("--vehicle", default="lc500")
+    p.add_argument("--shards", type=int, default=10)
+    p.add_argument("--students", type=int, default=4, help="students per shard")
+    p.add_argument("--laps", type=int, default=3, help="laps per session")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--coach", default="none", help="none (non-interactive) or oracle (teaching)")
+    p.add_argument("--stride", type=float, default=1.0, help="seconds between windows")
+    p.add_argument("--gamma", type=float, default=0.0, help="the oracle's habit weight")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: the cores)")
+    p.set_defaults(func=_dataset)
 
     p = sub.add_parser("drive", help="drive a scripted manoeuvre and write an MCAP log",
                        description="Drive one car with a scripted driver; write an MCAP log.")

@@ -1,0 +1,71 @@
+"""Data sets: shards of windows from logged proxy sessions, a manifest that says what they are,
+a killed job resumed without a shard lost or written twice, and another data set never
+overwritten."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from study.dataset import DatasetConfig, DatasetError, generate, load_dataset, read_manifest
+from study.shards import list_shards, read_shard
+
+
+CFG = DatasetConfig(shards=2, students=1, laps=1, stride_s=4.0, seed=5, coach="oracle")
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    directory = tmp_path_factory.mktemp("dataset")
+    manifest = generate(CFG, directory, workers=2)
+    return directory, manifest
+
+
+def test_the_manifest_says_what_the_shards_hold(built) -> None:
+    directory, manifest = built
+    assert read_manifest(directory) == manifest
+    assert manifest["config"] == dataclasses.asdict(CFG)
+    assert [p.name for p in list_shards(directory)] == ["shard-00000.npz", "shard-00001.npz"]
+    windows = load_dataset(directory)
+    assert windows.count == manifest["windows"] == sum(e["windows"] for e in manifest["shards"].values())
+    assert windows.count > 30  # a lap of about 100 s every 4 s, per shard
+    # a teaching set: labelled, and the oracle spoke within the future horizons
+    assert windows.labelled.all() and windows.labels.sum(axis=0).max() > 0
+    drivers = {d for e in manifest["shards"].values() for d in e["drivers"]}
+    assert set(np.unique(windows.driver)) == drivers
+
+
+def test_a_killed_job_resumes_and_a_shard_is_the_same_every_time(built) -> None:
+    directory, manifest = built
+    kept = directory / "shard-00000.npz"
+    lost = directory / "shard-00001.npz"
+    before = read_shard(lost)
+    stamp = kept.stat().st_mtime_ns
+    lost.unlink()
+    (directory / ".shard-00001.npz.999.tmp").write_bytes(b"half a shard")  # a killed write
+    again = generate(CFG, directory, workers=1)
+    assert kept.stat().st_mtime_ns == stamp  # kept, not written twice
+    after = read_shard(lost)
+    for f in dataclasses.fields(before):
+        np.testing.assert_array_equal(getattr(after, f.name), getattr(before, f.name))
+    assert again["windows"] == manifest["windows"]
+
+
+def test_another_data_sets_folder_is_refused_and_left_alone(built) -> None:
+    directory, _ = built
+    text = (directory / "manifest.json").read_text()
+    other = dataclasses.replace(CFG, seed=6)
+    with pytest.raises(DatasetError, match="holds another data set"):
+        generate(other, directory)
+    assert (directory / "manifest.json").read_text() == text
+    json.loads(text)
+
+
+def test_bad_settings_are_named() -> None:
+    with pytest.raises(DatasetError, match="coach"):
+        DatasetConfig(coach="model").validate()
+    with pytest.raises(DatasetError, match="students"):
+        DatasetConfig(students=0).validate()
