@@ -252,7 +252,8 @@ def _dataset(args: argparse.Namespace) -> int:
         cfg.validate()
         with tqdm(total=cfg.shards, desc="shards", unit="shard") as bar:
             manifest = generate(cfg, args.out, workers=args.workers,
-                                progress=lambda index, entry: bar.update(1))
+                                progress=lambda index, entry: bar.update(1),
+                                backend="ray" if args.ray else "process")
     except DatasetError as exc:
         raise CliError(str(exc)) from None
     print(f"data set   {args.out}: {manifest['windows']} windows in {len(manifest['shards'])} "
@@ -317,6 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stride", type=float, default=1.0, help="seconds between windows")
     p.add_argument("--gamma", type=float, default=0.0, help="the oracle's habit weight")
     p.add_argument("--workers", type=int, default=None, help="processes (default: the cores)")
+    p.add_argument("--ray", action="store_true",
+                   help="build shards as tasks on a local Ray instance (the optional extra ray)")
     p.set_defaults(func=_dataset)
 
     p = sub.add_parser("drive", help="drive a scripted manoeuvre and write an MCAP log",

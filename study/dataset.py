@@ -160,10 +160,34 @@ def _build(args) -> tuple[int, dict]:
     return index, build_shard(cfg, index, directory)
 
 
+def _ray_results(jobs: list, workers: int):
+    """Build the shards as Ray tasks on a local Ray instance listening on loopback only (the
+    optional extra ``ray``); yields (index, entry) as each finishes."""
+    try:
+        import ray
+    except ImportError:
+        raise DatasetError("the ray backend needs Ray: pip install 'trackcoach[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1",
+                 log_to_driver=False, configure_logging=False)
+    try:
+        task = ray.remote(num_cpus=1)(_build)
+        pending = [task.remote(job) for job in jobs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
 def generate(cfg: DatasetConfig, directory: str | Path, workers: int | None = None,
-             progress=None) -> dict:
+             progress=None, backend: str = "process") -> dict:
     """Build every shard of ``cfg`` missing from ``directory`` (``workers`` processes, the
-    cores by default) and return the manifest."""
+    cores by default; ``backend`` ``process`` or ``ray``) and return the manifest."""
+    if backend not in ("process", "ray"):
+        raise DatasetError(f"unknown backend {backend!r}; known: process, ray")
     cfg.validate()
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -181,7 +205,10 @@ def generate(cfg: DatasetConfig, directory: str | Path, workers: int | None = No
     todo = [k for k in range(cfg.shards) if k not in done]
     workers = workers or os.cpu_count() or 1
     jobs = [(cfg, k, directory) for k in todo]
-    if workers == 1 or len(jobs) <= 1:
+    pool = None
+    if backend == "ray" and jobs:
+        results = _ray_results(jobs, workers)
+    elif workers == 1 or len(jobs) <= 1:
         results = map(_build, jobs)
     else:
         pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)))
@@ -193,7 +220,7 @@ def generate(cfg: DatasetConfig, directory: str | Path, workers: int | None = No
             if progress is not None:
                 progress(index, entry)
     finally:
-        if workers != 1 and len(jobs) > 1:
+        if pool is not None:
             pool.shutdown(cancel_futures=True)
     manifest["windows"] = int(sum(e["windows"] for e in manifest["shards"].values()))
     _write_manifest(directory, manifest)

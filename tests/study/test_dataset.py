@@ -69,3 +69,14 @@ def test_bad_settings_are_named() -> None:
         DatasetConfig(coach="model").validate()
     with pytest.raises(DatasetError, match="students"):
         DatasetConfig(students=0).validate()
+
+
+def test_shards_built_on_a_local_ray_instance_are_the_process_pools(built, tmp_path) -> None:
+    pytest.importorskip("ray")
+    directory, manifest = built
+    cfg = dataclasses.replace(CFG, shards=1)
+    on_ray = generate(cfg, tmp_path, workers=1, backend="ray")
+    assert on_ray["windows"] == manifest["shards"]["0"]["windows"]
+    a, b = read_shard(tmp_path / "shard-00000.npz"), read_shard(directory / "shard-00000.npz")
+    for f in dataclasses.fields(a):
+        np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name))
