@@ -367,11 +367,26 @@ class ExpertDriver:
             x = np.asarray(self._predict(x, u, kap, road)[0]).ravel()
         return x
 
+    def replans_at(self, t_s: float) -> bool:
+        """Does ``act`` plan at time ``t_s``, or hold its last controls (the simulator samples
+        faster than the plan period)?"""
+        return self._controls is None or t_s >= self._last_plan_t + self.cfg.plan_period_s - 1e-9
+
+    @property
+    def held_controls(self) -> Controls | None:
+        """The controls of the last plan, held until the next one."""
+        return self._controls
+
+    @property
+    def has_plan(self) -> bool:
+        """Is there a previous solution to warm-start from (and to predict with)?"""
+        return self._x_guess is not None
+
     def act(self, obs: Observation, state: np.ndarray | None = None) -> Controls:
         """Controls for the car of ``obs``: planned from its state, or from ``state`` (the
         NMPC state, e.g. ``predicted``) where given."""
         t = float(obs.state.t[0])
-        if self._controls is not None and t < self._last_plan_t + self.cfg.plan_period_s - 1e-9:
+        if not self.replans_at(t):
             return self._controls  # hold between plans (the simulator samples at 50 Hz)
         self._last_plan_t = t
         lost = self._lost(obs)

@@ -358,22 +358,21 @@ class HumanDriver:
         d2 = (np.roll(xy, -1, axis=1) - 2 * xy + np.roll(xy, 1, axis=1)) / self._ds ** 2
         k = (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]) / \
             np.maximum(np.hypot(d1[..., 0], d1[..., 1]), 1e-6) ** 3
-        width = max(1, int(round(CURVATURE_SMOOTH_M / self._ds)))
+        return self._smooth(k, CURVATURE_SMOOTH_M)
+
+    def _smooth(self, rows: np.ndarray, length_m: float) -> np.ndarray:
+        """Moving average of rows [cars, stations] over ``length_m`` round the closed lap."""
+        width = max(1, int(round(length_m / self._ds)))
         kernel = np.ones(width) / width
-        return np.array([np.convolve(np.concatenate([r[-width:], r, r[:width]]), kernel,
-                                     mode="same")[width:-width] for r in k])
+        pad = np.concatenate([rows[:, -width:], rows, rows[:, :width]], axis=1)
+        return np.array([np.convolve(r, kernel, mode="same") for r in pad])[:, width:-width]
 
     def _plan(self, cars: np.ndarray) -> None:
         """Each student's intended line and speed target along the lap from its memory."""
         if cars.size == 0:
             return
         sec = self._section
-        bias = self.memory.bias_m[cars][:, sec]
-        width = max(1, int(round(BLEND_M / self._ds)))
-        kernel = np.ones(width) / width
-        pad = np.concatenate([bias[:, -width:], bias, bias[:, :width]], axis=1)
-        smooth = np.apply_along_axis(lambda r: np.convolve(r, kernel, mode="same"), 1, pad)
-        bias = smooth[:, width:-width]
+        bias = self._smooth(self.memory.bias_m[cars][:, sec], BLEND_M)
         use = self.p["track_use"][cars][:, None]
         base = self._n_line * use
         # its turn-in: in a braking zone its line is the one ``turn_early_m`` further on
@@ -564,13 +563,13 @@ class HumanDriver:
         steer_cmd = np.zeros(self.n)
         throttle_cmd = np.zeros(self.n)
         brake_cmd = np.zeros(self.n)
-        for car in range(self.n):
-            seen, lag = self._sees(car, t)
-            planner = self._planners[car]
-            replans = t >= planner._last_plan_t + planner.cfg.plan_period_s - 1e-9
-            state = planner.predicted(seen, lag) \
-                if replans and lag > 0.0 and planner._x_guess is not None else None
-            u = planner.act(seen, state)
+        for car, planner in enumerate(self._planners):
+            if planner.replans_at(t):  # what it saw matters only when it plans again
+                seen, lag = self._sees(car, t)
+                state = planner.predicted(seen, lag) if lag > 0.0 and planner.has_plan else None
+                u = planner.act(seen, state)
+            else:
+                u = planner.held_controls
             steer_cmd[car], throttle_cmd[car], brake_cmd[car] = \
                 u.steer_rad[0], u.throttle[0], u.brake[0]
         # an instruction's immediate effect: a little more brake now, or more throttle

@@ -22,8 +22,6 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from study.shards import list_shards, shard_path, write_shard
 from study.windows import FUTURE_S, HISTORY_FEATURES, HISTORY_S, POLYLINES, RATE_HZ, \
     SKILL_FEATURES, Windows, cut_windows
@@ -235,9 +233,3 @@ def load_dataset(directory: str | Path) -> Windows:
     paths = [shard_path(directory, int(k)) for k in sorted(manifest["shards"], key=int)]
     return Windows.concatenate([read_shard(p) for p in paths])
 
-
-def window_counts(directory: str | Path) -> np.ndarray:
-    """Windows per shard, from the manifest."""
-    manifest = read_manifest(directory)
-    return np.array([manifest["shards"][k]["windows"] for k in sorted(manifest["shards"],
-                                                                       key=int)])

@@ -120,9 +120,9 @@ def cut_windows(log: RunLog, track: Track, line, stride_s: float = 1.0,
     dt = 1.0 / RATE_HZ
     first, last = t_all[0] + (h_n - 1) * dt, t_all[-1] - f_n * dt
     t0 = np.arange(first, last + 1e-9, stride_s)
-    empty = driver or log.metadata.get("driver", "unknown")
+    name = driver or log.metadata.get("driver", "unknown")
     if t0.size == 0:
-        return _empty(empty)
+        return _empty(name)
     # 10 Hz grid per window: [N, H + F]
     offsets = np.arange(-(h_n - 1), f_n + 1) * dt
     grid = t0[:, None] + offsets[None, :]
@@ -187,7 +187,7 @@ def cut_windows(log: RunLog, track: Track, line, stride_s: float = 1.0,
     return Windows(history=history, map=local_map, map_mask=np.ones(local_map.shape[:3], bool),
                    future=future, skill=skill, labels=labels,
                    labelled=np.full(t0.size, coached or spoken is not None), t0_s=t0, lap=lap,
-                   driver=np.full(t0.size, empty, dtype="U64")).validate()
+                   driver=np.full(t0.size, name, dtype="U64")).validate()
 
 
 def _empty(driver: str) -> Windows:
