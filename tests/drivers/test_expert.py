@@ -26,14 +26,19 @@ def setup():
 
 def test_compiled_solver_is_cached(setup, tmp_path, monkeypatch) -> None:
     track, params, line = setup
-    monkeypatch.chdir(tmp_path)
+    # a cache of its own: the session's may already hold other settings' solvers (the
+    # students' 10 Hz planner), whatever order the tests run in
+    monkeypatch.setenv("TRACKCOACH_CACHE", str(tmp_path / "cache"))
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
     ExpertDriver(track, line, params)
     assert len(list(cache_dir().glob("expert_nmpc_*.casadi"))) == 1
     assert len(list((cache_dir() / "jit").glob("*/*.so"))) == 1  # the library it links to
     start = time.perf_counter()
     ExpertDriver(track, line, params)
     assert time.perf_counter() - start < 5.0  # loaded, not compiled again
-    assert list(tmp_path.iterdir()) == []  # nothing of the compiler's in the user's folder
+    assert list(work.iterdir()) == []  # nothing of the compiler's in the user's folder
 
 
 def test_drive_with_the_expert_attaches_its_line(setup, tmp_path) -> None:
