@@ -49,6 +49,8 @@ GRIP_FLOOR = 0.5
 BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the line's braking point
 ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
+FIELD_SKILL_SD = 0.25  # a sampled student's spread, field by field, about its own skill
+FIELD_SKILL_RANGE = (-0.4, 1.2)  # the skills a sampled field may take (0 novice, 1 intermediate)
 
 
 class ProfileError(ValueError):
@@ -178,9 +180,14 @@ def profile(name: str) -> DriverProfile:
 
 def sample_population(n: int, seed: int, skill_range: tuple[float, float] = (0.0, 1.0)
                       ) -> list[DriverProfile]:
-    """``n`` students from novice (skill 0) to intermediate (skill 1), the paper's students:
-    each field interpolated at the student's skill between the two named profiles, then spread
-    by a tenth (log-normally) of its own, within its range."""
+    """``n`` students from novice (skill 0) to intermediate (skill 1), the paper's students.
+
+    Each student has a skill; each of its fields is the novice-to-intermediate interpolation at
+    that skill moved by its own draw (a spread of ``FIELD_SKILL_SD`` in skill), so a student is
+    better at some things than others. The field's skill stays within ``FIELD_SKILL_RANGE``: a
+    student of the population never dares more of the car's grip than a little beyond the
+    intermediate (a spread in proportion to the grip share itself put some above the racing
+    line's, who then crashed once a lap)."""
     rng = np.random.default_rng([seed, 7])
     lo, hi = PROFILES["novice"], PROFILES["intermediate"]
     out = []
@@ -190,9 +197,9 @@ def sample_population(n: int, seed: int, skill_range: tuple[float, float] = (0.0
             if f.name == "name":
                 continue
             a, b = getattr(lo, f.name), getattr(hi, f.name)
-            value = (a + skill * (b - a)) * float(np.exp(0.1 * rng.standard_normal()))
+            at = float(np.clip(skill + FIELD_SKILL_SD * rng.standard_normal(), *FIELD_SKILL_RANGE))
             r_lo, r_hi = _RANGES[f.name]
-            values[f.name] = float(np.clip(value, r_lo, r_hi))
+            values[f.name] = float(np.clip(a + at * (b - a), r_lo, r_hi))
         values["grip_ceiling"] = max(values["grip_ceiling"], values["grip_fraction"])
         out.append(DriverProfile(name=f"student_{seed}_{i:03d}_skill_{skill:.2f}",
                                  **values).validate())
@@ -258,10 +265,13 @@ class HumanDriver:
 
     def __init__(self, track: Track, line, params: VehicleParams,
                  profiles: list[DriverProfile], seed: int = 0, control_dt_s: float = 0.02,
-                 planner: ExpertDriver | None = None) -> None:
+                 planner: ExpertDriver | None = None,
+                 student_ids: list[int] | None = None) -> None:
         """``line`` is the racing line (``drivers.raceline.RacingLine``); ``planner`` an
         expert planning every ``PLAN_PERIOD_S`` whose compiled solver the students share (built,
-        or loaded from the cache, when not given)."""
+        or loaded from the cache, when not given); ``student_ids`` each student's number in its
+        population (its random streams come from ``(seed, id)``; by default its place in this
+        batch), so that a population split over processes drives as it would in one batch."""
         if not profiles:
             raise ProfileError("a human-proxy batch needs at least one profile")
         self.profiles = [p.validate() for p in profiles]
@@ -306,9 +316,12 @@ class HumanDriver:
         self.max_steer_rad = params.steering.max_angle_rad
         # one random stream per student and purpose: a student drives the same whatever batch it
         # is in, and hearing an instruction draws nothing from its motor noise
-        self._noise_rng = [np.random.default_rng([seed, i, 0]) for i in range(self.n)]
-        self._hear_rng = [np.random.default_rng([seed, i, 1]) for i in range(self.n)]
-        self._lap_rng = [np.random.default_rng([seed, i, 2]) for i in range(self.n)]
+        ids = list(range(self.n)) if student_ids is None else [int(i) for i in student_ids]
+        if len(ids) != self.n:
+            raise ValueError(f"{len(ids)} student ids for {self.n} profiles")
+        self._noise_rng = [np.random.default_rng([seed, i, 0]) for i in ids]
+        self._hear_rng = [np.random.default_rng([seed, i, 1]) for i in ids]
+        self._lap_rng = [np.random.default_rng([seed, i, 2]) for i in ids]
         k = self.corners.count
         # personal errors per corner, within two spreads (a 4-sigma bias is not a style)
         personal = np.clip(np.array([r.standard_normal((3, k)) for r in self._lap_rng]), -2, 2)

@@ -94,15 +94,18 @@ class _Logs:
     """One MCAP writer per car, fed in blocks of samples."""
 
     def __init__(self, world: World, paths: list[Path], driver: str, seed: int,
-                 extra: dict[str, str], attachments: dict[str, tuple[str, bytes]]) -> None:
+                 extra: dict[str, str], attachments: dict[str, tuple[str, bytes]],
+                 per_car: list[dict[str, str]] | None = None) -> None:
         track_csv = tum_csv_text(world.track).encode()
         self.writers = []
-        for path in paths:
+        for car, path in enumerate(paths):
             meta = {"track": world.track.name, "vehicle": world.params.name,
                     "vehicle_digest": world.params.digest, "driver": driver, "coach": "none",
                     "seed": str(seed), "software_version": software_version(),
                     "timestep_s": repr(world.config.timestep_s)}
             meta.update(extra)
+            if per_car is not None:
+                meta.update(per_car[car])
             files = {"track.csv": ("text/csv", track_csv), **attachments}
             self.writers.append(LogWriter(path, meta, files))
         left, right = world.track.edges()
@@ -194,15 +197,19 @@ def drive(world: World, driver: Driver, duration_s: float, *, n_cars: int = 1,
           cars: Cars | None = None, log_paths: list[Path] | None = None, seed: int = 0,
           stop: Callable[[Observation], np.ndarray] | None = None,
           metadata: dict[str, str] | None = None, laps: int | None = None,
-          attachments: dict[str, tuple[str, bytes]] | None = None) -> RunResult:
+          attachments: dict[str, tuple[str, bytes]] | None = None,
+          car_metadata: list[dict[str, str]] | None = None) -> RunResult:
     """Run ``driver`` for ``duration_s`` of simulation (or until ``stop`` is true for every car,
-    or every car has completed ``laps`` laps) and return the samples; log if paths are given."""
+    or every car has completed ``laps`` laps) and return the samples; log if paths are given,
+    each car's with ``metadata`` and its own entry of ``car_metadata``."""
     cars = cars if cars is not None else Cars(world, n_cars)
     n = cars.n
     timer = LapTimer(world.track, n)
     dt = world.config.control_dt_s
+    if log_paths and car_metadata is not None and len(car_metadata) != len(log_paths):
+        raise ValueError(f"{len(car_metadata)} car metadata records for {len(log_paths)} logs")
     logs = _Logs(world, [Path(p) for p in log_paths], driver.name, seed, metadata or {},
-                 attachments or {}) if log_paths else None
+                 attachments or {}, car_metadata) if log_paths else None
     rows: list[dict] = []
     events: list[LapEvent] = []
     ok = False

@@ -261,6 +261,35 @@ def _dataset(args: argparse.Namespace) -> int:
     return 0
 
 
+def _population(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from drivers.raceline import read_raceline_csv, shipped_path
+    from study.population import (PopulationConfig, PopulationError, check_folder,
+                                  drive_population, read_laps, reference_lap_s, write_summary)
+
+    cfg = PopulationConfig(track=args.track, vehicle=args.vehicle, students=args.students,
+                           laps=args.laps, seed=args.seed, coach=args.coach, gamma=args.gamma)
+    try:
+        cfg.validate()
+        if args.expert_log:
+            reference_lap_s(args.expert_log, 0.0)  # a bad reference log fails before the drive
+        check_folder(cfg, args.out)
+        track, params = load_track(cfg.track), load_vehicle(cfg.vehicle)
+        with tqdm(total=cfg.students * cfg.laps, desc="laps", unit="lap") as bar:
+            logs = drive_population(cfg, args.out, workers=args.workers, progress=bar.update)
+            bar.update(bar.total - bar.n)  # a session's last lap ends the drive, uncounted
+        line = read_raceline_csv(shipped_path(track.name, params.name))
+        reference_s, reference = reference_lap_s(args.expert_log, line.lap_time_s)
+        md, curve = write_summary(cfg, args.out, read_laps(logs), reference_s, reference)
+    except PopulationError as exc:
+        raise CliError(str(exc)) from None
+    print(md.read_text(encoding="utf-8").split("## Students")[0].rstrip())
+    print(f"\nwritten    {md}, {Path(args.out) / 'laps.csv'}, {Path(args.out) / 'laps.png'}; "
+          f"logs in {Path(args.out) / 'logs'}")
+    return 0
+
+
 def _bench_sim(args: argparse.Namespace) -> int:
     from study.bench import bench_sim
 
@@ -321,6 +350,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray", action="store_true",
                    help="build shards as tasks on a local Ray instance (the optional extra ray)")
     p.set_defaults(func=_dataset)
+
+    p = sub.add_parser("population", help="drive a sampled population of students and "
+                       "summarise their laps (histogram, practice curve)",
+                       description="Sample students from the proxy population, drive them "
+                       "together (logging each one's session as MCAP), and write laps.csv, "
+                       "population.md and laps.png.")
+    p.add_argument("--out", required=True, help="folder for the logs and the summary")
+    p.add_argument("--track", default=DEFAULT_TRACK)
+    p.add_argument("--vehicle", default="lc500")
+    p.add_argument("--students", type=int, default=8)
+    p.add_argument("--laps", type=int, default=13, help="laps each, lap 0 from a standing start")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--coach", default="none", help="none or oracle")
+    p.add_argument("--gamma", type=float, default=0.0, help="the oracle's habit weight")
+    p.add_argument("--expert-log", help="an expert's MCAP log: its best flying lap is the "
+                   "reference (default: the racing line's lap time)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: the cores)")
+    p.set_defaults(func=_population)
 
     p = sub.add_parser("drive", help="drive a scripted manoeuvre and write an MCAP log",
                        description="Drive one car with a scripted driver; write an MCAP log.")

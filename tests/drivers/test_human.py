@@ -44,6 +44,24 @@ def test_the_population_is_seeded_and_spans_novice_to_intermediate() -> None:
     assert grip.min() < lo + 0.3 * (hi - lo) and grip.max() > hi - 0.3 * (hi - lo)
     for p in a:
         p.validate()
+    # none dares the racing line's grip (a population member beyond it crashed once a lap)
+    ceilings = np.array([p.grip_ceiling for p in sample_population(200, seed=1)])
+    assert ceilings.max() < 0.99
+
+
+def test_a_student_drives_the_same_alone_as_in_a_batch(setup) -> None:
+    track, params, line = setup
+    profiles = sample_population(2, seed=6)
+    world = build_world(track, params)
+    both = HumanDriver(track, line, params, profiles, seed=2,
+                       control_dt_s=world.config.control_dt_s)
+    alone = HumanDriver(track, line, params, profiles[1:], seed=2,
+                        control_dt_s=world.config.control_dt_s, student_ids=[1])
+    a = drive(world, both, 6.0, n_cars=2).samples
+    b = drive(build_world(track, params), alone, 6.0).samples
+    np.testing.assert_array_equal(a["steer_cmd"][:, 1], b["steer_cmd"][:, 0])
+    np.testing.assert_array_equal(a["brake"][:, 1], b["brake"][:, 0])
+    np.testing.assert_array_equal(a["x"][:, 1], b["x"][:, 0])
 
 
 class _Speaker:

@@ -1,0 +1,437 @@
+"""Sampled student populations: their sessions driven and logged, their laps read back and summarised.
+
+A population run samples ``students`` proxies (``drivers.human.sample_population``) with a seed,
+drives them on one track for ``laps`` laps from a standing start, taught by the oracle or by
+nobody, and logs each student's session as its own MCAP file (``logs/student_NNN.mcap``, its
+``trackcoach.run`` metadata naming the student and its profile). The students are split over
+worker processes; each student's random streams come from (seed, its number), so the split does
+not change what anyone drives.
+
+The summary reads the logs' ``/lap`` topics back: every lap's time and share out of bounds; the
+flying laps (lap 1 on) against a reference lap (the expert's best flying lap from its log, else
+the racing line's); a practice curve (an exponential fitted to lap times normalised per student
+by the student's own mean, so fast and slow students weigh alike) with the lap-to-lap noise about
+it; and a histogram of the flying laps.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+LOGS = "logs"
+CONFIG = "population.json"
+HISTOGRAM_BIN_PCT = 2.0  # width of a histogram bin, percent over the reference lap
+
+
+class PopulationError(ValueError):
+    """A population configuration or folder that cannot be used; ``str()`` names it."""
+
+
+@dataclass(frozen=True)
+class PopulationConfig:
+    """A population run.
+
+    Attributes:
+      track: bundled track name or track file.
+      vehicle: bundled vehicle name or parameter file.
+      students: how many students are sampled.
+      laps: laps each drives, the first from a standing start.
+      seed: the population's seed (who the students are, and their noise).
+      coach: ``none`` or ``oracle``.
+      gamma: the oracle's weight of habit against the moment.
+      skill_low, skill_high: the range of skills sampled (0 novice, 1 intermediate).
+    """
+
+    track: str = "thunderhill_west"
+    vehicle: str = "lc500"
+    students: int = 8
+    laps: int = 13
+    seed: int = 0
+    coach: str = "none"
+    gamma: float = 0.0
+    skill_low: float = 0.0
+    skill_high: float = 1.0
+
+    def validate(self) -> PopulationConfig:
+        checks = {"students": 1 <= self.students <= 256, "laps": 2 <= self.laps <= 50,
+                  "coach": self.coach in ("none", "oracle"), "gamma": 0.0 <= self.gamma <= 1.0,
+                  "skill_low": 0.0 <= self.skill_low <= self.skill_high,
+                  "skill_high": self.skill_low <= self.skill_high <= 1.0}
+        for name, ok in checks.items():
+            if not ok:
+                raise PopulationError(f"population: {name} = {getattr(self, name)!r} is out of "
+                                      "range")
+        return self
+
+
+def log_path(directory: str | Path, student: int) -> Path:
+    return Path(directory) / LOGS / f"student_{student:03d}.mcap"
+
+
+class _Counting:
+    """A driver that reports each completed lap (for a progress bar) and passes its messages on."""
+
+    def __init__(self, driver, on_lap) -> None:
+        self.driver, self.on_lap = driver, on_lap
+        self.name = driver.name
+        self._lap = None
+
+    def act(self, obs):
+        lap = obs.position.lap
+        if self._lap is not None and self.on_lap is not None:
+            done = int(np.sum(np.maximum(lap - self._lap, 0)))
+            if done:
+                self.on_lap(done)
+        self._lap = lap.copy()
+        return self.driver.act(obs)
+
+    def messages(self):
+        return self.driver.messages()
+
+
+def _drive_chunk(cfg: PopulationConfig, ids: list[int], directory: str, queue=None) -> list[int]:
+    """Drive students ``ids`` of the population together and log each one's session."""
+    from coach.oracle import OracleSettings, OracleTeacher
+    from drivers.human import HumanDriver, sample_population
+    from drivers.raceline import read_raceline_csv, shipped_path
+    from sim.run import drive
+    from sim.world import build_world
+    from study.coaching import CoachedDriver
+    from tracks.catalog import load_track
+    from vehicles.params import load_vehicle
+
+    track, params = load_track(cfg.track), load_vehicle(cfg.vehicle)
+    line_path = shipped_path(track.name, params.name)
+    line = read_raceline_csv(line_path)
+    everyone = sample_population(cfg.students, cfg.seed, (cfg.skill_low, cfg.skill_high))
+    profiles = [everyone[i] for i in ids]
+    world = build_world(track, params)
+    students = HumanDriver(track, line, params, profiles, seed=cfg.seed,
+                           control_dt_s=world.config.control_dt_s, student_ids=ids)
+    teacher = OracleTeacher(line, track.length_m, len(ids), OracleSettings(gamma=cfg.gamma)) \
+        if cfg.coach == "oracle" else None
+    on_lap = (lambda k: queue.put(k)) if queue is not None else None
+    driver = _Counting(CoachedDriver(students, teacher), on_lap)
+    logs = [log_path(directory, i) for i in ids]
+    drive(world, driver, cfg.laps * 240.0, n_cars=len(ids), log_paths=logs, laps=cfg.laps,
+          seed=cfg.seed, metadata={"coach": cfg.coach, "population_seed": str(cfg.seed)},
+          car_metadata=[{"student": str(i), "driver_profile": p.name,
+                         "profile": json.dumps(asdict(p), sort_keys=True)}
+                        for i, p in zip(ids, profiles)],
+          attachments={"raceline.csv": ("text/csv", line_path.read_bytes())})
+    return ids
+
+
+def check_folder(cfg: PopulationConfig, directory: str | Path) -> tuple[list[Path], bool]:
+    """The run's logs in ``directory`` and whether they are all there already; a folder that
+    holds another run is a ``PopulationError`` naming it."""
+    directory = Path(directory)
+    config_path = directory / CONFIG
+    if config_path.exists():
+        try:
+            held = json.loads(config_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise PopulationError(f"{config_path}: unreadable ({exc.__class__.__name__})") from None
+        if held != asdict(cfg):
+            raise PopulationError(f"{config_path}: holds another population run ({held}); use "
+                                  "another folder")
+    elif (directory / LOGS).exists() and any((directory / LOGS).iterdir()):
+        raise PopulationError(f"{directory / LOGS}: holds logs of an unknown run; use another "
+                              "folder")
+    logs = [log_path(directory, i) for i in range(cfg.students)]
+    return logs, config_path.exists() and all(p.exists() for p in logs)
+
+
+def drive_population(cfg: PopulationConfig, directory: str | Path, workers: int | None = None,
+                     progress=None) -> list[Path]:
+    """Drive the population (over ``workers`` processes, the cores by default) and return its
+    logs; ``progress(k)`` is called as laps complete, ``k`` at a time."""
+    from drivers.raceline import shipped_path
+    from tracks.catalog import load_track
+    from vehicles.params import load_vehicle
+
+    cfg.validate()
+    track, params = load_track(cfg.track), load_vehicle(cfg.vehicle)
+    if not shipped_path(track.name, params.name).exists():
+        raise PopulationError(f"{cfg.track}: no shipped racing line for {params.name} "
+                              "(solve one with trackcoach raceline)")
+    directory = Path(directory)
+    logs, driven = check_folder(cfg, directory)
+    if driven:
+        return logs  # driven already: its finished logs are kept, not driven again
+    config_path = directory / CONFIG
+    (directory / LOGS).mkdir(parents=True, exist_ok=True)
+    config_path.write_text(json.dumps(asdict(cfg), indent=1, sort_keys=True) + "\n",
+                           encoding="utf-8")
+    workers = max(1, min(workers or os.cpu_count() or 1, cfg.students))
+    chunks = [list(range(cfg.students))[k::workers] for k in range(workers)]
+    if workers == 1:
+        _drive_chunk(cfg, chunks[0], str(directory), None if progress is None else
+                     _Direct(progress))
+    else:
+        import multiprocessing
+
+        manager = multiprocessing.Manager()
+        queue = manager.Queue()
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_drive_chunk, cfg, chunk, str(directory), queue)
+                       for chunk in chunks]
+            while not all(f.done() for f in futures):
+                _drain(queue, progress, timeout_s=0.5)
+            _drain(queue, progress, timeout_s=0.0)
+            for f in futures:
+                f.result()
+        manager.shutdown()
+    return logs
+
+
+class _Direct:
+    """A queue stand-in that calls the progress function at once."""
+
+    def __init__(self, progress) -> None:
+        self.progress = progress
+
+    def put(self, k: int) -> None:
+        self.progress(k)
+
+
+def _drain(queue, progress, timeout_s: float) -> None:
+    """Pass on every lap count waiting in ``queue`` (waiting up to ``timeout_s`` for the first)."""
+    import queue as queue_module
+
+    counts = []
+    try:
+        counts.append(queue.get(timeout=timeout_s) if timeout_s > 0 else queue.get_nowait())
+        while True:
+            counts.append(queue.get_nowait())
+    except queue_module.Empty:
+        pass
+    for k in counts:
+        if progress is not None:
+            progress(k)
+
+
+@dataclass
+class LapTable:
+    """Every lap of every student, arrays over laps.
+
+    Attributes:
+      student: each lap's student name.
+      lap: lap number, 0-based (0: the standing start).
+      lap_time_s: lap time.
+      out_of_bounds_fraction: share of the lap with two or more wheels off.
+      valid: whether the lap counts.
+    """
+
+    student: np.ndarray
+    lap: np.ndarray
+    lap_time_s: np.ndarray
+    out_of_bounds_fraction: np.ndarray
+    valid: np.ndarray
+
+    def flying(self) -> LapTable:
+        keep = (self.lap >= 1) & self.valid
+        return LapTable(*(getattr(self, f)[keep] for f in
+                          ("student", "lap", "lap_time_s", "out_of_bounds_fraction", "valid")))
+
+
+def read_laps(paths: list[Path]) -> LapTable:
+    """The laps the logs hold (their ``/lap`` topics), the student named by each log's
+    ``driver_profile`` metadata."""
+    from sim.recording import read_log
+
+    cols: dict[str, list] = {"student": [], "lap": [], "lap_time_s": [],
+                             "out_of_bounds_fraction": [], "valid": []}
+    for path in paths:
+        log = read_log(path)
+        laps = log.topics.get("/lap")
+        if laps is None:
+            continue
+        name = log.metadata.get("driver_profile", Path(path).stem)
+        count = laps["lap"].size
+        cols["student"] += [name] * count
+        cols["lap"] += laps["lap"].tolist()
+        cols["lap_time_s"] += laps["lap_time"].tolist()
+        cols["out_of_bounds_fraction"] += laps["out_of_bounds_fraction"].tolist()
+        cols["valid"] += laps["valid"].tolist()
+    return LapTable(np.array(cols["student"], dtype=object), np.array(cols["lap"], dtype=int),
+                    np.array(cols["lap_time_s"], dtype=float),
+                    np.array(cols["out_of_bounds_fraction"], dtype=float),
+                    np.array(cols["valid"], dtype=bool))
+
+
+def reference_lap_s(expert_log: str | Path | None, line_lap_s: float) -> tuple[float, str]:
+    """The lap the students are measured against: the expert's best flying lap in its log, else
+    the racing line's own lap time."""
+    if expert_log is None:
+        return line_lap_s, "the racing line"
+    table = read_laps([Path(expert_log)]).flying()
+    if table.lap_time_s.size == 0:
+        raise PopulationError(f"{expert_log}: /lap: no valid flying lap to compare with")
+    return float(table.lap_time_s.min()), f"the expert's best flying lap ({expert_log})"
+
+
+@dataclass
+class PracticeCurve:
+    """The population's practice curve over flying laps: lap time / the student's own mean
+    = ``asymptote`` + ``gain`` exp(-(lap - 1) / ``tau_laps``).
+
+    Attributes:
+      asymptote, gain, tau_laps: the fitted curve (normalised lap time).
+      noise_pct: lap-to-lap spread about the curve (standard deviation of the residuals).
+      median_s: the median lap time per flying lap (laps 1, 2, ...).
+      improved_share: share of students whose last three flying laps average faster than their
+        first three.
+      spearman_rho, spearman_p: rank correlation of lap number with normalised lap time, and its
+        p-value (a negative rho: laps get faster).
+    """
+
+    asymptote: float
+    gain: float
+    tau_laps: float
+    noise_pct: float
+    median_s: np.ndarray
+    improved_share: float
+    spearman_rho: float
+    spearman_p: float
+
+
+def practice_curve(table: LapTable) -> PracticeCurve:
+    """Fit the practice curve to the flying laps of ``table``."""
+    from scipy.optimize import curve_fit
+    from scipy.stats import spearmanr
+
+    fly = table.flying()
+    if fly.lap.size < 4:
+        raise PopulationError("population: too few flying laps for a practice curve")
+    norm = np.empty_like(fly.lap_time_s)
+    improved = []
+    for name in np.unique(fly.student):
+        own = fly.student == name
+        norm[own] = fly.lap_time_s[own] / fly.lap_time_s[own].mean()
+        times = fly.lap_time_s[own][np.argsort(fly.lap[own])]
+        if times.size >= 6:
+            improved.append(times[-3:].mean() < times[:3].mean())
+    x = fly.lap.astype(float) - 1.0
+
+    def curve(k, a, g, tau):
+        return a + g * np.exp(-k / tau)
+
+    (a, g, tau), _ = curve_fit(curve, x, norm, p0=(0.97, 0.06, 3.0),
+                               bounds=([0.5, -1.0, 0.2], [1.5, 1.0, 100.0]))
+    residual = norm - curve(x, a, g, tau)
+    rho, p = spearmanr(fly.lap, norm)
+    laps = np.unique(fly.lap)
+    median = np.array([np.median(fly.lap_time_s[fly.lap == k]) for k in laps])
+    return PracticeCurve(float(a), float(g), float(tau), float(100 * residual.std(ddof=3)),
+                         median, float(np.mean(improved)) if improved else math.nan,
+                         float(rho), float(p))
+
+
+def histogram_lines(over_pct: np.ndarray, bin_pct: float = HISTOGRAM_BIN_PCT) -> list[str]:
+    """A text histogram of lap times in percent over the reference lap."""
+    lo = math.floor(over_pct.min() / bin_pct) * bin_pct
+    hi = math.ceil((over_pct.max() + 1e-9) / bin_pct) * bin_pct
+    edges = np.arange(lo, hi + bin_pct / 2, bin_pct)
+    counts, _ = np.histogram(over_pct, edges)
+    return [f"{a:+5.0f} to {b:+4.0f}%  {'#' * c} {c}" for a, b, c in
+            zip(edges[:-1], edges[1:], counts)]
+
+
+def write_summary(cfg: PopulationConfig, directory: str | Path, table: LapTable,
+                  reference_s: float, reference_name: str) -> tuple[Path, PracticeCurve]:
+    """``laps.csv``, ``population.md`` and ``laps.png`` (histogram and practice curve) in
+    ``directory``; returns the Markdown's path and the curve."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    directory = Path(directory)
+    with open(directory / "laps.csv", "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(["student", "lap", "lap_time_s", "over_reference_pct",
+                    "out_of_bounds_fraction", "valid"])
+        for row in zip(table.student, table.lap, table.lap_time_s, table.out_of_bounds_fraction,
+                       table.valid):
+            w.writerow([row[0], row[1], f"{row[2]:.3f}", f"{100 * (row[2] / reference_s - 1):.2f}",
+                        f"{row[3]:.4f}", row[4]])
+    curve = practice_curve(table)
+    fly = table.flying()
+    over = 100 * (fly.lap_time_s / reference_s - 1)
+    off = fly.out_of_bounds_fraction > 0
+    lines = [
+        f"# Population: {cfg.students} students, {cfg.laps} laps, seed {cfg.seed}, coach "
+        f"{cfg.coach}",
+        "",
+        f"Track {cfg.track}, vehicle {cfg.vehicle}. Reference lap {reference_s:.2f} s, "
+        f"{reference_name}. Flying laps are laps 1 on (lap 0 starts from rest).",
+        "",
+        "## Flying laps",
+        "",
+        f"- {fly.lap.size} laps; over the reference: median {np.median(over):.1f}%, "
+        f"10th to 90th percentile {np.percentile(over, 10):.1f} to "
+        f"{np.percentile(over, 90):.1f}%, fastest {over.min():.1f}%, slowest {over.max():.1f}%.",
+        f"- Laps with two wheels off: {int(off.sum())} ({off.mean():.0%}); time off over all "
+        f"flying laps {100 * np.average(fly.out_of_bounds_fraction, weights=fly.lap_time_s):.2f}%.",
+        f"- Invalid laps (the car left the simulation): {int((~table.valid).sum())}.",
+        "",
+        "```",
+        *histogram_lines(over),
+        "```",
+        "",
+        "## Practice curve",
+        "",
+        f"- Lap time / the student's own mean = {curve.asymptote:.4f} + {curve.gain:.4f} "
+        f"exp(-(lap - 1) / {curve.tau_laps:.2f}).",
+        f"- Lap-to-lap noise about the curve: {curve.noise_pct:.2f}% (standard deviation).",
+        "- Students whose last three flying laps beat their first three: " +
+        ("n/a (under six flying laps)" if math.isnan(curve.improved_share) else
+         f"{curve.improved_share:.0%}."),
+        f"- Spearman rank correlation of lap number with normalised time: rho "
+        f"{curve.spearman_rho:+.2f}, p = {curve.spearman_p:.1g}.",
+        "",
+        "| flying lap | median lap time, s | over the reference |",
+        "| --- | --- | --- |",
+        *(f"| {k + 1} | {m:.2f} | {100 * (m / reference_s - 1):+.1f}% |"
+          for k, m in enumerate(curve.median_s)),
+        "",
+        "## Students",
+        "",
+        "| student | flying laps, s | laps with wheels off |",
+        "| --- | --- | --- |",
+    ]
+    for name in sorted(set(table.student)):
+        own = table.student == name
+        times = " ".join(f"{t:.1f}" if v and k >= 1 else ("*" if not v else f"({t:.1f})")
+                         for k, t, v in zip(table.lap[own], table.lap_time_s[own],
+                                            table.valid[own]))
+        lines.append(f"| {name} | {times} | "
+                     f"{int(np.sum(table.out_of_bounds_fraction[own][table.lap[own] >= 1] > 0))} |")
+    lines += ["", "Lap 0 in brackets (standing start); * an invalid lap.", ""]
+    md = directory / "population.md"
+    md.write_text("\n".join(lines), encoding="utf-8")
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
+    ax1.hist(over, bins=np.arange(math.floor(over.min()), math.ceil(over.max()) + 1, 1.0),
+             color="tab:blue", edgecolor="white")
+    ax1.set_xlabel(f"flying lap, % over the reference ({reference_s:.2f} s)")
+    ax1.set_ylabel("laps")
+    for name in sorted(set(fly.student)):
+        own = fly.student == name
+        ax2.plot(fly.lap[own], fly.lap_time_s[own], color="0.7", lw=0.8)
+    ax2.plot(np.unique(fly.lap), curve.median_s, color="tab:red", lw=2, label="median")
+    ax2.set_xlabel("lap")
+    ax2.set_ylabel("lap time, s")
+    ax2.legend()
+    fig.savefig(directory / "laps.png", dpi=120)
+    plt.close(fig)
+    return md, curve

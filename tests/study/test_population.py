@@ -1,0 +1,95 @@
+"""Population runs: sampled students driven over processes, each logged with its profile, the
+summary read back from those logs, a finished run kept, another run's folder refused."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.human import sample_population
+from sim.recording import read_log
+from study.cli import main
+from study.population import LapTable, PopulationError, practice_curve
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("population")
+    rc = main(["population", "--students", "2", "--laps", "3", "--seed", "5", "--workers", "2",
+               "--out", str(out)])
+    return out, rc
+
+
+def test_each_student_is_logged_with_its_profile_and_the_summary_reads_the_logs(run) -> None:
+    out, rc = run
+    assert rc == 0
+    names = [p.name for p in sample_population(2, 5)]
+    logged = {}
+    for i, name in enumerate(names):
+        log = read_log(out / "logs" / f"student_{i:03d}.mcap")
+        assert log.metadata["driver_profile"] == name and log.metadata["student"] == str(i)
+        assert json.loads(log.metadata["profile"])["name"] == name
+        assert log.metadata["coach"] == "none"
+        laps = log.topics["/lap"]
+        logged[name] = list(zip(laps["lap"].tolist(), laps["lap_time"].tolist()))
+        assert [k for k, _ in logged[name]] == [0, 1, 2]
+    with open(out / "laps.csv", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 6
+    for row in rows:
+        lap, t = int(row["lap"]), float(row["lap_time_s"])
+        assert abs(dict(logged[row["student"]])[lap] - t) < 1e-3
+        assert abs(float(row["over_reference_pct"]) - 100 * (t / 91.79 - 1)) < 0.05
+    md = (out / "population.md").read_text()
+    assert "## Practice curve" in md and "+ " in md and "#" in md
+    assert (out / "laps.png").stat().st_size > 10_000
+
+
+def test_a_finished_run_is_kept_and_another_runs_folder_refused(run, capsys) -> None:
+    out, _ = run
+    before = {p.name: p.stat().st_mtime_ns for p in (out / "logs").iterdir()}
+    assert main(["population", "--students", "2", "--laps", "3", "--seed", "5",
+                 "--out", str(out)]) == 0  # nothing is driven again
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "logs").iterdir()} == before
+    config = (out / "population.json").read_text()
+    capsys.readouterr()
+    assert main(["population", "--students", "2", "--laps", "3", "--seed", "6",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "population.json" in err and "another population run" in err and "\n" not in err
+    assert (out / "population.json").read_text() == config
+
+
+@pytest.mark.parametrize("args, field", [(["--students", "0"], "students"),
+                                         (["--laps", "1"], "laps"),
+                                         (["--coach", "shouty"], "coach")])
+def test_bad_configuration_is_one_line_before_anything_runs(tmp_path: Path, capsys, args,
+                                                            field) -> None:
+    assert main(["population", "--out", str(tmp_path / "p"), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert field in err and "\n" not in err
+    assert not (tmp_path / "p").exists()
+
+
+def test_the_practice_curve_fits_a_known_curve() -> None:
+    rng = np.random.default_rng(0)
+    students, laps = [], []
+    for k, base in enumerate((100.0, 110.0, 105.0)):
+        for lap in range(1, 13):
+            students.append(f"s{k}")
+            laps.append((lap, base * (0.95 + 0.08 * np.exp(-(lap - 1) / 3.0))
+                         * (1 + 0.004 * rng.standard_normal())))
+    lap, t = np.array(laps).T
+    table = LapTable(np.array(students, dtype=object), lap.astype(int), t,
+                     np.zeros(t.size), np.ones(t.size, dtype=bool))
+    curve = practice_curve(table)
+    assert 2.0 < curve.tau_laps < 4.5
+    assert 0.25 < curve.noise_pct < 0.6
+    assert curve.improved_share == 1.0 and curve.spearman_rho < -0.5
+    with pytest.raises(PopulationError, match="too few"):
+        practice_curve(LapTable(*(a[:3] for a in (table.student, table.lap, t, t * 0,
+                                                   table.valid))))
