@@ -145,6 +145,12 @@ class OracleTeacher:
             short / ROTATION_ERROR_RADPS
         return out
 
+    def watch(self, obs, throttle, brake) -> list[Instruction]:
+        """One simulation sample (``sim.run.Observation``) of every car with the pedals applied at
+        it: the teacher interface of ``study.coaching``."""
+        st, pos = obs.state, obs.position
+        return self.observe(float(st.t[0]), pos.s, pos.n, st.vx, st.yaw_rate, throttle, brake)
+
     def observe(self, t_s: float, s_m, n_m, vx_mps, yaw_rate_radps, throttle, brake
                 ) -> list[Instruction]:
         """One sample of every car (arrays over cars; s is the lap station); returns the

@@ -156,7 +156,7 @@ PROFILES: dict[str, DriverProfile] = {
         compliance=0.75, instruction_latency_s=0.8),
     "intermediate": DriverProfile(
         name="intermediate", reaction_s=0.18, steer_noise_rad=0.002, pedal_noise=0.02,
-        steer_lag_s=0.04, pedal_lag_s=0.06, grip_fraction=0.93, grip_ceiling=0.97,
+        steer_lag_s=0.04, pedal_lag_s=0.06, grip_fraction=0.94, grip_ceiling=0.97,
         brake_decel_mps2=9.0, brake_point_sd_m=3.0, turn_in_sd_m=2.0, line_bias_sd_m=0.3,
         track_use=0.97, slow_in=0.3, consistency_sd=0.01, learning_rate=0.15, compliance=0.8,
         instruction_latency_s=0.6),

@@ -154,3 +154,87 @@ def bench_expert(track_name: str = "thunderhill_west", seconds: float = 40.0) ->
         f"fallbacks  {expert.stats.fallbacks} failed solves; {expert.stats.starter_steps} "
         f"low-speed starter periods; {expert.stats.recoveries} recovery periods (off the track)",
     ])
+
+
+BUDGET_COACH_DECISION_MS = 2.0
+BUDGET_COACH_BATCH_PER_S = 10_000.0
+
+
+def bench_coach(checkpoint: str | None = None) -> str:
+    """The online coach's decision latency on one core (the network alone, and with the window
+    and local map built from the car's state, as in the loop) and batched inference throughput."""
+    import torch
+
+    from coach.features import HISTORY_FEATURES, HISTORY_STEPS, MAP_POINTS, POLYLINES
+    from coach.model import CoachNet, ModelConfig, Normaliser
+    from coach.online import Coach, ModelTeacher
+    from coach.train import Checkpoint, load_checkpoint
+    from drivers.raceline import read_raceline_csv, shipped_path
+    from sim.run import Observation
+    from study.coaching import shipped_coach
+
+    path = checkpoint or shipped_coach()
+    if path is not None:
+        ckpt, source = load_checkpoint(path), str(path)
+    else:
+        k = len(HISTORY_FEATURES)
+        norm = Normaliser(np.zeros(k), np.ones(k), np.zeros(4), np.ones(4), 50.0)
+        ckpt, source = Checkpoint(CoachNet(ModelConfig()).eval(), norm, 0.5, {}), \
+            "an untrained network of the default architecture"
+    rng = np.random.default_rng(0)
+    history = rng.standard_normal((HISTORY_STEPS, len(HISTORY_FEATURES)))
+    polylines = 30.0 * rng.standard_normal((len(POLYLINES), MAP_POINTS, 2))
+    torch.set_num_threads(1)
+    coach = Coach(ckpt, min_interval_s=0.0, threshold=2.0)  # never speaks: every call decides
+    for _ in range(50):
+        coach.decide(history, polylines)
+    ms = []
+    for _ in range(1000):
+        start = time.perf_counter()
+        coach.decide(history, polylines)
+        ms.append(1e3 * (time.perf_counter() - start))
+    ms = np.array(ms)
+    # the whole online step: state buffer, window, local map and network for one car
+    track, params = load_track("thunderhill_west"), load_vehicle()
+    line = read_raceline_csv(shipped_path(track.name, params.name))
+    cars = Cars(build_world(track, params), 1)
+    cars.reset(speed_mps=30.0)
+    from sim.laps import LapTimer
+
+    timer = LapTimer(track, 1)
+    teacher = ModelTeacher(Coach(ckpt, min_interval_s=0.0, threshold=2.0), track, line)
+    loop_ms = []
+    for k in range(HISTORY_STEPS + 300):
+        state = cars.state()
+        pos, _ = timer.update(state.t, np.column_stack([state.x, state.y]), state.patch_xy,
+                              state.valid)
+        start = time.perf_counter()
+        teacher.watch(Observation(state, pos), np.zeros(1), np.zeros(1))
+        if k >= HISTORY_STEPS + 50:
+            loop_ms.append(1e3 * (time.perf_counter() - start))
+        for _ in range(5):  # five control periods of 20 ms: the next 10 Hz tick
+            cars.step()
+    loop_ms = np.array(loop_ms)
+    torch.set_num_threads(min(2, os.cpu_count() or 1))
+    n = 20_000
+    hist = rng.standard_normal((n, HISTORY_STEPS, len(HISTORY_FEATURES)))
+    maps = 30.0 * rng.standard_normal((n, len(POLYLINES), MAP_POINTS, 2))
+    from coach.evaluate import predict
+
+    predict(ckpt.net, ckpt.norm, hist[:4096], maps[:4096], np.ones(maps.shape[:3], bool)[:4096])
+    start = time.perf_counter()
+    predict(ckpt.net, ckpt.norm, hist, maps, np.ones(maps.shape[:3], bool))
+    per_s = n / (time.perf_counter() - start)
+    ok = np.median(loop_ms) <= BUDGET_COACH_DECISION_MS and per_s >= BUDGET_COACH_BATCH_PER_S
+    return "\n".join([
+        machine(),
+        f"coach      {source}; torch {torch.__version__}",
+        f"decision   one window, one core: median {np.median(ms):.2f} ms, 99th percentile "
+        f"{np.percentile(ms, 99):.2f} ms (the network and the rule)",
+        f"online     one 10 Hz tick in the loop, one car, one core: median "
+        f"{np.median(loop_ms):.2f} ms, 99th percentile {np.percentile(loop_ms, 99):.2f} ms "
+        f"(window and local map built, network, rule; budget {BUDGET_COACH_DECISION_MS:g} ms)",
+        f"batched    {per_s:,.0f} windows/s on {torch.get_num_threads()} threads, batches of "
+        f"4096 (budget {BUDGET_COACH_BATCH_PER_S:,.0f}); "
+        f"{'within budget' if ok else 'OVER BUDGET'}",
+    ])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -17,7 +18,6 @@ from tracks.geometry import Track
 from vehicles.params import ParameterError, load_vehicle
 
 DRIVERS = ("path_follower", "accel", "braking", "step_steer", "rest", "expert", "human")
-COACHES = ("none", "oracle")
 
 EXIT_BAD_INPUT = 2
 
@@ -198,20 +198,21 @@ def _raceline(args: argparse.Namespace) -> int:
 
 def _human(track: Track, params, world, args):
     """A human-proxy student of the named profile, taught by the named coach."""
-    from coach.oracle import OracleTeacher
+    from coach.train import CheckpointError
     from drivers.human import HumanDriver, ProfileError, profile
-    from study.coaching import CoachedDriver
+    from study.coaching import CoachedDriver, teacher_for
 
-    if args.coach not in COACHES:
-        raise CliError(f"unknown coach {args.coach!r}; known: {', '.join(COACHES)}")
     try:
         student_profile = profile(args.profile)
     except ProfileError as exc:
         raise CliError(str(exc)) from None
     line, path = _racing_line(track, params)
+    try:
+        teacher = teacher_for(args.coach, track, line, 1)
+    except (ValueError, CheckpointError) as exc:
+        raise CliError(str(exc)) from None
     students = HumanDriver(track, line, params, [student_profile], seed=args.seed,
                            control_dt_s=world.config.control_dt_s)
-    teacher = OracleTeacher(line, track.length_m, 1) if args.coach == "oracle" else None
     return CoachedDriver(students, teacher), path.read_bytes()
 
 
@@ -247,7 +248,8 @@ def _dataset(args: argparse.Namespace) -> int:
 
     cfg = DatasetConfig(track=args.track, vehicle=args.vehicle, shards=args.shards,
                         students=args.students, laps=args.laps, seed=args.seed,
-                        coach=args.coach, stride_s=args.stride, gamma=args.gamma)
+                        coach=args.coach, stride_s=args.stride, gamma=args.gamma,
+                        expert_laps=args.expert_laps)
     try:
         cfg.validate()
         with tqdm(total=cfg.shards, desc="shards", unit="shard") as bar:
@@ -266,7 +268,7 @@ def _population(args: argparse.Namespace) -> int:
 
     from drivers.raceline import read_raceline_csv, shipped_path
     from study.population import (PopulationConfig, PopulationError, check_folder,
-                                  drive_population, read_laps, reference_lap_s, write_summary)
+                                  drive_population, reference_lap_s, write_summary)
 
     cfg = PopulationConfig(track=args.track, vehicle=args.vehicle, students=args.students,
                            laps=args.laps, seed=args.seed, coach=args.coach, gamma=args.gamma)
@@ -281,12 +283,128 @@ def _population(args: argparse.Namespace) -> int:
             bar.update(bar.total - bar.n)  # a session's last lap ends the drive, uncounted
         line = read_raceline_csv(shipped_path(track.name, params.name))
         reference_s, reference = reference_lap_s(args.expert_log, line.lap_time_s)
-        md, curve = write_summary(cfg, args.out, read_laps(logs), reference_s, reference)
+        md, curve = write_summary(cfg, args.out, logs, reference_s, reference)
     except PopulationError as exc:
         raise CliError(str(exc)) from None
-    print(md.read_text(encoding="utf-8").split("## Students")[0].rstrip())
+    print(md.read_text(encoding="utf-8").split("## Instructions")[0].rstrip())
     print(f"\nwritten    {md}, {Path(args.out) / 'laps.csv'}, {Path(args.out) / 'laps.png'}; "
           f"logs in {Path(args.out) / 'logs'}")
+    return 0
+
+
+def _train_config(args: argparse.Namespace):
+    from coach.model import ModelConfig
+    from coach.train import TrainConfig
+
+    try:
+        return TrainConfig(tasks=args.tasks, labelled_fraction=args.labelled_fraction,
+                           labelled_count=args.labelled_count, seed=args.seed,
+                           epochs=args.epochs, threads=args.threads,
+                           model=ModelConfig(encoder=args.encoder)).validate()
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
+def _data_dirs(paths: list[str]) -> list[str]:
+    from study.dataset import DatasetError, read_manifest
+
+    for d in paths:
+        try:
+            read_manifest(d)
+        except DatasetError as exc:
+            raise CliError(str(exc)) from None
+    return paths
+
+
+def _train(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from coach.train import manifest_digest, save_checkpoint
+    from study.training import load_windows, train_and_evaluate
+
+    cfg = _train_config(args)
+    dirs = _data_dirs(args.data)
+    out = Path(args.out)
+    if (out / "config.json").exists() and not args.force:
+        raise CliError(f"{out}: holds a checkpoint already (--force replaces it)")
+    data = load_windows(dirs)
+    with tqdm(total=cfg.epochs, desc=f"training {cfg.tasks}", unit="epoch") as bar:
+        def progress(epoch, record):
+            bar.update(1)
+            bar.set_postfix({k[4:]: f"{v:.3f}" for k, v in record.items()
+                             if k.startswith("val_")})
+        try:
+            result, evaluation = train_and_evaluate(data, cfg, progress)
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
+    save_checkpoint(result, out, manifest_digest(dirs), metrics=evaluation.to_dict())
+    c, b = evaluation.coach, evaluation.baseline
+    print(f"trained    {cfg.tasks} on {result.split.train.size} windows "
+          f"({result.labelled_train.size} labelled) of {data.count}, best epoch "
+          f"{result.best_epoch}, {result.seconds:.0f} s")
+    print(f"held out   {len(evaluation.drivers)} drivers, {c.windows} labelled windows: "
+          f"weighted F1 {c.weighted_f1:.3f}, Hamming loss {c.hamming_loss:.3f} (weighted random "
+          f"{b.weighted_f1:.3f}, {b.hamming_loss:.3f}); trajectory min ADE "
+          f"{evaluation.min_ade_m:.2f} m")
+    print(f"checkpoint {out}")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    dirs = _data_dirs(args.data)
+    if args.table3:
+        from tqdm import tqdm
+
+        from study.training import TABLE3_SIZES, TABLE3_TASKS, table3
+
+        if not args.out:
+            raise CliError("--table3 needs --out (the folder for table3.md and table3.json)")
+        total = len(TABLE3_TASKS) * len(TABLE3_SIZES) * args.seeds
+        with tqdm(total=total, desc="Table 3", unit="run") as bar:
+            md, js = table3(dirs, args.out, seeds=args.seeds, workers=args.workers,
+                            base=_train_config(args), progress=lambda run: bar.update(1))
+        print(md.read_text(encoding="utf-8"))
+        print(f"written    {md}, {js}")
+        return 0
+    import numpy as np
+
+    from coach.evaluate import evaluate
+    from coach.train import CheckpointError, load_checkpoint
+    from study.training import load_windows
+
+    if not args.checkpoint:
+        raise CliError("evaluate needs --checkpoint DIR (or --table3)")
+    try:
+        ckpt = load_checkpoint(args.checkpoint)
+    except CheckpointError as exc:
+        raise CliError(str(exc)) from None
+    data = load_windows(dirs)
+    held_out = ckpt.config["training"]["test_drivers"]
+    idx = np.flatnonzero(np.isin(data.driver, held_out))
+    if idx.size == 0:
+        raise CliError(f"{args.checkpoint}: none of its held-out drivers is in {', '.join(dirs)}")
+    train_idx = np.flatnonzero(~np.isin(data.driver, held_out) & data.labelled)
+    prevalence = data.labels[train_idx].mean(axis=0)
+    ev = evaluate(ckpt.net, ckpt.norm, ckpt.threshold, data, idx, prevalence)
+    from coach.instructions import CATEGORIES
+
+    print(f"held out   {len(ev.drivers)} drivers, {ev.coach.windows} labelled windows")
+    print(f"coach      weighted F1 {ev.coach.weighted_f1:.3f}, Hamming loss "
+          f"{ev.coach.hamming_loss:.3f}; per class " + ", ".join(
+              f"{c} {f:.2f}" for c, f in zip(CATEGORIES, ev.coach.per_class_f1)))
+    print(f"baseline   weighted random: weighted F1 {ev.baseline.weighted_f1:.3f}, Hamming loss "
+          f"{ev.baseline.hamming_loss:.3f}")
+    print(f"auxiliary  trajectory min ADE {ev.min_ade_m:.2f} m; skill RMSE " +
+          ", ".join(f"{v:.3f}" for v in ev.skill_rmse))
+    if args.out:
+        Path(args.out).write_text(json.dumps(ev.to_dict(), indent=1) + "\n", encoding="utf-8")
+    return 0
+
+
+def _bench_coach(args: argparse.Namespace) -> int:
+    from study.bench import bench_coach
+
+    print(bench_coach(args.checkpoint))
     return 0
 
 
@@ -346,10 +464,46 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--coach", default="none", help="none (non-interactive) or oracle (teaching)")
     p.add_argument("--stride", type=float, default=1.0, help="seconds between windows")
     p.add_argument("--gamma", type=float, default=0.0, help="the oracle's habit weight")
+    p.add_argument("--expert-laps", type=int, default=0,
+                   help="laps of the expert in a non-interactive set (shard 0)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: the cores)")
     p.add_argument("--ray", action="store_true",
                    help="build shards as tasks on a local Ray instance (the optional extra ray)")
     p.set_defaults(func=_dataset)
+
+    def training_options(p):
+        p.add_argument("--data", nargs="+", required=True, help="data-set folders (a teaching "
+                       "set, and non-interactive sets for the auxiliary tasks)")
+        p.add_argument("--tasks", default="AST", help="task set: A, AT, AS or AST")
+        p.add_argument("--labelled-fraction", type=float, default=1.0,
+                       help="share of the labelled training windows that keep their labels")
+        p.add_argument("--labelled-count", type=int, default=None,
+                       help="keep exactly this many labelled windows instead")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--epochs", type=int, default=40, help="most epochs (early stopping)")
+        p.add_argument("--encoder", default="lstm", help="trajectory encoder: lstm or "
+                       "transformer")
+        p.add_argument("--threads", type=int, default=2, help="torch threads")
+
+    p = sub.add_parser("train", help="train the coach (multi-task imitation learning)",
+                       description="Train the coach on data sets, judge it on held-out drivers "
+                       "and write a checkpoint (safetensors weights and a JSON config).")
+    training_options(p)
+    p.add_argument("--out", required=True, help="checkpoint folder")
+    p.add_argument("--force", action="store_true", help="replace a checkpoint already there")
+    p.set_defaults(func=_train)
+
+    p = sub.add_parser("evaluate", help="judge a coach on held-out drivers, or run Table 3",
+                       description="Hamming loss and weighted F1 of a checkpoint on its held-out "
+                       "drivers beside the weighted-random baseline; with --table3, the paper's "
+                       "Table 3 (tasks A, AT, AST by labelled-data size, over seeds).")
+    training_options(p)
+    p.add_argument("--checkpoint", help="checkpoint folder to judge")
+    p.add_argument("--table3", action="store_true", help="train and judge every cell of Table 3")
+    p.add_argument("--seeds", type=int, default=5, help="seeds per Table 3 cell")
+    p.add_argument("--workers", type=int, default=None, help="processes for Table 3")
+    p.add_argument("--out", help="Table 3 folder, or a JSON file for one checkpoint's scores")
+    p.set_defaults(func=_evaluate)
 
     p = sub.add_parser("population", help="drive a sampled population of students and "
                        "summarise their laps (histogram, practice curve)",
@@ -384,7 +538,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default="intermediate",
                    help="the human proxy's profile (novice, intermediate, advanced)")
     p.add_argument("--coach", default="none",
-                   help="who teaches the human proxy: none or oracle")
+                   help="who teaches the human proxy: none, oracle or model:CHECKPOINT")
     p.add_argument("--out", required=True, help="MCAP log to write")
     p.set_defaults(func=_drive)
 
@@ -421,6 +575,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--track", default=DEFAULT_TRACK, help="bundled track or track file")
     p.add_argument("--ds", type=float, default=2.5, help="station spacing, m")
     p.set_defaults(func=_bench_raceline)
+    p = bench_sub.add_parser("coach", help="online decision latency and batched inference")
+    p.add_argument("--checkpoint", help="checkpoint (default: the shipped coach, else an "
+                   "untrained network of the default architecture)")
+    p.set_defaults(func=_bench_coach)
+
     p = bench_sub.add_parser("expert", help="closed-loop NMPC solve times")
     p.add_argument("--track", default=DEFAULT_TRACK, help="bundled track with a shipped line")
     p.add_argument("--seconds", type=float, default=40.0, help="simulated time")

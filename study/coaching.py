@@ -1,14 +1,14 @@
 """A coached session: students driving while a teacher watches them and speaks, its instructions logged.
 
-``CoachedDriver`` is what the simulation loop drives with: every sample it shows the teacher what
-each car is doing (station, offset, speed, yaw rate and the pedals of the previous sample), passes
-what the teacher says to the students, and lets them act; what was said goes to each car's log
-on ``/coach/instruction``. With no teacher it is the students alone.
+``CoachedDriver`` is what the simulation loop drives with: every sample the students act, the
+teacher sees the sample (the cars' state and the pedals just applied) and what it says is passed
+to the students; what was said goes to each car's log on ``/coach/instruction``. With no teacher
+it is the students alone.
 """
 
 from __future__ import annotations
 
-import numpy as np
+from pathlib import Path
 
 from coach.instructions import CATEGORIES
 from sim.recording import TOPIC_INSTRUCTION
@@ -16,27 +16,24 @@ from sim.run import Observation
 
 
 class CoachedDriver:
-    """Students (``drivers.human.HumanDriver``) with a teacher (``coach.oracle.OracleTeacher``
-    or None)."""
+    """Students (``drivers.human.HumanDriver``) with a teacher (``coach.oracle.OracleTeacher``,
+    ``coach.online.ModelTeacher`` or None: anything with ``watch(obs, throttle, brake)``)."""
 
     def __init__(self, students, teacher=None) -> None:
         self.students, self.teacher = students, teacher
         self.name = students.name
-        self._pedals = None
         self._said: list = []
 
     def act(self, obs: Observation):
-        st, pos = obs.state, obs.position
+        controls = self.students.act(obs)
         if self.teacher is not None:
-            throttle, brake = self._pedals if self._pedals is not None else \
-                (np.zeros(st.t.size), np.zeros(st.t.size))
-            spoken = self.teacher.observe(float(st.t[0]), pos.s, pos.n, st.vx, st.yaw_rate,
-                                          throttle, brake)
+            # the teacher sees the sample as the log holds it (state and the pedals applied with
+            # it), so the online coach's windows are the offline ones; what it says is heard now
+            # and acted on after each student's latency
+            spoken = self.teacher.watch(obs, controls.throttle, controls.brake)
             if spoken:
                 self.students.hear(spoken)
                 self._said.extend(spoken)
-        controls = self.students.act(obs)
-        self._pedals = (controls.throttle.copy(), controls.brake.copy())
         return controls
 
     def messages(self):
@@ -47,3 +44,32 @@ class CoachedDriver:
             for ins in self._said]
         self._said = []
         return out
+
+
+def shipped_coach() -> Path | None:
+    """The coach checkpoint shipped in ``assets/coach`` (trained by ``trackcoach train``), if
+    there is one."""
+    import assets
+
+    path = Path(assets.__file__).parent / "coach"
+    return path if (path / "config.json").exists() else None
+
+
+def teacher_for(spec: str, track, line, n_cars: int, gamma: float = 0.0):
+    """The teacher a coach name stands for: ``none`` (None), ``oracle``, or ``model:PATH`` (a
+    checkpoint; ``model`` alone: the shipped one). An unknown name or a bad checkpoint is a
+    ``ValueError`` naming it."""
+    from coach.oracle import OracleSettings, OracleTeacher
+
+    if spec == "none":
+        return None
+    if spec == "oracle":
+        return OracleTeacher(line, track.length_m, n_cars, OracleSettings(gamma=gamma))
+    if spec == "model" or spec.startswith("model:"):
+        from coach.online import Coach, ModelTeacher
+
+        path = spec[len("model:"):] if spec.startswith("model:") else shipped_coach()
+        if not path:
+            raise ValueError("coach model: no checkpoint given and none shipped (model:PATH)")
+        return ModelTeacher(Coach(path, n_cars), track, line)
+    raise ValueError(f"unknown coach {spec!r}; known: none, oracle, model:PATH")

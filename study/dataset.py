@@ -4,8 +4,10 @@ A data set is a folder: ``manifest.json`` (what it is: its configuration and tha
 configuration's hash, the window schema, the software version, and per shard its seed, drivers
 and window count) and one shard file per shard (``study.shards``). Shard ``k`` is one session of
 ``students`` students sampled from the proxy population with seed ``(seed, k)`` driving
-``laps`` laps together (batched), taught by the oracle in a teaching set or by nobody; every car's
-session is logged as MCAP in a scratch folder, read back and cut into windows. A shard is
+``laps`` laps together (batched), taught by the oracle in a teaching set or by nobody; in a
+non-interactive set, shard 0 also holds ``expert_laps`` laps of the expert (who drives the same
+lap every time: one session of it, not one per shard). Every session is logged as MCAP in a
+scratch folder, read back and cut into windows. A shard is
 deterministic per ``(seed, k)``. Shards are written atomically and the manifest after each one,
 so a killed job resumes where it stopped: shards already there are kept, none is written twice;
 a folder that holds another data set's manifest is refused, never overwritten.
@@ -22,9 +24,10 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from coach.features import FUTURE_S, HISTORY_FEATURES, HISTORY_S, POLYLINES, RATE_HZ, \
+    SKILL_FEATURES
 from study.shards import list_shards, shard_path, write_shard
-from study.windows import FUTURE_S, HISTORY_FEATURES, HISTORY_S, POLYLINES, RATE_HZ, \
-    SKILL_FEATURES, Windows, cut_windows
+from study.windows import Windows, cut_windows
 
 MANIFEST = "manifest.json"
 DATASET_FORMAT = 1
@@ -48,6 +51,7 @@ class DatasetConfig:
       coach: ``none`` (non-interactive data) or ``oracle`` (teaching data, labelled).
       stride_s: interval between window anchors.
       gamma: the oracle's weight of habit against the moment.
+      expert_laps: laps of the expert in shard 0 of a non-interactive set (0: none).
     """
 
     track: str = "thunderhill_west"
@@ -59,11 +63,14 @@ class DatasetConfig:
     coach: str = "none"
     stride_s: float = 1.0
     gamma: float = 0.0
+    expert_laps: int = 0
 
     def validate(self) -> DatasetConfig:
         checks = {"shards": self.shards >= 1, "students": 1 <= self.students <= 64,
                   "laps": 1 <= self.laps <= 50, "coach": self.coach in ("none", "oracle"),
-                  "stride_s": 0.1 <= self.stride_s <= 60.0, "gamma": 0.0 <= self.gamma <= 1.0}
+                  "stride_s": 0.1 <= self.stride_s <= 60.0, "gamma": 0.0 <= self.gamma <= 1.0,
+                  "expert_laps": 0 <= self.expert_laps <= 50 and not (
+                      self.expert_laps and self.coach != "none")}
         for name, ok in checks.items():
             if not ok:
                 raise DatasetError(f"data set: {name} = {getattr(self, name)!r} is out of range")
@@ -146,10 +153,22 @@ def build_shard(cfg: DatasetConfig, index: int, directory: str | Path) -> dict:
             log = read_log(path)
             parts.append(cut_windows(log, track, line, stride_s=cfg.stride_s,
                                      driver=profiles[car].name))
+        drivers = [p.name for p in profiles]
+        if cfg.expert_laps and index == 0:
+            from drivers.expert import ExpertDriver
+
+            path = Path(scratch) / "expert.mcap"
+            drive(build_world(track, params), ExpertDriver(track, line, params),
+                  cfg.expert_laps * 120.0, log_paths=[path], laps=cfg.expert_laps,
+                  seed=cfg.seed, attachments={
+                      "raceline.csv": ("text/csv", line_path.read_bytes())})
+            parts.append(cut_windows(read_log(path), track, line, stride_s=cfg.stride_s,
+                                     driver="expert"))
+            drivers.append("expert")
     windows = Windows.concatenate(parts)
     write_shard(windows, directory, index)
     return {"windows": windows.count, "seed": [cfg.seed, index],
-            "drivers": [p.name for p in profiles],
+            "drivers": drivers,
             "labelled": int(windows.labelled.sum())}
 
 

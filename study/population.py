@@ -268,6 +268,39 @@ def read_laps(paths: list[Path]) -> LapTable:
                     np.array(cols["valid"], dtype=bool))
 
 
+def read_instructions(paths: list[Path]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each log's spoken instructions (``/coach/instruction``): their times and categories."""
+    from sim.recording import TOPIC_INSTRUCTION, read_log
+
+    out = []
+    for path in paths:
+        topic = read_log(path).topics.get(TOPIC_INSTRUCTION)
+        out.append((np.zeros(0), np.zeros(0, dtype=object)) if topic is None else
+                   (np.asarray(topic["t"], dtype=float), np.asarray(topic["category"])))
+    return out
+
+
+def instruction_lines(spoken: list[tuple[np.ndarray, np.ndarray]], session_s: list[float]
+                      ) -> list[str]:
+    """The teacher's rate and choices over the sessions, as Markdown lines."""
+    from coach.instructions import CATEGORIES
+
+    count = sum(t.size for t, _ in spoken)
+    if count == 0:
+        return ["No instructions were spoken."]
+    gaps = np.concatenate([np.diff(t) for t, _ in spoken if t.size > 1] or [np.zeros(0)])
+    categories = np.concatenate([c for _, c in spoken])
+    rate = sum(session_s) / count
+    lines = [f"- {count} instructions over {sum(session_s):.0f} s of driving: one every "
+             f"{rate:.2f} s per student; the shortest gap {gaps.min():.2f} s, the median "
+             f"{np.median(gaps):.2f} s." if gaps.size else f"- {count} instructions.",
+             "", "| category | instructions | share |", "| --- | --- | --- |"]
+    for name in CATEGORIES:
+        k = int(np.sum(categories == name))
+        lines.append(f"| {name} | {k} | {k / count:.0%} |")
+    return lines
+
+
 def reference_lap_s(expert_log: str | Path | None, line_lap_s: float) -> tuple[float, str]:
     """The lap the students are measured against: the expert's best flying lap in its log, else
     the racing line's own lap time."""
@@ -346,16 +379,17 @@ def histogram_lines(over_pct: np.ndarray, bin_pct: float = HISTOGRAM_BIN_PCT) ->
             zip(edges[:-1], edges[1:], counts)]
 
 
-def write_summary(cfg: PopulationConfig, directory: str | Path, table: LapTable,
+def write_summary(cfg: PopulationConfig, directory: str | Path, logs: list[Path],
                   reference_s: float, reference_name: str) -> tuple[Path, PracticeCurve]:
     """``laps.csv``, ``population.md`` and ``laps.png`` (histogram and practice curve) in
-    ``directory``; returns the Markdown's path and the curve."""
+    ``directory``, from the run's ``logs``; returns the Markdown's path and the curve."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     directory = Path(directory)
+    table = read_laps(logs)
     with open(directory / "laps.csv", "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(["student", "lap", "lap_time_s", "over_reference_pct",
@@ -403,6 +437,12 @@ def write_summary(cfg: PopulationConfig, directory: str | Path, table: LapTable,
         "| --- | --- | --- |",
         *(f"| {k + 1} | {m:.2f} | {100 * (m / reference_s - 1):+.1f}% |"
           for k, m in enumerate(curve.median_s)),
+        "",
+        "## Instructions",
+        "",
+        *instruction_lines(read_instructions(logs),
+                           [float(table.lap_time_s[(table.student == name) & table.valid].sum())
+                            for name in sorted(set(table.student))]),
         "",
         "## Students",
         "",

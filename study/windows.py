@@ -1,8 +1,8 @@
 """Training windows cut from driving logs: ego history, local map, future, skill and teacher labels.
 
-A window is anchored at a time t0 of a logged session, resampled at 10 Hz: the history is the
-4 s up to and including t0, the future the 4 s after it. Everything is in the car's frame at t0
-(x forward, y left):
+A window is anchored at a time t0 of a logged session, in the layout of ``coach.features``,
+resampled at 10 Hz: the history is the 4 s up to and including t0, the future the 4 s after it.
+Everything is in the car's frame at t0 (x forward, y left):
 
 - ``history`` [H, 10]: position x, y; heading relative to t0 as cos and sin; vx, vy and yaw rate;
   steer, throttle and brake.
@@ -26,22 +26,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from coach.features import (FUTURE_S, HISTORY_FEATURES, HISTORY_S, MAP_POINTS, RATE_HZ,
+                            SKILL_FEATURES, history_features, local_map, to_frame)
 from coach.instructions import CATEGORIES, INDEX
 from sim.recording import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_STATE, RunLog
 from tracks.geometry import Track
-
-RATE_HZ = 10.0
-HISTORY_S = 4.0
-FUTURE_S = 4.0
-MAP_POINTS = 32
-MAP_BEHIND_M = 20.0
-MAP_AHEAD_M = 150.0
-HISTORY_FEATURES = ("x_m", "y_m", "cos_dpsi", "sin_dpsi", "vx_mps", "vy_mps", "yaw_rate_radps",
-                    "steer_rad", "throttle", "brake")
-POLYLINES = ("left_edge", "centre_line", "right_edge", "racing_line")
-SKILL_FEATURES = ("steering_rate_rms_radps", "line_distance_m", "speed_over_line",
-                  "out_of_bounds_share")
-
 
 @dataclass
 class Windows:
@@ -98,13 +87,6 @@ class Windows:
         return Windows(**{k: np.concatenate([getattr(p, k) for p in parts]) for k in names})
 
 
-def _to_frame(x, y, x0, y0, yaw0):
-    """World points to the car's frame at (x0, y0, yaw0); broadcasting over leading axes."""
-    dx, dy = x - x0, y - y0
-    c, s = np.cos(yaw0), np.sin(yaw0)
-    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
-
-
 def cut_windows(log: RunLog, track: Track, line, stride_s: float = 1.0,
                 driver: str | None = None) -> Windows:
     """Every window of ``log`` whose history and future lie inside the session, anchored every
@@ -141,26 +123,14 @@ def cut_windows(log: RunLog, track: Track, line, stride_s: float = 1.0,
     s_g = np.mod(np.interp(grid, t_all, s_unwrapped), length)
     h = slice(0, h_n)
     i0 = h_n - 1  # t0's column
+    history = history_features(x_g[:, h], y_g[:, h], yaw_g[:, h], at(state, "vx")[:, h],
+                               at(state, "vy")[:, h], at(state, "yaw_rate")[:, h],
+                               at(controls, "steer")[:, h], at(controls, "throttle")[:, h],
+                               at(controls, "brake")[:, h])
     x0, y0, yaw0 = x_g[:, i0:i0 + 1], y_g[:, i0:i0 + 1], yaw_g[:, i0:i0 + 1]
-    pos = _to_frame(x_g, y_g, x0, y0, yaw0)
-    dpsi = yaw_g - yaw0
-    history = np.concatenate([
-        pos[:, h], np.cos(dpsi[:, h, None]), np.sin(dpsi[:, h, None]),
-        at(state, "vx")[:, h, None], at(state, "vy")[:, h, None],
-        at(state, "yaw_rate")[:, h, None], at(controls, "steer")[:, h, None],
-        at(controls, "throttle")[:, h, None], at(controls, "brake")[:, h, None]], axis=2)
-    future = pos[:, h_n:]
-
+    future = to_frame(x_g[:, h_n:], y_g[:, h_n:], x0, y0, yaw0)
     # the map around the car's station at t0
-    s0 = s_g[:, i0]
-    stations = s0[:, None] + np.linspace(-MAP_BEHIND_M, MAP_AHEAD_M, MAP_POINTS)[None, :]
-    wl, wr = track.widths(np.mod(stations, length))
-    n_line = np.interp(np.mod(stations, length), line.s_m, line.n_m, period=length)
-    polylines = []
-    for n in (wl, np.zeros_like(wl), -wr, n_line):
-        xy = track.to_xy(np.mod(stations, length), n)
-        polylines.append(_to_frame(xy[..., 0], xy[..., 1], x0, y0, yaw0))
-    local_map = np.stack(polylines, axis=1)
+    polylines, polyline_mask = local_map(track, line, s_g[:, i0], x0, y0, yaw0)
 
     # skill over the whole window
     steer = at(controls, "steer")
@@ -184,7 +154,7 @@ def cut_windows(log: RunLog, track: Track, line, stride_s: float = 1.0,
             inside = (t_spoken > t0) & (t_spoken <= t0 + FUTURE_S + 1e-9)
             labels[inside, INDEX[str(category)]] = 1.0
     lap = np.floor(np.interp(t0, t_all, state["lap"])).astype(int)
-    return Windows(history=history, map=local_map, map_mask=np.ones(local_map.shape[:3], bool),
+    return Windows(history=history, map=polylines, map_mask=polyline_mask,
                    future=future, skill=skill, labels=labels,
                    labelled=np.full(t0.size, coached or spoken is not None), t0_s=t0, lap=lap,
                    driver=np.full(t0.size, name, dtype="U64")).validate()

@@ -14,8 +14,8 @@ from sim.recording import TOPIC_INSTRUCTION, read_log
 from sim.run import drive
 from sim.world import build_world
 from study.shards import ShardError, list_shards, read_shard, write_shard
-from study.windows import (FUTURE_S, HISTORY_S, MAP_BEHIND_M, MAP_AHEAD_M, MAP_POINTS, RATE_HZ,
-                           cut_windows)
+from coach.features import (FUTURE_S, HISTORY_S, MAP_AHEAD_M, MAP_BEHIND_M, MAP_POINTS, RATE_HZ)
+from study.windows import cut_windows
 from tracks.catalog import load_track
 from vehicles.params import load_vehicle
 

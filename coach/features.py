@@ -1,0 +1,68 @@
+"""The window layout the coach reads (ego history, local map, future, skill) and the maths that builds it.
+
+A window is anchored at a time t0, sampled at ``RATE_HZ``: ``HISTORY_S`` of history up to and
+including t0 and ``FUTURE_S`` of future after it, everything in the car's frame at t0 (x forward,
+y left). The same functions cut windows from logs offline (``study.windows``) and build the
+online coach's inputs from the car as it drives (``coach.online``), so the model sees one layout.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+RATE_HZ = 10.0
+HISTORY_S = 4.0
+FUTURE_S = 4.0
+HISTORY_STEPS = int(round(HISTORY_S * RATE_HZ))
+FUTURE_STEPS = int(round(FUTURE_S * RATE_HZ))
+MAP_POINTS = 32
+MAP_BEHIND_M = 20.0
+MAP_AHEAD_M = 150.0
+HISTORY_FEATURES = ("x_m", "y_m", "cos_dpsi", "sin_dpsi", "vx_mps", "vy_mps", "yaw_rate_radps",
+                    "steer_rad", "throttle", "brake")
+POLYLINES = ("left_edge", "centre_line", "right_edge", "racing_line")
+SKILL_FEATURES = ("steering_rate_rms_radps", "line_distance_m", "speed_over_line",
+                  "out_of_bounds_share")
+
+
+def layout() -> dict:
+    """The layout as a plain record (stored with data sets and checkpoints, compared on load)."""
+    return {"rate_hz": RATE_HZ, "history_s": HISTORY_S, "future_s": FUTURE_S,
+            "history_features": list(HISTORY_FEATURES), "polylines": list(POLYLINES),
+            "map_points": MAP_POINTS, "map_behind_m": MAP_BEHIND_M, "map_ahead_m": MAP_AHEAD_M,
+            "skill_features": list(SKILL_FEATURES)}
+
+
+def to_frame(x, y, x0, y0, yaw0) -> np.ndarray:
+    """World points to the car's frame at (x0, y0, yaw0); broadcasting over leading axes."""
+    dx, dy = x - x0, y - y0
+    c, s = np.cos(yaw0), np.sin(yaw0)
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
+
+
+def history_features(x, y, yaw, vx, vy, yaw_rate, steer, throttle, brake) -> np.ndarray:
+    """History [N, H, 10] (``HISTORY_FEATURES``) from samples [N, H] on the 10 Hz grid whose
+    last column is t0; ``yaw`` unwrapped along each row."""
+    x0, y0, yaw0 = x[:, -1:], y[:, -1:], yaw[:, -1:]
+    pos = to_frame(x, y, x0, y0, yaw0)
+    dpsi = yaw - yaw0
+    return np.concatenate([pos, np.cos(dpsi)[..., None], np.sin(dpsi)[..., None],
+                           vx[..., None], vy[..., None], yaw_rate[..., None], steer[..., None],
+                           throttle[..., None], brake[..., None]], axis=2)
+
+
+def local_map(track, line, s0, x0, y0, yaw0) -> tuple[np.ndarray, np.ndarray]:
+    """The polylines around stations ``s0`` [N] (``POLYLINES``, [N, 4, P, 2]) in the frames of
+    the cars at (x0, y0, yaw0) [N], and their mask [N, 4, P] (all points exist on a closed
+    track); ``line`` is the racing line (``s_m``, ``n_m``)."""
+    s0, x0, y0, yaw0 = (np.asarray(a, dtype=float).reshape(-1, 1) for a in (s0, x0, y0, yaw0))
+    length = track.length_m
+    stations = np.mod(s0 + np.linspace(-MAP_BEHIND_M, MAP_AHEAD_M, MAP_POINTS)[None, :], length)
+    wl, wr = track.widths(stations)
+    n_line = np.interp(stations, line.s_m, line.n_m, period=length)
+    polylines = []
+    for n in (wl, np.zeros_like(wl), -wr, n_line):
+        xy = track.to_xy(stations, n)
+        polylines.append(to_frame(xy[..., 0], xy[..., 1], x0, y0, yaw0))
+    out = np.stack(polylines, axis=1)
+    return out, np.ones(out.shape[:3], dtype=bool)

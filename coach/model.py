@@ -1,0 +1,191 @@
+"""The coach's multi-task imitation-learning network: teacher actions, future trajectories and skill from history and map.
+
+The paper's architecture (after VectorNet and MultiPath), on dense tensors with masks:
+
+- a trajectory encoder over the 4 s history: a per-step MLP, then an LSTM (the paper's choice for
+  track data) or a transformer encoder;
+- a map encoder over the polylines (left edge, centre line, right edge, racing line): a per-point
+  MLP of each point, its segment to the next point and its polyline's kind, max-pooled per
+  polyline, then self-attention across the polylines;
+- cross-attention of every history step to the polylines;
+- anchor layers: Q learned anchors attend over the fused sequence, each one mode of the future
+  (MultiPath's anchors); the sequence is also max-pooled over time and the anchors over their own
+  dimension, and the two pooled codes feed the heads;
+- three heads: teacher actions (multi-label logits over ``coach.instructions.CATEGORIES``), Q
+  future trajectories (per-step displacements summed into positions, one per anchor), and the
+  skill vector.
+
+Inputs and targets are normalised by the ``Normaliser`` fitted on the training set and stored with
+the weights; the network never sees metres or radians directly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from coach.features import FUTURE_STEPS, HISTORY_FEATURES, POLYLINES, SKILL_FEATURES
+from coach.instructions import CATEGORIES
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The network's architecture.
+
+    Attributes:
+      encoder: the trajectory encoder after its MLP, ``lstm`` or ``transformer``.
+      hidden: width of every layer.
+      heads: attention heads.
+      anchors: learned anchors, one future mode each (Q).
+      transformer_layers: layers of the transformer encoder (when chosen).
+      dropout: dropout in the heads.
+    """
+
+    encoder: str = "lstm"
+    hidden: int = 64
+    heads: int = 4
+    anchors: int = 6
+    transformer_layers: int = 2
+    dropout: float = 0.1
+
+    def validate(self) -> ModelConfig:
+        if self.encoder not in ("lstm", "transformer"):
+            raise ValueError(f"model: encoder {self.encoder!r} is not lstm or transformer")
+        if self.hidden % self.heads:
+            raise ValueError(f"model: hidden {self.hidden} is not a multiple of heads "
+                             f"{self.heads}")
+        if not 1 <= self.anchors <= 64:
+            raise ValueError(f"model: anchors {self.anchors} out of range 1 to 64")
+        return self
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _mlp(n_in: int, hidden: int, n_out: int, dropout: float = 0.0) -> nn.Sequential:
+    layers: list[nn.Module] = [nn.Linear(n_in, hidden), nn.ReLU()]
+    if dropout:
+        layers.append(nn.Dropout(dropout))
+    layers.append(nn.Linear(hidden, n_out))
+    return nn.Sequential(*layers)
+
+
+class CoachNet(nn.Module):
+    """The network. ``forward(history, polylines, mask)`` on normalised inputs returns teacher
+    logits [B, 5], trajectories [B, Q, F, 2] (normalised positions) and skill [B, 4]."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg.validate()
+        d = cfg.hidden
+        n_hist = len(HISTORY_FEATURES)
+        n_poly = len(POLYLINES)
+        self.step_mlp = _mlp(n_hist, d, d)
+        if cfg.encoder == "lstm":
+            self.sequence = nn.LSTM(d, d, batch_first=True)
+        else:
+            self.position = nn.Parameter(torch.zeros(1, 64, d))
+            layer = nn.TransformerEncoderLayer(d, cfg.heads, 2 * d, dropout=0.0,
+                                               batch_first=True)
+            self.sequence = nn.TransformerEncoder(layer, cfg.transformer_layers,
+                                                  enable_nested_tensor=False)
+        # a point: its position and the segment to the next point, then its polyline's kind
+        # (a learned offset per kind: the first layer of a one-hot input, without the one-hots)
+        self.point_in = nn.Linear(4, d)
+        self.kind_embedding = nn.Parameter(torch.zeros(n_poly, d))
+        self.point_out = nn.Linear(d, d)
+        self.polyline_attention = nn.MultiheadAttention(d, cfg.heads, batch_first=True)
+        self.polyline_norm = nn.LayerNorm(d)
+        self.cross_attention = nn.MultiheadAttention(d, cfg.heads, batch_first=True)
+        self.cross_norm = nn.LayerNorm(d)
+        self.anchors = nn.Parameter(0.1 * torch.randn(cfg.anchors, d))
+        self.anchor_attention = nn.MultiheadAttention(d, cfg.heads, batch_first=True)
+        self.anchor_norm = nn.LayerNorm(d)
+        self.teacher_head = _mlp(2 * d, d, len(CATEGORIES), cfg.dropout)
+        self.trajectory_head = _mlp(2 * d, d, FUTURE_STEPS * 2)
+        self.skill_head = _mlp(2 * d, d, len(SKILL_FEATURES), cfg.dropout)
+
+    def encode_map(self, polylines: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor,
+                                                                              torch.Tensor]:
+        """Polyline codes [B, L, d] and which polylines have any point [B, L]."""
+        # the segment to the next point, where that point exists (the last point's is zero)
+        segment = torch.diff(polylines, dim=2, append=polylines[:, :, -1:])
+        segment = segment * torch.cat([mask[:, :, 1:], torch.zeros_like(mask[:, :, :1])],
+                                      dim=2)[..., None]
+        first = self.point_in(torch.cat([polylines, segment], dim=-1))
+        points = self.point_out(torch.relu(first + self.kind_embedding[None, :, None, :]))
+        if not bool(mask.all()):
+            points = points.masked_fill(~mask[..., None], -1e9)
+        codes = points.max(dim=2).values
+        present = mask.any(dim=2)
+        codes = codes.masked_fill(~present[..., None], 0.0)
+        attended, _ = self.polyline_attention(codes, codes, codes, key_padding_mask=~present)
+        return self.polyline_norm(codes + attended), present
+
+    def forward(self, history: torch.Tensor, polylines: torch.Tensor, mask: torch.Tensor):
+        steps = self.step_mlp(history)
+        if self.cfg.encoder == "lstm":
+            sequence, _ = self.sequence(steps)
+        else:
+            sequence = self.sequence(steps + self.position[:, :steps.shape[1]])
+        codes, present = self.encode_map(polylines, mask)
+        fused, _ = self.cross_attention(sequence, codes, codes, key_padding_mask=~present)
+        fused = self.cross_norm(sequence + fused)
+        queries = self.anchors[None].expand(fused.shape[0], -1, -1)
+        modes, _ = self.anchor_attention(queries, fused, fused)
+        modes = self.anchor_norm(queries + modes)  # [B, Q, d]
+        over_time = fused.max(dim=1).values  # [B, d]
+        pooled = torch.cat([over_time, modes.max(dim=1).values], dim=-1)
+        teacher = self.teacher_head(pooled)
+        skill = self.skill_head(pooled)
+        per_mode = torch.cat([over_time[:, None].expand_as(modes), modes], dim=-1)
+        steps_out = self.trajectory_head(per_mode).view(*modes.shape[:2], FUTURE_STEPS, 2)
+        trajectories = torch.cumsum(steps_out, dim=2)
+        return teacher, trajectories, skill
+
+
+@dataclass
+class Normaliser:
+    """Feature scales fitted on a training set: per-feature mean and spread of the history and
+    skill, one length scale for map and trajectory positions (so the car's frame keeps its
+    geometry)."""
+
+    history_mean: np.ndarray
+    history_std: np.ndarray
+    skill_mean: np.ndarray
+    skill_std: np.ndarray
+    position_scale_m: float
+
+    @staticmethod
+    def fit(history: np.ndarray, skill: np.ndarray, polylines: np.ndarray) -> Normaliser:
+        flat = history.reshape(-1, history.shape[-1])
+        return Normaliser(flat.mean(axis=0), np.maximum(flat.std(axis=0), 1e-3),
+                          skill.mean(axis=0), np.maximum(skill.std(axis=0), 1e-3),
+                          float(max(np.abs(polylines).mean(), 1.0)))
+
+    def history(self, h: np.ndarray) -> np.ndarray:
+        return ((h - self.history_mean) / self.history_std).astype(np.float32)
+
+    def polylines(self, p: np.ndarray) -> np.ndarray:
+        return (p / self.position_scale_m).astype(np.float32)
+
+    def skill(self, s: np.ndarray) -> np.ndarray:
+        return ((s - self.skill_mean) / self.skill_std).astype(np.float32)
+
+    def skill_back(self, s: np.ndarray) -> np.ndarray:
+        return s * self.skill_std + self.skill_mean
+
+    def to_dict(self) -> dict:
+        return {"history_mean": self.history_mean.tolist(),
+                "history_std": self.history_std.tolist(),
+                "skill_mean": self.skill_mean.tolist(), "skill_std": self.skill_std.tolist(),
+                "position_scale_m": self.position_scale_m}
+
+    @staticmethod
+    def from_dict(d: dict) -> Normaliser:
+        return Normaliser(np.array(d["history_mean"]), np.array(d["history_std"]),
+                          np.array(d["skill_mean"]), np.array(d["skill_std"]),
+                          float(d["position_scale_m"]))

@@ -1,0 +1,434 @@
+"""Training the coach: driver-wise splits, the multi-task losses, mixed batches, early stopping and checkpoints.
+
+The data are windows (``coach.features`` layout) as arrays over windows: ``history``, ``map``,
+``map_mask``, ``future``, ``skill``, ``labels``, ``labelled`` and ``driver`` (any object with
+those attributes; ``study.windows.Windows`` is one). Drivers, never windows, are split into
+training, validation and test sets, so a coach is always judged on students it has not seen.
+
+Task sets choose the heads that train: ``A`` teacher actions alone; ``AT`` with trajectory
+prediction; ``AS`` with skill estimation; ``AST`` with both. The teacher loss is binary
+cross-entropy weighted per class by negatives / positives over the labelled training windows; the
+trajectory loss the minimum over the Q modes of the average displacement error; the skill loss the
+mean squared error of the normalised skill vector; the total ``a1 L_teacher + a2 L_traj + a3
+L_skill``. Only a share (or a count) of the labelled training windows keep their labels; with an
+auxiliary task, every batch mixes labelled windows (all heads) with windows of the whole training
+pool whose labels are not used (auxiliary heads only), as the paper's semi-supervised setting.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from coach.features import layout
+from coach.instructions import CATEGORIES
+from coach.model import CoachNet, ModelConfig, Normaliser
+
+CHECKPOINT_FORMAT = 1
+WEIGHTS = "model.safetensors"
+CONFIG = "config.json"
+TASKS = {"A": (True, False, False), "AT": (True, True, False), "AS": (True, False, True),
+         "AST": (True, True, True)}
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used (missing, another architecture, vocabulary or feature
+    layout); ``str()`` names the file and the mismatch."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How a coach is trained.
+
+    Attributes:
+      tasks: task set, one of ``TASKS``.
+      labelled_fraction: share of the labelled training windows that keep their labels.
+      labelled_count: keep exactly this many labelled windows instead (None: use the fraction).
+      seed: the seed of the labelled subset, the initial weights and the batches.
+      split_seed: the seed of the driver split (fixed across training seeds, so every seed is
+        judged on the same students).
+      validation_share, test_share: shares of the drivers held out for early stopping and for
+        evaluation.
+      epochs: most passes over the training pool.
+      patience: epochs without a better validation loss before stopping.
+      batch_size: windows per batch.
+      learning_rate: Adam's step size.
+      weight_teacher, weight_trajectory, weight_skill: a1, a2, a3.
+      threads: torch's CPU threads.
+      model: the architecture.
+    """
+
+    tasks: str = "AST"
+    labelled_fraction: float = 1.0
+    labelled_count: int | None = None
+    seed: int = 0
+    split_seed: int = 0
+    validation_share: float = 0.15
+    test_share: float = 0.2
+    epochs: int = 40
+    patience: int = 6
+    batch_size: int = 256
+    learning_rate: float = 2e-3
+    weight_teacher: float = 1.0
+    weight_trajectory: float = 0.5
+    weight_skill: float = 0.5
+    threads: int = 2
+    model: ModelConfig = field(default_factory=ModelConfig)
+
+    def validate(self) -> TrainConfig:
+        checks = {"tasks": self.tasks in TASKS,
+                  "labelled_fraction": 0.0 < self.labelled_fraction <= 1.0,
+                  "labelled_count": self.labelled_count is None or self.labelled_count >= 1,
+                  "validation_share": 0.0 < self.validation_share < 0.5,
+                  "test_share": 0.0 < self.test_share < 0.5,
+                  "epochs": self.epochs >= 1, "patience": self.patience >= 1,
+                  "batch_size": self.batch_size >= 8, "learning_rate": self.learning_rate > 0,
+                  "threads": self.threads >= 1}
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"training: {name} = {getattr(self, name)!r} is out of range")
+        self.model.validate()
+        return self
+
+
+@dataclass
+class Split:
+    """Window indices of the training, validation and test drivers."""
+
+    train: np.ndarray
+    validation: np.ndarray
+    test: np.ndarray
+    test_drivers: list[str]
+
+
+def split_by_driver(driver: np.ndarray, validation_share: float, test_share: float,
+                    seed: int) -> Split:
+    """Drivers shuffled with ``seed`` and cut into test, validation and training sets (at
+    least one driver each)."""
+    names = np.array(sorted(set(driver.tolist())))
+    if names.size < 3:
+        raise ValueError(f"training: {names.size} drivers; a driver-wise split needs three")
+    order = np.random.default_rng([seed, 11]).permutation(names.size)
+    n_test = max(1, int(round(test_share * names.size)))
+    n_val = max(1, int(round(validation_share * names.size)))
+    test, val = set(names[order[:n_test]]), set(names[order[n_test:n_test + n_val]])
+    where = lambda group: np.flatnonzero(np.isin(driver, list(group)))  # noqa: E731
+    train = set(names) - test - val
+    return Split(where(train), where(val), where(test), sorted(test))
+
+
+def pos_weights(labels: np.ndarray) -> np.ndarray:
+    """Per-class weight negatives / positives (1 where a class has no positive)."""
+    pos = labels.sum(axis=0)
+    neg = labels.shape[0] - pos
+    return np.where(pos > 0, neg / np.maximum(pos, 1), 1.0)
+
+
+class Tensors:
+    """A data set's normalised inputs and targets as torch tensors, indexed by window."""
+
+    def __init__(self, data, norm: Normaliser) -> None:
+        self.history = torch.from_numpy(norm.history(np.asarray(data.history)))
+        self.polylines = torch.from_numpy(norm.polylines(np.asarray(data.map)))
+        self.mask = torch.from_numpy(np.asarray(data.map_mask, dtype=bool))
+        self.future = torch.from_numpy(norm.polylines(np.asarray(data.future)))
+        self.skill = torch.from_numpy(norm.skill(np.asarray(data.skill)))
+        self.labels = torch.from_numpy(np.asarray(data.labels, dtype=np.float32))
+
+    def batch(self, idx: np.ndarray):
+        i = torch.from_numpy(np.asarray(idx, dtype=np.int64))
+        return (self.history[i], self.polylines[i], self.mask[i], self.future[i],
+                self.skill[i], self.labels[i])
+
+
+def min_ade(trajectories: torch.Tensor, future: torch.Tensor) -> torch.Tensor:
+    """Per-window minimum over modes of the average displacement error; trajectories
+    [B, Q, F, 2], future [B, F, 2]."""
+    ade = torch.linalg.vector_norm(trajectories - future[:, None], dim=-1).mean(dim=-1)
+    return ade.min(dim=1).values
+
+
+@dataclass
+class Losses:
+    teacher: float = math.nan
+    trajectory: float = math.nan
+    skill: float = math.nan
+    total: float = math.nan
+
+
+class Objective:
+    """The multi-task loss of a task set."""
+
+    def __init__(self, cfg: TrainConfig, pos_weight: np.ndarray) -> None:
+        self.cfg = cfg
+        self.use = TASKS[cfg.tasks]
+        self.bce = nn.BCEWithLogitsLoss(pos_weight=torch.tensor(pos_weight, dtype=torch.float32))
+
+    def __call__(self, outputs, future, skill, labels, labelled: torch.Tensor):
+        logits, trajectories, skill_hat = outputs
+        parts = {}
+        total = torch.zeros(())
+        if self.use[0] and bool(labelled.any()):
+            parts["teacher"] = self.bce(logits[labelled], labels[labelled])
+            total = total + self.cfg.weight_teacher * parts["teacher"]
+        if self.use[1]:
+            parts["trajectory"] = min_ade(trajectories, future).mean()
+            total = total + self.cfg.weight_trajectory * parts["trajectory"]
+        if self.use[2]:
+            parts["skill"] = nn.functional.mse_loss(skill_hat, skill)
+            total = total + self.cfg.weight_skill * parts["skill"]
+        return total, parts
+
+
+@dataclass
+class TrainResult:
+    """A trained coach and what its training did."""
+
+    net: CoachNet
+    norm: Normaliser
+    cfg: TrainConfig
+    split: Split
+    labelled_train: np.ndarray
+    history: list[dict]
+    best_epoch: int
+    seconds: float
+    pos_weight: np.ndarray
+
+
+def _labelled_subset(candidates: np.ndarray, cfg: TrainConfig) -> np.ndarray:
+    rng = np.random.default_rng([cfg.seed, 13])
+    keep = cfg.labelled_count if cfg.labelled_count is not None else \
+        max(1, int(round(cfg.labelled_fraction * candidates.size)))
+    if keep > candidates.size:
+        raise ValueError(f"training: {keep} labelled windows asked for, the training drivers "
+                         f"have {candidates.size}")
+    return np.sort(rng.choice(candidates, size=keep, replace=False))
+
+
+def train(data, cfg: TrainConfig, progress=None) -> TrainResult:
+    """Train a coach on ``data``; ``progress(epoch, record)`` after every epoch."""
+    cfg.validate()
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    started = time.perf_counter()
+    driver = np.asarray(data.driver)
+    labelled = np.asarray(data.labelled, dtype=bool)
+    split = split_by_driver(driver, cfg.validation_share, cfg.test_share, cfg.split_seed)
+    candidates = split.train[labelled[split.train]]
+    if candidates.size == 0:
+        raise ValueError("training: no labelled windows among the training drivers (a teaching "
+                         "data set, --coach oracle, is needed)")
+    lab_train = _labelled_subset(candidates, cfg)
+    val_lab = split.validation[labelled[split.validation]]
+    if val_lab.size == 0:
+        raise ValueError("training: no labelled windows among the validation drivers")
+    train_pool = split.train
+    norm = Normaliser.fit(np.asarray(data.history)[train_pool], np.asarray(data.skill)[train_pool],
+                          np.asarray(data.map)[train_pool])
+    tensors = Tensors(data, norm)
+    weight = pos_weights(np.asarray(data.labels)[lab_train])
+    objective = Objective(cfg, weight)
+    net = CoachNet(cfg.model)
+    optimiser = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
+    rng = np.random.default_rng([cfg.seed, 17])
+    auxiliary = any(TASKS[cfg.tasks][1:])
+    n_lab_batch = min(lab_train.size, cfg.batch_size // 2) if auxiliary else cfg.batch_size
+    steps = max(1, math.ceil((train_pool.size if auxiliary else lab_train.size) / cfg.batch_size))
+    best, best_epoch, best_state, stale = math.inf, 0, None, 0
+    record: list[dict] = []
+    lab_order, lab_at = rng.permutation(lab_train), 0
+    for epoch in range(cfg.epochs):
+        net.train()
+        pool_order = rng.permutation(train_pool)
+        sums: dict[str, float] = {}
+        for step in range(steps):
+            take = []
+            for _ in range(n_lab_batch if auxiliary else min(n_lab_batch, lab_train.size)):
+                if lab_at >= lab_order.size:
+                    lab_order, lab_at = rng.permutation(lab_train), 0
+                take.append(lab_order[lab_at])
+                lab_at += 1
+            idx_lab = np.array(take, dtype=int)
+            if auxiliary:
+                n_rest = cfg.batch_size - idx_lab.size
+                idx_rest = pool_order[step * n_rest:(step + 1) * n_rest]
+                idx = np.concatenate([idx_lab, idx_rest])
+            else:
+                idx = idx_lab
+            mask = torch.zeros(idx.size, dtype=torch.bool)
+            mask[:idx_lab.size] = True
+            h, p, m, fut, sk, lab = tensors.batch(idx)
+            loss, parts = objective(net(h, p, m), fut, sk, lab, mask)
+            optimiser.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(net.parameters(), 5.0)
+            optimiser.step()
+            for k, v in parts.items():
+                sums[k] = sums.get(k, 0.0) + float(v.detach())
+        val = evaluate_losses(net, tensors, objective, val_lab, split.validation)
+        entry = {"epoch": epoch, **{f"train_{k}": v / steps for k, v in sums.items()},
+                 **{f"val_{k}": v for k, v in asdict(val).items() if not math.isnan(v)}}
+        record.append(entry)
+        if progress is not None:
+            progress(epoch, entry)
+        if val.total < best - 1e-4:
+            best, best_epoch, stale = val.total, epoch, 0
+            best_state = copy.deepcopy(net.state_dict())
+        else:
+            stale += 1
+            if stale >= cfg.patience:
+                break
+    net.load_state_dict(best_state)
+    net.eval()
+    return TrainResult(net, norm, cfg, split, lab_train, record, best_epoch,
+                       time.perf_counter() - started, weight)
+
+
+@torch.no_grad()
+def evaluate_losses(net: CoachNet, tensors: Tensors, objective: Objective,
+                    labelled_idx: np.ndarray, all_idx: np.ndarray, batch: int = 2048) -> Losses:
+    """The validation losses: teacher over the labelled windows, the auxiliary ones over all;
+    ``total`` weighs them as training does (the early-stopping criterion)."""
+    net.eval()
+    cfg, use = objective.cfg, objective.use
+    out = Losses()
+    total = 0.0
+    if use[0]:
+        vals = []
+        for k in range(0, labelled_idx.size, batch):
+            h, p, m, fut, sk, lab = tensors.batch(labelled_idx[k:k + batch])
+            logits, _, _ = net(h, p, m)
+            vals.append(float(objective.bce(logits, lab)) * h.shape[0])
+        out.teacher = sum(vals) / labelled_idx.size
+        total += cfg.weight_teacher * out.teacher
+    if use[1] or use[2]:
+        ade, mse = 0.0, 0.0
+        for k in range(0, all_idx.size, batch):
+            h, p, m, fut, sk, lab = tensors.batch(all_idx[k:k + batch])
+            _, traj, skill = net(h, p, m)
+            ade += float(min_ade(traj, fut).sum())
+            mse += float(((skill - sk) ** 2).mean(dim=1).sum())
+        if use[1]:
+            out.trajectory = ade / all_idx.size
+            total += cfg.weight_trajectory * out.trajectory
+        if use[2]:
+            out.skill = mse / all_idx.size
+            total += cfg.weight_skill * out.skill
+    out.total = total
+    return out
+
+
+# ---------------------------------------------------------------------------- checkpoints
+def manifest_digest(directories: list[str | Path]) -> str:
+    """One hash of the data sets' manifests (what a checkpoint was trained on)."""
+    h = hashlib.sha256()
+    for d in directories:
+        h.update((Path(d) / "manifest.json").read_bytes())
+    return h.hexdigest()[:16]
+
+
+def save_checkpoint(result: TrainResult, directory: str | Path, data_digest: str,
+                    metrics: dict | None = None, threshold: float = 0.5) -> Path:
+    """The weights (safetensors) and a JSON config; written to temporary names, then renamed,
+    the config last (a checkpoint without its config is not one)."""
+    from safetensors.torch import save_file
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    config = {
+        "format": CHECKPOINT_FORMAT, "architecture": result.cfg.model.to_dict(),
+        "vocabulary": list(CATEGORIES), "layout": layout(),
+        "normaliser": result.norm.to_dict(), "threshold": threshold,
+        "training": {**{k: v for k, v in asdict(result.cfg).items() if k != "model"},
+                     "best_epoch": result.best_epoch, "seconds": round(result.seconds, 1),
+                     "labelled_windows": int(result.labelled_train.size),
+                     "test_drivers": result.split.test_drivers},
+        "data_digest": data_digest, "metrics": metrics or {},
+    }
+    tmp = directory / f".{WEIGHTS}.{os.getpid()}.tmp"
+    save_file({k: v.contiguous() for k, v in result.net.state_dict().items()}, str(tmp))
+    os.replace(tmp, directory / WEIGHTS)
+    tmp = directory / f".{CONFIG}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(config, indent=1) + "\n", encoding="utf-8")
+    os.replace(tmp, directory / CONFIG)
+    return directory
+
+
+@dataclass
+class Checkpoint:
+    """A loaded coach: the network in eval mode, its normaliser, threshold and config."""
+
+    net: CoachNet
+    norm: Normaliser
+    threshold: float
+    config: dict
+
+
+def load_checkpoint(directory: str | Path) -> Checkpoint:
+    """A checkpoint folder; another format, vocabulary, feature layout or architecture is a
+    ``CheckpointError`` naming the file and what differs."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    directory = Path(directory)
+    config_path, weights_path = directory / CONFIG, directory / WEIGHTS
+    try:
+        config = json.loads(config_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CheckpointError(f"{config_path}: no such file (not a coach checkpoint)") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"{config_path}: unreadable ({exc.__class__.__name__})") from None
+    if not isinstance(config, dict):
+        raise CheckpointError(f"{config_path}: not a checkpoint config")
+    if config.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{config_path}: format {config.get('format')!r}, this software "
+                              f"reads {CHECKPOINT_FORMAT}")
+    if config.get("vocabulary") != list(CATEGORIES):
+        raise CheckpointError(f"{config_path}: vocabulary {config.get('vocabulary')} differs "
+                              f"from this software's {list(CATEGORIES)}")
+    held = config.get("layout") or {}
+    for key, value in layout().items():
+        if held.get(key) != value:
+            raise CheckpointError(f"{config_path}: layout.{key} is {held.get(key)!r}, this "
+                                  f"software's is {value!r}")
+    try:
+        model_cfg = ModelConfig(**config.get("architecture", {})).validate()
+    except TypeError as exc:
+        raise CheckpointError(f"{config_path}: architecture: {exc}") from None
+    except ValueError as exc:
+        raise CheckpointError(f"{config_path}: architecture: {exc}") from None
+    try:
+        state = load_file(str(weights_path))
+    except FileNotFoundError:
+        raise CheckpointError(f"{weights_path}: no such file") from None
+    except (SafetensorError, OSError) as exc:
+        raise CheckpointError(f"{weights_path}: unreadable ({exc})") from None
+    net = CoachNet(model_cfg)
+    expected = net.state_dict()
+    for name, tensor in expected.items():
+        if name not in state:
+            raise CheckpointError(f"{weights_path}: no tensor {name} (another architecture)")
+        if tuple(state[name].shape) != tuple(tensor.shape):
+            raise CheckpointError(f"{weights_path}: {name} has shape {tuple(state[name].shape)},"
+                                  f" the architecture needs {tuple(tensor.shape)}")
+    extra = sorted(set(state) - set(expected))
+    if extra:
+        raise CheckpointError(f"{weights_path}: unexpected tensor {extra[0]} (another "
+                              "architecture)")
+    net.load_state_dict(state)
+    net.eval()
+    try:
+        norm = Normaliser.from_dict(config["normaliser"])
+    except (KeyError, TypeError) as exc:
+        raise CheckpointError(f"{config_path}: normaliser: missing {exc}") from None
+    return Checkpoint(net, norm, float(config.get("threshold", 0.5)), config)

@@ -1,0 +1,137 @@
+"""Training experiments on data sets: one coach trained and judged, and the paper's Table 3 (tasks by labelled-data size, over seeds).
+
+Table 3 trains task sets A, AT and AST with 100%, 50% and 20% of the labelled training windows and
+with 20 labelled examples, each over several seeds (the seed draws the labelled subset, the
+initial weights and the batches; the driver split stays fixed, so every cell is judged on the same
+held-out students), and reports the held-out Hamming loss and weighted F1 as mean and standard
+deviation, beside the weighted-random baseline. The trainings run in parallel processes, one torch
+thread each.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+TABLE3_TASKS = ("A", "AT", "AST")
+TABLE3_SIZES = (("100%", 1.0, None), ("50%", 0.5, None), ("20%", 0.2, None),
+                ("20 examples", 1.0, 20))
+
+
+def load_windows(directories: list[str | Path]):
+    """The windows of one or more data sets (a teaching set and non-interactive sets)."""
+    from study.dataset import load_dataset
+    from study.windows import Windows
+
+    return Windows.concatenate([load_dataset(d) for d in directories])
+
+
+def train_and_evaluate(data, cfg, progress=None):
+    """Train one coach and judge it on its held-out drivers; returns (result, evaluation)."""
+    from coach.evaluate import evaluate
+    from coach.train import train
+
+    result = train(data, cfg, progress=progress)
+    prevalence = np.asarray(data.labels)[result.labelled_train].mean(axis=0)
+    evaluation = evaluate(result.net, result.norm, 0.5, data, result.split.test, prevalence,
+                          seed=cfg.seed)
+    return result, evaluation
+
+
+_DATA = None
+
+
+def _init_worker(directories: list[str]) -> None:
+    global _DATA
+    import torch
+
+    torch.set_num_threads(1)
+    _DATA = load_windows(directories)
+
+
+def _cell(args) -> dict:
+    cfg = args
+    result, evaluation = train_and_evaluate(_DATA, cfg)
+    return {"tasks": cfg.tasks, "labelled_fraction": cfg.labelled_fraction,
+            "labelled_count": cfg.labelled_count, "seed": cfg.seed,
+            "labelled_windows": int(result.labelled_train.size),
+            "best_epoch": result.best_epoch, "seconds": round(result.seconds, 1),
+            **evaluation.to_dict()}
+
+
+def table3(directories: list[str | Path], out: str | Path, seeds: int = 5, workers: int | None = None,
+           base=None, progress=None) -> tuple[Path, Path]:
+    """Run every cell of Table 3 and write ``table3.json`` (every run) and ``table3.md``."""
+    from coach.train import TrainConfig
+
+    base = base or TrainConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [dataclasses.replace(base, tasks=tasks, labelled_fraction=fraction,
+                                labelled_count=count, seed=seed, threads=1)
+            for tasks in TABLE3_TASKS for _, fraction, count in TABLE3_SIZES
+            for seed in range(seeds)]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    runs = []
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
+                             initargs=([str(d) for d in directories],)) as pool:
+        for run in pool.map(_cell, jobs):
+            runs.append(run)
+            if progress is not None:
+                progress(run)
+    from coach.train import manifest_digest
+
+    record = {"data": [str(d) for d in directories], "data_digest": manifest_digest(directories),
+              "seeds": seeds, "base": {k: v for k, v in dataclasses.asdict(base).items()},
+              "runs": runs}
+    json_path = out / "table3.json"
+    tmp = json_path.with_name(".table3.json.tmp")
+    tmp.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+    os.replace(tmp, json_path)
+    md_path = out / "table3.md"
+    md_path.write_text(table3_markdown(record), encoding="utf-8")
+    return md_path, json_path
+
+
+def table3_markdown(record: dict) -> str:
+    """The table: rows by labelled-data size, columns by task set, mean +- standard deviation
+    over seeds of the held-out weighted F1 and Hamming loss."""
+    runs = record["runs"]
+    lines = [f"# Table 3: teacher-action prediction on held-out drivers ({record['seeds']} seeds)",
+             "", f"Data: {', '.join(record['data'])} (manifest digest {record['data_digest']}).",
+             "", "Weighted F1 (higher is better), mean +- standard deviation over seeds:", "",
+             "| labelled data | " + " | ".join(TABLE3_TASKS) + " | weighted random |",
+             "| --- |" + " --- |" * (len(TABLE3_TASKS) + 1)]
+
+    def cell(size, tasks, metric, source="coach"):
+        name, fraction, count = size
+        vals = np.array([r[source][metric] for r in runs if r["tasks"] == tasks and
+                         r["labelled_count"] == count and
+                         (count is not None or r["labelled_fraction"] == fraction)])
+        return f"{vals.mean():.3f} +- {vals.std(ddof=1) if vals.size > 1 else 0.0:.3f}" \
+            if vals.size else "n/a"
+
+    for size in TABLE3_SIZES:
+        lines.append(f"| {size[0]} | " + " | ".join(cell(size, t, "weighted_f1") for t in
+                                                    TABLE3_TASKS) +
+                     f" | {cell(size, 'AST', 'weighted_f1', 'weighted_random')} |")
+    lines += ["", "Hamming loss (lower is better):", "",
+              "| labelled data | " + " | ".join(TABLE3_TASKS) + " | weighted random |",
+              "| --- |" + " --- |" * (len(TABLE3_TASKS) + 1)]
+    for size in TABLE3_SIZES:
+        lines.append(f"| {size[0]} | " + " | ".join(cell(size, t, "hamming_loss") for t in
+                                                    TABLE3_TASKS) +
+                     f" | {cell(size, 'AST', 'hamming_loss', 'weighted_random')} |")
+    labelled = {r["labelled_count"] or r["labelled_fraction"]: r["labelled_windows"]
+                for r in runs}
+    lines += ["", "Labelled training windows per size: " +
+              ", ".join(f"{name} = {labelled.get(count or fraction, 'n/a')}"
+                        for name, fraction, count in TABLE3_SIZES) + ".",
+              f"Held-out drivers: {len(runs[0]['drivers']) if runs else 0}; windows scored per "
+              f"run: {runs[0]['coach']['windows'] if runs else 0}.", ""]
+    return "\n".join(lines)

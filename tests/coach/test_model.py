@@ -1,0 +1,239 @@
+"""The coach's network, losses, driver-wise split, metrics (against scikit-learn), training,
+checkpoints and the online decision rule."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+from sklearn.metrics import f1_score, hamming_loss
+
+from coach.evaluate import score, weighted_random
+from coach.features import FUTURE_STEPS, HISTORY_STEPS, MAP_POINTS
+from coach.instructions import CATEGORIES
+from coach.model import CoachNet, ModelConfig, Normaliser
+from coach.online import Coach
+from coach.train import (CheckpointError, TrainConfig, load_checkpoint, min_ade, pos_weights,
+                         save_checkpoint, split_by_driver, train)
+
+
+@dataclass
+class _Data:
+    history: np.ndarray
+    map: np.ndarray
+    map_mask: np.ndarray
+    future: np.ndarray
+    skill: np.ndarray
+    labels: np.ndarray
+    labelled: np.ndarray
+    driver: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return self.history.shape[0]
+
+
+def _synthetic(n: int = 1200, drivers: int = 12, seed: int = 0) -> _Data:
+    """Windows whose labels follow from the inputs: brake when the brake pedal was pressed at
+    t0, stay_left when the racing line lies left of the car, accelerate otherwise half the
+    time; the future goes on at the last speed, the skill is the mean speed."""
+    rng = np.random.default_rng(seed)
+    history = rng.standard_normal((n, HISTORY_STEPS, 10)).astype(np.float64)
+    history[:, :, 9] = (rng.uniform(size=(n, 1)) < 0.3) * rng.uniform(0.2, 1.0, (n, 1))
+    polylines = rng.standard_normal((n, 4, MAP_POINTS, 2)) * 5.0
+    side = rng.choice([-1.0, 1.0], size=n)
+    polylines[:, 3, :, 1] = side[:, None] * 3.0 + 0.1 * rng.standard_normal((n, MAP_POINTS))
+    labels = np.zeros((n, len(CATEGORIES)))
+    labels[:, 0] = history[:, -1, 9] > 0.1
+    labels[:, 2] = side > 0
+    labels[:, 1] = (labels[:, 0] == 0) & (rng.uniform(size=n) < 0.5)
+    speed = 20.0 + 5.0 * history[:, -1, 4:5]
+    t = np.arange(1, FUTURE_STEPS + 1) * 0.1
+    future = np.stack([speed * t, np.zeros((n, FUTURE_STEPS))], axis=-1)
+    skill = np.stack([history[:, :, 4].mean(axis=1), np.abs(side), history[:, :, 7].std(axis=1),
+                      np.zeros(n)], axis=1)
+    driver = np.array([f"d{i % drivers:02d}" for i in range(n)])
+    return _Data(history, polylines, np.ones((n, 4, MAP_POINTS), bool), future, skill, labels,
+                 np.ones(n, bool), driver)
+
+
+def test_the_network_gives_every_head_its_shape_for_both_encoders() -> None:
+    for encoder in ("lstm", "transformer"):
+        net = CoachNet(ModelConfig(encoder=encoder, anchors=5))
+        logits, traj, skill = net(torch.randn(3, HISTORY_STEPS, 10),
+                                  torch.randn(3, 4, MAP_POINTS, 2),
+                                  torch.ones(3, 4, MAP_POINTS, dtype=torch.bool))
+        assert logits.shape == (3, len(CATEGORIES)) and skill.shape == (3, 4)
+        assert traj.shape == (3, 5, FUTURE_STEPS, 2)
+    with pytest.raises(ValueError, match="encoder"):
+        ModelConfig(encoder="gru").validate()
+
+
+def test_masked_points_and_polylines_do_not_change_the_output() -> None:
+    torch.manual_seed(0)
+    net = CoachNet(ModelConfig()).eval()
+    h, p = torch.randn(2, HISTORY_STEPS, 10), torch.randn(2, 4, MAP_POINTS, 2)
+    mask = torch.ones(2, 4, MAP_POINTS, dtype=torch.bool)
+    mask[:, :, 20:] = False
+    mask[:, 1] = False  # a whole polyline absent
+    changed = p.clone()
+    changed[:, :, 20:] = 99.0
+    changed[:, 1] = -50.0
+    with torch.no_grad():
+        a, b = net(h, p, mask), net(h, changed, mask)
+    for x, y in zip(a, b):
+        torch.testing.assert_close(x, y)
+
+
+def test_min_ade_takes_the_best_mode_and_pos_weights_count_negatives() -> None:
+    future = torch.zeros(1, FUTURE_STEPS, 2)
+    modes = torch.zeros(1, 3, FUTURE_STEPS, 2)
+    modes[0, 0, :, 0] = 3.0
+    modes[0, 1, :, 1] = 1.0
+    modes[0, 2, :, 0] = -2.0
+    assert float(min_ade(modes, future)) == pytest.approx(1.0)
+    labels = np.array([[1, 0, 0, 0, 0], [1, 1, 0, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0, 0, 0]])
+    np.testing.assert_allclose(pos_weights(labels), [1.0, 3.0, 1.0, 1.0, 1.0])
+
+
+def test_drivers_never_straddle_the_split() -> None:
+    d = np.array([f"s{i % 10}" for i in range(500)])
+    split = split_by_driver(d, 0.15, 0.2, seed=3)
+    sets = [set(d[i]) for i in (split.train, split.validation, split.test)]
+    assert all(not (a & b) for k, a in enumerate(sets) for b in sets[k + 1:])
+    assert sum(len(s) for s in sets) == 10 and sets[2] == set(split.test_drivers)
+    assert split.train.size + split.validation.size + split.test.size == 500
+    with pytest.raises(ValueError, match="three"):
+        split_by_driver(np.array(["a", "b"] * 5), 0.15, 0.2, seed=0)
+
+
+def test_metrics_agree_with_scikit_learn() -> None:
+    rng = np.random.default_rng(1)
+    labels = (rng.uniform(size=(400, 5)) < [0.4, 0.2, 0.1, 0.3, 0.05]).astype(int)
+    predicted = np.where(rng.uniform(size=labels.shape) < 0.7, labels, 1 - labels)
+    s = score(predicted, labels)
+    assert s.hamming_loss == pytest.approx(hamming_loss(labels, predicted), abs=1e-6)
+    assert s.weighted_f1 == pytest.approx(f1_score(labels, predicted, average="weighted",
+                                                   zero_division=0), abs=1e-6)
+    np.testing.assert_allclose(s.per_class_f1, f1_score(labels, predicted, average=None,
+                                                        zero_division=0), atol=1e-6)
+    base = weighted_random(np.array([0.5, 0.1, 0.0, 1.0, 0.2]), 20_000, seed=0)
+    np.testing.assert_allclose(base.mean(axis=0), [0.5, 0.1, 0.0, 1.0, 0.2], atol=0.02)
+
+
+@pytest.fixture(scope="module")
+def trained():
+    data = _synthetic()
+    cfg = TrainConfig(tasks="A", epochs=16, patience=6, batch_size=64, threads=1,
+                      model=ModelConfig(hidden=32, anchors=3))
+    return data, cfg, train(data, cfg)
+
+
+def test_training_learns_labels_that_follow_from_the_inputs(trained) -> None:
+    from coach.evaluate import evaluate
+
+    data, cfg, result = trained
+    prevalence = data.labels[result.labelled_train].mean(axis=0)
+    ev = evaluate(result.net, result.norm, 0.5, data, result.split.test, prevalence)
+    assert set(ev.drivers) == set(result.split.test_drivers)
+    # brake from the pedal in the history, stay_left from where the map's racing line lies
+    assert ev.coach.per_class_f1[0] > 0.9 and ev.coach.per_class_f1[2] > 0.9
+    assert ev.coach.weighted_f1 > ev.baseline.weighted_f1 + 0.25
+    assert result.history[result.best_epoch]["val_total"] == min(
+        r["val_total"] for r in result.history)
+
+
+def test_the_auxiliary_heads_learn_the_future_and_the_skill() -> None:
+    from coach.evaluate import evaluate
+
+    data = _synthetic(800, drivers=8)
+    cfg = TrainConfig(tasks="AST", epochs=8, patience=8, batch_size=64, threads=1,
+                      model=ModelConfig(hidden=32, anchors=3))
+    result = train(data, cfg)
+    first, last = result.history[0], result.history[-1]
+    assert last["val_trajectory"] < 0.5 * first["val_trajectory"]
+    assert last["val_skill"] < first["val_skill"]
+    ev = evaluate(result.net, result.norm, 0.5, data, result.split.test,
+                  data.labels.mean(axis=0))
+    travelled = np.linalg.norm(data.future[:, -1], axis=1).mean()
+    assert ev.min_ade_m < 0.15 * travelled
+
+
+def test_a_labelled_count_keeps_that_many_labels_and_task_a_ignores_the_rest() -> None:
+    data = _synthetic(400, drivers=8)
+    cfg = TrainConfig(tasks="A", labelled_count=20, epochs=2, batch_size=64, threads=1,
+                      model=ModelConfig(hidden=16, anchors=2))
+    result = train(data, cfg)
+    assert result.labelled_train.size == 20
+    assert set(data.driver[result.labelled_train]) <= set(data.driver[result.split.train])
+    assert all("train_trajectory" not in r and "train_skill" not in r for r in result.history)
+    with pytest.raises(ValueError, match="labelled windows"):
+        train(data, dataclasses.replace(cfg, labelled_count=100_000))
+
+
+def test_a_checkpoint_round_trips_and_a_mismatch_is_named(trained, tmp_path) -> None:
+    data, cfg, result = trained
+    path = save_checkpoint(result, tmp_path / "ckpt", "digest")
+    ckpt = load_checkpoint(path)
+    h, p = data.history[:8], data.map[:8]
+    a = Coach(ckpt).probabilities(h, p)
+    norm = result.norm
+    with torch.no_grad():
+        b = torch.sigmoid(result.net(torch.from_numpy(norm.history(h)),
+                                     torch.from_numpy(norm.polylines(p)),
+                                     torch.ones(8, 4, MAP_POINTS, dtype=torch.bool))[0]).numpy()
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    config = json.loads((path / "config.json").read_text())
+
+    def broken(edit):
+        bad = tmp_path / f"bad{len(list(tmp_path.iterdir()))}"
+        bad.mkdir()
+        (bad / "model.safetensors").write_bytes((path / "model.safetensors").read_bytes())
+        c = json.loads(json.dumps(config))
+        edit(c)
+        (bad / "config.json").write_text(json.dumps(c))
+        return bad
+
+    cases = [(lambda c: c.update(vocabulary=["brake", "go"]), "vocabulary"),
+             (lambda c: c["layout"].update(map_points=16), "layout.map_points"),
+             (lambda c: c["architecture"].update(hidden=48), "shape"),
+             (lambda c: c["architecture"].update(encoder="transformer"), "another architecture"),
+             (lambda c: c["architecture"].update(depth=3), "depth"),
+             (lambda c: c.update(format=99), "format")]
+    for edit, field in cases:
+        with pytest.raises(CheckpointError, match=field):
+            load_checkpoint(broken(edit))
+    with pytest.raises(CheckpointError, match="not a coach checkpoint"):
+        load_checkpoint(tmp_path / "nothing")
+
+
+def test_the_decision_rule_picks_the_most_probable_above_threshold_with_an_interval(trained):
+    _, _, result = trained
+    coach = Coach(_checkpoint(result), n_cars=2, min_interval_s=4.0, threshold=0.5)
+    probs = np.array([[0.2, 0.7, 0.9, 0.1, 0.0], [0.4, 0.3, 0.2, 0.1, 0.45]])
+    said = coach.choose(probs, 10.0)
+    assert [(i.car, i.category, i.source) for i in said] == [(0, "stay_left", "model")]
+    assert said[0].probabilities == pytest.approx(tuple(probs[0]))
+    assert coach.choose(probs, 13.9) == []  # car 0 spoke 3.9 s ago; car 1 is below threshold
+    assert [i.car for i in coach.choose(probs, 14.0)] == [0]
+
+
+def _checkpoint(result):
+    from coach.train import Checkpoint
+
+    return Checkpoint(result.net, result.norm, 0.5, {})
+
+
+def test_normaliser_round_trips() -> None:
+    rng = np.random.default_rng(0)
+    n = Normaliser.fit(rng.standard_normal((50, HISTORY_STEPS, 10)) * 3 + 1,
+                       rng.standard_normal((50, 4)), rng.standard_normal((50, 4, 8, 2)) * 40)
+    m = Normaliser.from_dict(json.loads(json.dumps(n.to_dict())))
+    np.testing.assert_allclose(m.history_std, n.history_std)
+    assert m.position_scale_m == n.position_scale_m
+    s = rng.standard_normal((5, 4))
+    np.testing.assert_allclose(n.skill_back(n.skill(s)), s, atol=1e-5)

@@ -1,0 +1,59 @@
+"""The online coach sees what the offline windows hold: the window and local map it builds in the
+loop equal those cut from the session's own log at the same time."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coach.features import HISTORY_FEATURES
+from coach.model import CoachNet, ModelConfig, Normaliser
+from coach.online import Coach, ModelTeacher
+from coach.train import Checkpoint
+from drivers.raceline import read_raceline_csv, shipped_path
+from drivers.scripted import PathFollower
+from sim.recording import read_log
+from sim.run import drive
+from sim.world import build_world
+from study.windows import cut_windows
+from tracks.catalog import load_track
+from vehicles.params import load_vehicle
+
+
+class _Watched:
+    """A path follower with the coach watching it; keeps every window the coach built."""
+
+    def __init__(self, follower, teacher) -> None:
+        self.follower, self.teacher, self.name = follower, teacher, "path_follower"
+        self.windows: dict[float, tuple] = {}
+
+    def act(self, obs):
+        u = self.follower.act(obs)
+        self.teacher.watch(obs, u.throttle, u.brake)
+        if self.teacher.last_window is not None:
+            t, h, p = self.teacher.last_window
+            self.windows[round(t, 3)] = (h, p)
+        return u
+
+
+def test_the_online_window_is_the_logged_one(tmp_path) -> None:
+    track, params = load_track("thunderhill_west"), load_vehicle()
+    line = read_raceline_csv(shipped_path(track.name, params.name))
+    k = len(HISTORY_FEATURES)
+    ckpt = Checkpoint(CoachNet(ModelConfig()).eval(),
+                      Normaliser(np.zeros(k), np.ones(k), np.zeros(4), np.ones(4), 50.0), 0.5, {})
+    teacher = ModelTeacher(Coach(ckpt, n_cars=1, threshold=2.0), track, line)
+    driver = _Watched(PathFollower(track, speed_mps=30.0, lateral_g=0.6,
+                                   wheelbase_m=params.chassis.wheelbase_m), teacher)
+    log_path = tmp_path / "watched.mcap"
+    drive(build_world(track, params), driver, 12.0, log_paths=[log_path])
+    windows = cut_windows(read_log(log_path), track, line, stride_s=1.0)
+    compared = 0
+    for i, t0 in enumerate(windows.t0_s):
+        online = driver.windows.get(round(float(t0), 3))
+        if online is None:
+            continue
+        h, p = online
+        np.testing.assert_allclose(h[0], windows.history[i], atol=1e-6)
+        np.testing.assert_allclose(p[0], windows.map[i], atol=1e-6)
+        compared += 1
+    assert compared >= 3
