@@ -2,8 +2,8 @@
 
 The paper's architecture (after VectorNet and MultiPath), on dense tensors with masks:
 
-- a trajectory encoder over the 4 s history: a per-step MLP, then an LSTM (the paper's choice for
-  track data) or a transformer encoder;
+- a trajectory encoder over the 4 s history: a per-step MLP (of two 10 Hz samples at a time),
+  then an LSTM (the paper's choice for track data) or a transformer encoder;
 - a map encoder over the polylines (left edge, centre line, right edge, racing line): a per-point
   MLP of each point, its segment to the next point and its polyline's kind, max-pooled per
   polyline, then self-attention across the polylines;
@@ -27,8 +27,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from coach.features import FUTURE_STEPS, HISTORY_FEATURES, POLYLINES, SKILL_FEATURES
+from coach.features import (FUTURE_STEPS, HISTORY_FEATURES, HISTORY_STEPS, POLYLINES,
+                            SKILL_FEATURES)
 from coach.instructions import CATEGORIES
+
+
+TIME_GROUP = 2  # history samples per step of the encoded sequence
+assert HISTORY_STEPS % TIME_GROUP == 0
 
 
 @dataclass(frozen=True)
@@ -83,7 +88,9 @@ class CoachNet(nn.Module):
         d = cfg.hidden
         n_hist = len(HISTORY_FEATURES)
         n_poly = len(POLYLINES)
-        self.step_mlp = _mlp(n_hist, d, d)
+        # the per-step MLP reads the history two 10 Hz samples at a time (a 5 Hz sequence: half
+        # the recurrent and attention work, no sample dropped)
+        self.step_mlp = _mlp(TIME_GROUP * n_hist, d, d)
         if cfg.encoder == "lstm":
             self.sequence = nn.LSTM(d, d, batch_first=True)
         else:
@@ -94,9 +101,11 @@ class CoachNet(nn.Module):
                                                   enable_nested_tensor=False)
         # a point: its position and the segment to the next point, then its polyline's kind
         # (a learned offset per kind: the first layer of a one-hot input, without the one-hots)
-        self.point_in = nn.Linear(4, d)
-        self.kind_embedding = nn.Parameter(torch.zeros(n_poly, d))
-        self.point_out = nn.Linear(d, d)
+        # (a point is four numbers: half the width suffices inside its MLP, and the map is the
+        # largest tensor the network handles)
+        self.point_in = nn.Linear(4, d // 2)
+        self.kind_embedding = nn.Parameter(torch.zeros(n_poly, d // 2))
+        self.point_out = nn.Linear(d // 2, d)
         self.polyline_attention = nn.MultiheadAttention(d, cfg.heads, batch_first=True)
         self.polyline_norm = nn.LayerNorm(d)
         self.cross_attention = nn.MultiheadAttention(d, cfg.heads, batch_first=True)
@@ -105,7 +114,11 @@ class CoachNet(nn.Module):
         self.anchor_attention = nn.MultiheadAttention(d, cfg.heads, batch_first=True)
         self.anchor_norm = nn.LayerNorm(d)
         self.teacher_head = _mlp(2 * d, d, len(CATEGORIES), cfg.dropout)
-        self.trajectory_head = _mlp(2 * d, d, FUTURE_STEPS * 2)
+        # the trajectory head is an MLP of (pooled code, mode code); its first layer is split in
+        # two so the pooled code is not copied once per mode
+        self.trajectory_pooled = nn.Linear(d, d)
+        self.trajectory_mode = nn.Linear(d, d, bias=False)
+        self.trajectory_out = nn.Linear(d, FUTURE_STEPS * 2)
         self.skill_head = _mlp(2 * d, d, len(SKILL_FEATURES), cfg.dropout)
 
     def encode_map(self, polylines: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor,
@@ -119,14 +132,15 @@ class CoachNet(nn.Module):
         points = self.point_out(torch.relu(first + self.kind_embedding[None, :, None, :]))
         if not bool(mask.all()):
             points = points.masked_fill(~mask[..., None], -1e9)
-        codes = points.max(dim=2).values
+        codes = points.amax(dim=2)
         present = mask.any(dim=2)
         codes = codes.masked_fill(~present[..., None], 0.0)
         attended, _ = self.polyline_attention(codes, codes, codes, key_padding_mask=~present)
         return self.polyline_norm(codes + attended), present
 
     def forward(self, history: torch.Tensor, polylines: torch.Tensor, mask: torch.Tensor):
-        steps = self.step_mlp(history)
+        b, n_t, n_f = history.shape
+        steps = self.step_mlp(history.reshape(b, n_t // TIME_GROUP, TIME_GROUP * n_f))
         if self.cfg.encoder == "lstm":
             sequence, _ = self.sequence(steps)
         else:
@@ -137,12 +151,13 @@ class CoachNet(nn.Module):
         queries = self.anchors[None].expand(fused.shape[0], -1, -1)
         modes, _ = self.anchor_attention(queries, fused, fused)
         modes = self.anchor_norm(queries + modes)  # [B, Q, d]
-        over_time = fused.max(dim=1).values  # [B, d]
-        pooled = torch.cat([over_time, modes.max(dim=1).values], dim=-1)
+        over_time = fused.amax(dim=1)  # [B, d]
+        pooled = torch.cat([over_time, modes.amax(dim=1)], dim=-1)
         teacher = self.teacher_head(pooled)
         skill = self.skill_head(pooled)
-        per_mode = torch.cat([over_time[:, None].expand_as(modes), modes], dim=-1)
-        steps_out = self.trajectory_head(per_mode).view(*modes.shape[:2], FUTURE_STEPS, 2)
+        hidden = torch.relu(self.trajectory_pooled(over_time)[:, None] +
+                            self.trajectory_mode(modes))
+        steps_out = self.trajectory_out(hidden).view(*modes.shape[:2], FUTURE_STEPS, 2)
         trajectories = torch.cumsum(steps_out, dim=2)
         return teacher, trajectories, skill
 

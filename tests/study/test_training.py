@@ -1,0 +1,115 @@
+"""trackcoach train, evaluate (one checkpoint and Table 3) and drive --coach model:PATH on a data
+set on disk; bad checkpoints and folders are one-line errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coach.train import manifest_digest
+from sim.recording import read_log
+from study.cli import main
+from study.dataset import DatasetConfig, _new_manifest, _write_manifest
+from study.shards import write_shard
+from study.windows import Windows
+from tests.coach.test_model import _synthetic
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    """A data set folder (manifest and two shards) of windows whose labels follow from them."""
+    directory = tmp_path_factory.mktemp("data")
+    data = _synthetic(600, drivers=10)
+    n = data.count
+    manifest = _new_manifest(DatasetConfig(shards=2, coach="oracle"))
+    for k, part in enumerate((slice(0, n // 2), slice(n // 2, n))):
+        w = Windows(history=data.history[part], map=data.map[part],
+                    map_mask=data.map_mask[part], future=data.future[part],
+                    skill=data.skill[part], labels=data.labels[part],
+                    labelled=data.labelled[part], t0_s=np.arange(n)[part] * 1.0,
+                    lap=np.zeros(n, int)[part], driver=data.driver[part].astype("U64"))
+        write_shard(w, directory, k)
+        manifest["shards"][str(k)] = {"windows": w.count, "seed": [0, k], "drivers": [],
+                                      "labelled": int(w.labelled.sum())}
+    manifest["windows"] = n
+    _write_manifest(directory, manifest)
+    return directory
+
+
+@pytest.fixture(scope="module")
+def checkpoint(dataset, tmp_path_factory) -> tuple[Path, int]:
+    out = tmp_path_factory.mktemp("ckpt") / "coach"
+    rc = main(["train", "--data", str(dataset), "--tasks", "AST", "--epochs", "3",
+               "--threads", "1", "--out", str(out)])
+    return out, rc
+
+
+def test_train_writes_a_checkpoint_that_names_its_data(dataset, checkpoint, capsys) -> None:
+    out, rc = checkpoint
+    assert rc == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["data_digest"] == manifest_digest([dataset])
+    assert config["training"]["tasks"] == "AST" and config["architecture"]["encoder"] == "lstm"
+    assert 0.0 <= config["metrics"]["coach"]["weighted_f1"] <= 1.0
+    assert (out / "model.safetensors").stat().st_size > 10_000
+    capsys.readouterr()
+    assert main(["train", "--data", str(dataset), "--epochs", "1", "--out", str(out)]) == 2
+    assert "holds a checkpoint" in capsys.readouterr().err
+
+
+def test_evaluate_scores_the_checkpoint_on_its_held_out_drivers(dataset, checkpoint, capsys,
+                                                                tmp_path) -> None:
+    out, _ = checkpoint
+    capsys.readouterr()
+    scores = tmp_path / "scores.json"
+    assert main(["evaluate", "--checkpoint", str(out), "--data", str(dataset),
+                 "--out", str(scores)]) == 0
+    printed = capsys.readouterr().out
+    assert "weighted F1" in printed and "weighted random" in printed
+    held = json.loads((out / "config.json").read_text())["training"]["test_drivers"]
+    assert json.loads(scores.read_text())["drivers"] == held
+
+
+def test_a_bad_checkpoint_or_data_folder_is_one_line(dataset, tmp_path, capsys) -> None:
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "config.json").write_text("{not json")
+    assert main(["evaluate", "--checkpoint", str(bad), "--data", str(dataset)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "config.json" in err and "\n" not in err
+    assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "c")]) == 2
+    assert "manifest" in capsys.readouterr().err
+    assert main(["train", "--data", str(dataset), "--tasks", "ST", "--out",
+                 str(tmp_path / "c")]) == 2
+    assert "tasks" in capsys.readouterr().err
+
+
+def test_table3_runs_every_cell_and_writes_markdown_and_json(dataset, tmp_path) -> None:
+    out = tmp_path / "t3"
+    assert main(["evaluate", "--table3", "--data", str(dataset), "--seeds", "2", "--epochs", "2",
+                 "--workers", "2", "--out", str(out)]) == 0
+    record = json.loads((out / "table3.json").read_text())
+    assert len(record["runs"]) == 3 * 4 * 2
+    assert {r["labelled_windows"] for r in record["runs"] if r["labelled_count"] == 20} == {20}
+    md = (out / "table3.md").read_text()
+    for row in ("| 100% |", "| 50% |", "| 20% |", "| 20 examples |"):
+        assert row in md
+    assert "+-" in md and "weighted random" in md
+
+
+def test_drive_with_the_model_coach_logs_its_instructions(checkpoint, tmp_path) -> None:
+    out, _ = checkpoint
+    log = tmp_path / "coached.mcap"
+    assert main(["drive", "--driver", "human", "--coach", f"model:{out}", "--duration", "8",
+                 "--out", str(log)]) == 0
+    run = read_log(log)
+    assert run.metadata["coach"] == f"model:{out}"
+    spoken = run.topics.get("/coach/instruction")
+    if spoken is not None:
+        assert set(spoken["source"].tolist()) == {"model"}
+        assert np.all(spoken["t"] >= 3.9 - 1e-9)  # only once it has 4 s of history
+    assert main(["drive", "--driver", "human", "--coach", "model:/nonexistent",
+                 "--duration", "1", "--out", str(tmp_path / "x.mcap")]) == 2
