@@ -320,6 +320,7 @@ class PracticeCurve:
     Attributes:
       asymptote, gain, tau_laps: the fitted curve (normalised lap time).
       noise_pct: lap-to-lap spread about the curve (standard deviation of the residuals).
+      robust_noise_pct: the same from the median absolute residual (offs and spins aside).
       median_s: the median lap time per flying lap (laps 1, 2, ...).
       improved_share: share of students whose last three flying laps average faster than their
         first three.
@@ -331,6 +332,7 @@ class PracticeCurve:
     gain: float
     tau_laps: float
     noise_pct: float
+    robust_noise_pct: float
     median_s: np.ndarray
     improved_share: float
     spearman_rho: float
@@ -364,19 +366,52 @@ def practice_curve(table: LapTable) -> PracticeCurve:
     rho, p = spearmanr(fly.lap, norm)
     laps = np.unique(fly.lap)
     median = np.array([np.median(fly.lap_time_s[fly.lap == k]) for k in laps])
+    robust = 1.4826 * np.median(np.abs(residual - np.median(residual)))
     return PracticeCurve(float(a), float(g), float(tau), float(100 * residual.std(ddof=3)),
-                         median, float(np.mean(improved)) if improved else math.nan,
+                         float(100 * robust), median, float(np.mean(improved)) if improved else math.nan,
                          float(rho), float(p))
 
 
+def median_per_lap(fly: LapTable) -> tuple[np.ndarray, np.ndarray]:
+    """Each lap number and the median lap time over the students on it."""
+    laps = np.unique(fly.lap)
+    return laps, np.array([np.median(fly.lap_time_s[fly.lap == k]) for k in laps])
+
+
+def practice_lines(curve: PracticeCurve) -> list[str]:
+    return [
+        f"- Lap time / the student's own mean = {curve.asymptote:.4f} + {curve.gain:.4f} "
+        f"exp(-(lap - 1) / {curve.tau_laps:.2f}).",
+        f"- Lap-to-lap noise about the curve: {curve.noise_pct:.2f}% (standard deviation), "
+        f"{curve.robust_noise_pct:.2f}% robust (1.4826 x the median absolute residual: the "
+        "spread of the ordinary laps, the offs aside).",
+        "- Students whose last three flying laps beat their first three: " +
+        ("n/a (under six flying laps)." if math.isnan(curve.improved_share) else
+         f"{curve.improved_share:.0%}."),
+        f"- Spearman rank correlation of lap number with normalised time: rho "
+        f"{curve.spearman_rho:+.2f}, p = {curve.spearman_p:.1g}.",
+        ""]
+
+
 def histogram_lines(over_pct: np.ndarray, bin_pct: float = HISTOGRAM_BIN_PCT) -> list[str]:
-    """A text histogram of lap times in percent over the reference lap."""
+    """A text histogram of lap times in percent over the reference lap (a run of three or more
+    empty bins is one line)."""
     lo = math.floor(over_pct.min() / bin_pct) * bin_pct
     hi = math.ceil((over_pct.max() + 1e-9) / bin_pct) * bin_pct
     edges = np.arange(lo, hi + bin_pct / 2, bin_pct)
     counts, _ = np.histogram(over_pct, edges)
-    return [f"{a:+5.0f} to {b:+4.0f}%  {'#' * c} {c}" for a, b, c in
-            zip(edges[:-1], edges[1:], counts)]
+    lines, k = [], 0
+    while k < counts.size:
+        run = k
+        while run < counts.size and counts[run] == 0:
+            run += 1
+        if run - k >= 3:
+            lines.append(f"{edges[k]:+5.0f} to {edges[run]:+4.0f}%  (none)")
+            k = run
+            continue
+        lines.append(f"{edges[k]:+5.0f} to {edges[k + 1]:+4.0f}%  {'#' * counts[k]} {counts[k]}")
+        k += 1
+    return lines
 
 
 def write_summary(cfg: PopulationConfig, directory: str | Path, logs: list[Path],
@@ -398,7 +433,10 @@ def write_summary(cfg: PopulationConfig, directory: str | Path, logs: list[Path]
                        table.valid):
             w.writerow([row[0], row[1], f"{row[2]:.3f}", f"{100 * (row[2] / reference_s - 1):.2f}",
                         f"{row[3]:.4f}", row[4]])
-    curve = practice_curve(table)
+    try:
+        curve = practice_curve(table)
+    except PopulationError:
+        curve = None  # too few flying laps to fit (the rest of the summary stands)
     fly = table.flying()
     over = 100 * (fly.lap_time_s / reference_s - 1)
     off = fly.out_of_bounds_fraction > 0
@@ -424,19 +462,12 @@ def write_summary(cfg: PopulationConfig, directory: str | Path, logs: list[Path]
         "",
         "## Practice curve",
         "",
-        f"- Lap time / the student's own mean = {curve.asymptote:.4f} + {curve.gain:.4f} "
-        f"exp(-(lap - 1) / {curve.tau_laps:.2f}).",
-        f"- Lap-to-lap noise about the curve: {curve.noise_pct:.2f}% (standard deviation).",
-        "- Students whose last three flying laps beat their first three: " +
-        ("n/a (under six flying laps)" if math.isnan(curve.improved_share) else
-         f"{curve.improved_share:.0%}."),
-        f"- Spearman rank correlation of lap number with normalised time: rho "
-        f"{curve.spearman_rho:+.2f}, p = {curve.spearman_p:.1g}.",
-        "",
+        *(practice_lines(curve) if curve is not None else
+          ["Too few flying laps to fit a practice curve (four are needed).", ""]),
         "| flying lap | median lap time, s | over the reference |",
         "| --- | --- | --- |",
-        *(f"| {k + 1} | {m:.2f} | {100 * (m / reference_s - 1):+.1f}% |"
-          for k, m in enumerate(curve.median_s)),
+        *(f"| {k} | {m:.2f} | {100 * (m / reference_s - 1):+.1f}% |"
+          for k, m in zip(*median_per_lap(fly))),
         "",
         "## Instructions",
         "",
@@ -468,7 +499,7 @@ def write_summary(cfg: PopulationConfig, directory: str | Path, logs: list[Path]
     for name in sorted(set(fly.student)):
         own = fly.student == name
         ax2.plot(fly.lap[own], fly.lap_time_s[own], color="0.7", lw=0.8)
-    ax2.plot(np.unique(fly.lap), curve.median_s, color="tab:red", lw=2, label="median")
+    ax2.plot(*median_per_lap(fly), color="tab:red", lw=2, label="median")
     ax2.set_xlabel("lap")
     ax2.set_ylabel("lap time, s")
     ax2.legend()

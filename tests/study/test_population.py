@@ -13,13 +13,13 @@ import pytest
 from drivers.human import sample_population
 from sim.recording import read_log
 from study.cli import main
-from study.population import LapTable, PopulationError, practice_curve
+from study.population import LapTable, PopulationError, histogram_lines, practice_curve
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("population")
-    rc = main(["population", "--students", "2", "--laps", "3", "--seed", "5", "--workers", "2",
+    rc = main(["population", "--students", "2", "--laps", "2", "--seed", "5", "--workers", "2",
                "--out", str(out)])
     return out, rc
 
@@ -36,28 +36,28 @@ def test_each_student_is_logged_with_its_profile_and_the_summary_reads_the_logs(
         assert log.metadata["coach"] == "none"
         laps = log.topics["/lap"]
         logged[name] = list(zip(laps["lap"].tolist(), laps["lap_time"].tolist()))
-        assert [k for k, _ in logged[name]] == [0, 1, 2]
+        assert [k for k, _ in logged[name]] == [0, 1]
     with open(out / "laps.csv", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 6
+    assert len(rows) == 4
     for row in rows:
         lap, t = int(row["lap"]), float(row["lap_time_s"])
         assert abs(dict(logged[row["student"]])[lap] - t) < 1e-3
         assert abs(float(row["over_reference_pct"]) - 100 * (t / 91.79 - 1)) < 0.05
     md = (out / "population.md").read_text()
-    assert "## Practice curve" in md and "+ " in md and "#" in md
+    assert "## Practice curve" in md and "Too few flying laps" in md and "%  #" in md
     assert (out / "laps.png").stat().st_size > 10_000
 
 
 def test_a_finished_run_is_kept_and_another_runs_folder_refused(run, capsys) -> None:
     out, _ = run
     before = {p.name: p.stat().st_mtime_ns for p in (out / "logs").iterdir()}
-    assert main(["population", "--students", "2", "--laps", "3", "--seed", "5",
+    assert main(["population", "--students", "2", "--laps", "2", "--seed", "5",
                  "--out", str(out)]) == 0  # nothing is driven again
     assert {p.name: p.stat().st_mtime_ns for p in (out / "logs").iterdir()} == before
     config = (out / "population.json").read_text()
     capsys.readouterr()
-    assert main(["population", "--students", "2", "--laps", "3", "--seed", "6",
+    assert main(["population", "--students", "2", "--laps", "2", "--seed", "6",
                  "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert "population.json" in err and "another population run" in err and "\n" not in err
@@ -90,6 +90,7 @@ def test_the_practice_curve_fits_a_known_curve() -> None:
     assert 2.0 < curve.tau_laps < 4.5
     assert 0.25 < curve.noise_pct < 0.6
     assert curve.improved_share == 1.0 and curve.spearman_rho < -0.5
+    assert "(none)" in "\n".join(histogram_lines(np.array([5.0, 6.0, 30.0])))
     with pytest.raises(PopulationError, match="too few"):
         practice_curve(LapTable(*(a[:3] for a in (table.student, table.lap, t, t * 0,
                                                    table.valid))))
