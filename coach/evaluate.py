@@ -71,6 +71,17 @@ def predict(net: CoachNet, norm: Normaliser, history: np.ndarray, polylines: np.
     return np.concatenate(probs), np.concatenate(trajs), np.concatenate(skills)
 
 
+THRESHOLD_GRID = np.round(np.arange(0.1, 0.91, 0.05), 2)
+
+
+def choose_thresholds(probabilities: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """Per-category decision thresholds [5]: for each category the one of ``THRESHOLD_GRID``
+    with the best F1 of that category on these (validation) windows."""
+    per_class = np.array([score((probabilities >= th).astype(int), labels).per_class_f1
+                          for th in THRESHOLD_GRID])  # [grid, 5]
+    return THRESHOLD_GRID[np.argmax(per_class, axis=0)]
+
+
 def weighted_random(prevalence: np.ndarray, n: int, seed: int) -> np.ndarray:
     """The baseline's predictions [n, 5]: each category with its training prevalence."""
     rng = np.random.default_rng([seed, 19])
@@ -93,17 +104,17 @@ class Evaluation:
                 "drivers": self.drivers}
 
 
-def evaluate(net: CoachNet, norm: Normaliser, threshold: float, data, idx: np.ndarray,
+def evaluate(net: CoachNet, norm: Normaliser, threshold, data, idx: np.ndarray,
              prevalence: np.ndarray, seed: int = 0) -> Evaluation:
     """Score the coach on windows ``idx`` of ``data`` (teacher metrics on the labelled ones, the
-    auxiliary errors on all)."""
+    auxiliary errors on all); ``threshold`` one for every category or one per category."""
     labelled = np.asarray(data.labelled, dtype=bool)[idx]
     history, polylines = np.asarray(data.history)[idx], np.asarray(data.map)[idx]
     probs, traj, skill = predict(net, norm, history, polylines, np.asarray(data.map_mask)[idx])
     labels = np.asarray(data.labels)[idx][labelled]
     if labels.shape[0] == 0:
         raise ValueError("evaluation: no labelled windows among the held-out drivers")
-    coach = score((probs[labelled] >= threshold).astype(int), labels)
+    coach = score((probs[labelled] >= np.asarray(threshold)[None]).astype(int), labels)
     base = score(weighted_random(prevalence, labels.shape[0], seed), labels)
     future = torch.from_numpy(np.asarray(data.future)[idx])
     ade = float(min_ade(torch.from_numpy(traj), future).mean())

@@ -1,7 +1,8 @@
 """The trained coach in the loop: its decision rule, and a teacher that watches the cars at 10 Hz and speaks.
 
 ``Coach.decide`` turns one window's inputs into an instruction or none: the categories whose
-probability is above the checkpoint's decision threshold, the most probable of those, and never
+probability is above the checkpoint's decision threshold (one per category, chosen on the
+validation drivers), the most probable of those, and never
 within ``min_interval_s`` of the coach's previous instruction to that car. ``ModelTeacher`` keeps
 each car's last 4 s at 10 Hz (``coach.features``, the layout the coach was trained on), builds
 every car's window and local map at each 10 Hz tick, runs the network once for the whole batch
@@ -27,7 +28,8 @@ class Coach:
                  min_interval_s: float = MIN_INTERVAL_S, threshold: float | None = None) -> None:
         self.ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else \
             load_checkpoint(checkpoint)
-        self.threshold = self.ckpt.threshold if threshold is None else float(threshold)
+        self.threshold = np.asarray(self.ckpt.threshold if threshold is None else threshold,
+                                    dtype=float)
         self.min_interval_s = float(min_interval_s)
         self.n = n_cars
         self._last = np.full(n_cars, -np.inf)
@@ -44,15 +46,16 @@ class Coach:
         return torch.sigmoid(logits).numpy()
 
     def choose(self, probabilities: np.ndarray, t_s: float, cars=None) -> list[Instruction]:
-        """The rule, over cars: the most probable category above the threshold, if the car's
-        last instruction is ``min_interval_s`` old."""
+        """The rule, over cars: the most probable of the categories above their thresholds, if
+        the car's last instruction is ``min_interval_s`` old."""
         out = []
         cars = range(probabilities.shape[0]) if cars is None else cars
         for row, car in zip(probabilities, cars):
             if t_s - self._last[car] < self.min_interval_s - 1e-9:
                 continue
-            best = int(np.argmax(row))
-            if row[best] >= self.threshold:
+            above = row >= self.threshold
+            best = int(np.argmax(np.where(above, row, -1.0)))
+            if above[best]:
                 self._last[car] = t_s
                 out.append(Instruction(t_s, int(car), CATEGORIES[best], "model",
                                        tuple(float(p) for p in row)))

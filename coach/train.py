@@ -203,6 +203,7 @@ class TrainResult:
     best_epoch: int
     seconds: float
     pos_weight: np.ndarray
+    thresholds: np.ndarray
 
 
 def _labelled_subset(candidates: np.ndarray, cfg: TrainConfig) -> np.ndarray:
@@ -290,8 +291,14 @@ def train(data, cfg: TrainConfig, progress=None) -> TrainResult:
                 break
     net.load_state_dict(best_state)
     net.eval()
+    # the decision thresholds are the validation drivers' (never the test drivers')
+    from coach.evaluate import choose_thresholds, predict
+
+    probs, _, _ = predict(net, norm, np.asarray(data.history)[val_lab],
+                          np.asarray(data.map)[val_lab], np.asarray(data.map_mask)[val_lab])
+    thresholds = choose_thresholds(probs, np.asarray(data.labels)[val_lab])
     return TrainResult(net, norm, cfg, split, lab_train, record, best_epoch,
-                       time.perf_counter() - started, weight)
+                       time.perf_counter() - started, weight, thresholds)
 
 
 @torch.no_grad()
@@ -338,7 +345,7 @@ def manifest_digest(directories: list[str | Path]) -> str:
 
 
 def save_checkpoint(result: TrainResult, directory: str | Path, data_digest: str,
-                    metrics: dict | None = None, threshold: float = 0.5) -> Path:
+                    metrics: dict | None = None) -> Path:
     """The weights (safetensors) and a JSON config; written to temporary names, then renamed,
     the config last (a checkpoint without its config is not one)."""
     from safetensors.torch import save_file
@@ -348,7 +355,8 @@ def save_checkpoint(result: TrainResult, directory: str | Path, data_digest: str
     config = {
         "format": CHECKPOINT_FORMAT, "architecture": result.cfg.model.to_dict(),
         "vocabulary": list(CATEGORIES), "layout": layout(),
-        "normaliser": result.norm.to_dict(), "threshold": threshold,
+        "normaliser": result.norm.to_dict(),
+        "thresholds": dict(zip(CATEGORIES, (float(t) for t in result.thresholds))),
         "training": {**{k: v for k, v in asdict(result.cfg).items() if k != "model"},
                      "best_epoch": result.best_epoch, "seconds": round(result.seconds, 1),
                      "labelled_windows": int(result.labelled_train.size),
@@ -366,11 +374,12 @@ def save_checkpoint(result: TrainResult, directory: str | Path, data_digest: str
 
 @dataclass
 class Checkpoint:
-    """A loaded coach: the network in eval mode, its normaliser, threshold and config."""
+    """A loaded coach: the network in eval mode, its normaliser, its decision thresholds (one
+    per category, or one for all) and config."""
 
     net: CoachNet
     norm: Normaliser
-    threshold: float
+    threshold: np.ndarray | float
     config: dict
 
 
@@ -431,4 +440,9 @@ def load_checkpoint(directory: str | Path) -> Checkpoint:
         norm = Normaliser.from_dict(config["normaliser"])
     except (KeyError, TypeError) as exc:
         raise CheckpointError(f"{config_path}: normaliser: missing {exc}") from None
-    return Checkpoint(net, norm, float(config.get("threshold", 0.5)), config)
+    held = config.get("thresholds")
+    if not isinstance(held, dict) or list(held) != list(CATEGORIES) or not all(
+            isinstance(v, (int, float)) and 0.0 < v < 1.0 for v in held.values()):
+        raise CheckpointError(f"{config_path}: thresholds {held!r} are not one per category of "
+                              f"{list(CATEGORIES)} in (0, 1)")
+    return Checkpoint(net, norm, np.array([float(v) for v in held.values()]), config)

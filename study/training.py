@@ -38,8 +38,8 @@ def train_and_evaluate(data, cfg, progress=None):
 
     result = train(data, cfg, progress=progress)
     prevalence = np.asarray(data.labels)[result.labelled_train].mean(axis=0)
-    evaluation = evaluate(result.net, result.norm, 0.5, data, result.split.test, prevalence,
-                          seed=cfg.seed)
+    evaluation = evaluate(result.net, result.norm, result.thresholds, data, result.split.test,
+                          prevalence, seed=cfg.seed)
     return result, evaluation
 
 
@@ -61,6 +61,7 @@ def _cell(args) -> dict:
             "labelled_count": cfg.labelled_count, "seed": cfg.seed,
             "labelled_windows": int(result.labelled_train.size),
             "best_epoch": result.best_epoch, "seconds": round(result.seconds, 1),
+            "thresholds": [float(t) for t in result.thresholds],
             **evaluation.to_dict()}
 
 

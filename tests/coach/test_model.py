@@ -12,7 +12,7 @@ import pytest
 import torch
 from sklearn.metrics import f1_score, hamming_loss
 
-from coach.evaluate import score, weighted_random
+from coach.evaluate import choose_thresholds, score, weighted_random
 from coach.features import FUTURE_STEPS, HISTORY_STEPS, MAP_POINTS
 from coach.instructions import CATEGORIES
 from coach.model import CoachNet, ModelConfig, Normaliser
@@ -187,6 +187,7 @@ def test_a_checkpoint_round_trips_and_a_mismatch_is_named(trained, tmp_path) -> 
                                      torch.from_numpy(norm.polylines(p)),
                                      torch.ones(8, 4, MAP_POINTS, dtype=torch.bool))[0]).numpy()
     np.testing.assert_allclose(a, b, atol=1e-6)
+    np.testing.assert_allclose(ckpt.threshold, result.thresholds)
     config = json.loads((path / "config.json").read_text())
 
     def broken(edit):
@@ -203,12 +204,27 @@ def test_a_checkpoint_round_trips_and_a_mismatch_is_named(trained, tmp_path) -> 
              (lambda c: c["architecture"].update(hidden=48), "shape"),
              (lambda c: c["architecture"].update(encoder="transformer"), "another architecture"),
              (lambda c: c["architecture"].update(depth=3), "depth"),
-             (lambda c: c.update(format=99), "format")]
+             (lambda c: c.update(format=99), "format"),
+             (lambda c: c.update(thresholds={"brake": 0.5}), "thresholds")]
     for edit, field in cases:
         with pytest.raises(CheckpointError, match=field):
             load_checkpoint(broken(edit))
     with pytest.raises(CheckpointError, match="not a coach checkpoint"):
         load_checkpoint(tmp_path / "nothing")
+
+
+def test_thresholds_are_chosen_per_category_for_its_own_f1() -> None:
+    rng = np.random.default_rng(2)
+    labels = (rng.uniform(size=(2000, 5)) < 0.3).astype(int)
+    # category 0 is separable at 0.7, category 3 at 0.3; the rest are noise
+    probs = rng.uniform(0.0, 1.0, size=labels.shape)
+    probs[:, 0] = np.where(labels[:, 0] == 1, rng.uniform(0.72, 1.0, 2000),
+                           rng.uniform(0.0, 0.68, 2000))
+    probs[:, 3] = np.where(labels[:, 3] == 1, rng.uniform(0.32, 1.0, 2000),
+                           rng.uniform(0.0, 0.28, 2000))
+    th = choose_thresholds(probs, labels)
+    assert th[0] == pytest.approx(0.7) and th[3] == pytest.approx(0.3)
+    assert np.all((th >= 0.1) & (th <= 0.9))
 
 
 def test_the_decision_rule_picks_the_most_probable_above_threshold_with_an_interval(trained):
@@ -220,6 +236,10 @@ def test_the_decision_rule_picks_the_most_probable_above_threshold_with_an_inter
     assert said[0].probabilities == pytest.approx(tuple(probs[0]))
     assert coach.choose(probs, 13.9) == []  # car 0 spoke 3.9 s ago; car 1 is below threshold
     assert [i.car for i in coach.choose(probs, 14.0)] == [0]
+    # per-category thresholds: the most probable of those above their own
+    per = Coach(_checkpoint(result), n_cars=1, threshold=np.array([0.3, 0.8, 0.95, 0.5, 0.5]))
+    said = per.choose(np.array([[0.4, 0.7, 0.9, 0.1, 0.0]]), 0.0)
+    assert [i.category for i in said] == ["brake"]
 
 
 def _checkpoint(result):
