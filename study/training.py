@@ -54,8 +54,8 @@ def _init_worker(directories: list[str]) -> None:
     _DATA = load_windows(directories)
 
 
-def _cell(args) -> dict:
-    cfg = args
+def _cell(cfg) -> dict:
+    """One Table 3 run (in a worker holding the data)."""
     result, evaluation = train_and_evaluate(_DATA, cfg)
     return {"tasks": cfg.tasks, "labelled_fraction": cfg.labelled_fraction,
             "labelled_count": cfg.labelled_count, "seed": cfg.seed,

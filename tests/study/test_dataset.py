@@ -69,6 +69,23 @@ def test_bad_settings_are_named() -> None:
         DatasetConfig(coach="model").validate()
     with pytest.raises(DatasetError, match="students"):
         DatasetConfig(students=0).validate()
+    with pytest.raises(DatasetError, match="expert_laps"):
+        DatasetConfig(coach="oracle", expert_laps=2).validate()
+
+
+def test_a_non_interactive_set_holds_the_experts_laps_once(tmp_path) -> None:
+    cfg = DatasetConfig(shards=2, students=1, laps=1, stride_s=4.0, seed=3, expert_laps=1)
+    manifest = generate(cfg, tmp_path, workers=2)
+    assert manifest["shards"]["0"]["drivers"][-1] == "expert"
+    assert "expert" not in manifest["shards"]["1"]["drivers"]
+    windows = load_dataset(tmp_path)
+    expert = windows.driver == "expert"
+    # a standing-start lap of about 97 s: windows every 4 s whose 8 s fit inside it
+    assert 18 <= expert.sum() <= 24
+    assert not windows.labelled.any()
+    # the expert keeps to the racing line: its windows are closer to it than the student's
+    line_distance = windows.skill[:, 1]
+    assert np.median(line_distance[expert]) < np.median(line_distance[~expert])
 
 
 def test_shards_built_on_a_local_ray_instance_are_the_process_pools(built, tmp_path) -> None:
