@@ -151,8 +151,9 @@ def test_a_coached_drive_logs_the_teachers_instructions(tmp_path) -> None:
     assert log.attachments["raceline.csv"].startswith(b"# track: thunderhill_west")
 
 
-@pytest.mark.parametrize("flag, value, message", [("--profile", "pro", "unknown driver profile"),
-                                                  ("--coach", "model", "unknown coach")])
+@pytest.mark.parametrize("flag, value, message", [
+    ("--profile", "pro", "unknown driver profile"), ("--coach", "shouty", "unknown coach"),
+    ("--coach", "model:nowhere", "not a coach checkpoint")])
 def test_a_bad_profile_or_coach_is_named_and_writes_nothing(tmp_path, flag, value, message) -> None:
     import subprocess
     import sys
