@@ -53,6 +53,9 @@ class OracleSettings:
       bar_step: how far (log) its speaking bar moves after an instruction; the bar falls by
         the same amount over ``interval_s`` of silence.
       start_bar: the score an instruction needs at first.
+      silent_offset_m: it says nothing to a car this far from the racing line (off the road,
+        recovering: an instructor does not coach a car in the gravel).
+      silent_speed_mps: nor to a car slower than this.
     """
 
     gamma: float = 0.0
@@ -62,6 +65,8 @@ class OracleSettings:
     skill_memory_s: float = 30.0
     bar_step: float = 0.3
     start_bar: float = 1.0
+    silent_offset_m: float = 8.0
+    silent_speed_mps: float = 8.0
 
     def validate(self) -> OracleSettings:
         checks = {"gamma": 0.0 <= self.gamma <= 1.0, "interval_s": self.interval_s > 0.0,
@@ -178,7 +183,13 @@ class OracleTeacher:
         score = weighted[best, np.arange(self.n)]
         # the bar falls while silent, so that it speaks every interval_s on average
         self._bar *= np.exp(-self.cfg.bar_step * dt / self.cfg.interval_s)
-        ready = (t_s - self._last_spoken >= self.cfg.min_gap_s - 1e-9) & (score > self._bar)
+        # a car off the road or crawling back to it hears nothing (its errors are not ones a
+        # line, brake or throttle instruction fixes)
+        latest = self._samples[-1][1]
+        off_line = np.abs(latest[1] - self._at(self._n_line, latest[0])) > self.cfg.silent_offset_m
+        lost = off_line | (latest[2] < self.cfg.silent_speed_mps)
+        ready = (t_s - self._last_spoken >= self.cfg.min_gap_s - 1e-9) & (score > self._bar) & \
+            ~lost
         out = []
         for car in np.flatnonzero(ready):
             total = float(weighted[:, car].sum())

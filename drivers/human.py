@@ -14,7 +14,9 @@ motor noise on the steering and the pedals).
 
 An instruction it hears (``coach.instructions``) is acted on after a latency, with a probability
 (compliance), by changing the student's own state: its intended line, its speed, its braking
-point or its turn-in, never by copying anyone's controls. What a student chooses in each corner
+point or its turn-in (for a corner ahead at once, for the corner it is in from the next lap;
+each change bounded by the student's own range), never by copying anyone's controls; for a
+moment it also brakes or pushes a little more. What a student chooses in each corner
 is remembered and updated after every lap from its own outcome (wheels off, time lost against the
 line) along an exponential practice curve; a change an instruction made in a corner is kept (by
 the student's retention share) if that corner did not put the car off, and a corner where it
@@ -46,6 +48,11 @@ EDGE_KEEP_M = 0.3  # the intended line keeps this far inside the edge (beyond ha
 CURVATURE_SMOOTH_M = 10.0  # a line's curvature is judged over this length
 INSTRUCTION_EFFECT_S = 1.5  # an instruction's immediate effect lasts this long
 GRIP_FLOOR = 0.5
+# the most an instruction moves a student's choice in a corner
+INSTRUCTION_GRIP_SPAN = 0.1  # grip share below its starting share
+INSTRUCTION_BRAKE_EARLY_M = 25.0  # braking this much before its own braking curve
+INSTRUCTION_BIAS_M = 2.5  # lateral bias from the racing line, either side
+INSTRUCTION_TURN_EARLY_M = 15.0  # turning in this much before the racing line
 BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the line's braking point
 ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
@@ -462,29 +469,37 @@ class HumanDriver:
         past_apex = float(self.corners.ahead_m(np.array([s_m]), self.corners.apex_s_m)[0]) < 0
         # the corner an instruction is about: this one until its apex, then the next
         k = (k_now + 1) % self.corners.count if past_apex and category != "accelerate" else k_now
-        m, f = self.memory, self._from_instruction
+        m, f, p = self.memory, self._from_instruction, self.p
+        # each change is bounded by what the student would ever do of itself: an instruction
+        # moves it within its own range (repeated, it does not add up to a crash)
+        def change(field: str, by: float, lo: float, hi: float) -> None:
+            arr = getattr(m, field)
+            new = float(np.clip(arr[car, k] + by, lo, max(hi, lo)))
+            getattr(f, field)[car, k] += new - arr[car, k]
+            arr[car, k] = new
+
+        grip_lo = max(GRIP_FLOOR, p["grip_fraction"][car] - INSTRUCTION_GRIP_SPAN)
         if category == "brake":
-            change = -8.0 * gain
-            m.brake_late_m[car, k] += change
-            f.brake_late_m[car, k] += change
-            m.grip[car, k] -= 0.02 * gain
-            f.grip[car, k] -= 0.02 * gain
+            change("brake_late_m", -8.0 * gain, -INSTRUCTION_BRAKE_EARLY_M, np.inf)
+            change("grip", -0.02 * gain, grip_lo, np.inf)
         elif category == "accelerate":
-            m.grip[car, k] += 0.02 * gain
-            f.grip[car, k] += 0.02 * gain
+            # towards the grip it can reach by practice, never beyond
+            ceiling = p["grip_ceiling"][car]
+            change("grip", 0.3 * gain * max(ceiling - m.grip[car, k], 0.0), grip_lo, ceiling)
         elif category in ("stay_left", "stay_right"):
-            change = (0.6 if category == "stay_left" else -0.6) * gain
-            m.bias_m[car, k] += change
-            f.bias_m[car, k] += change
+            side = 1.0 if category == "stay_left" else -1.0
+            change("bias_m", 0.6 * gain * side, -INSTRUCTION_BIAS_M, INSTRUCTION_BIAS_M)
         elif category == "turn":
-            change = 5.0 * gain
-            m.turn_early_m[car, k] += change
-            f.turn_early_m[car, k] += change
+            change("turn_early_m", 5.0 * gain, -np.inf, INSTRUCTION_TURN_EARLY_M)
         self._lap_grip[car, k] = m.grip[car, k]
         self._boost_until[category_index(category), car] = t_s + INSTRUCTION_EFFECT_S
         self._lap_heard[car, k_now] += 1
         self.acted.append((t_s, car, category))
-        self._plan(np.array([car]))
+        # a corner ahead is driven the new way now; in the corner it is in, the student cannot
+        # re-plan under its wheels (its line and speed would jump where it is): it goes on as it
+        # was and drives the corner the new way from the next lap
+        if k != k_now:
+            self._plan(np.array([car]))
 
     # ------------------------------------------------------------------ learning
     def _learn(self, car: int, lap: int) -> None:

@@ -131,3 +131,12 @@ def test_settings_out_of_range_are_named() -> None:
     with pytest.raises(ValueError, match="min_gap_s"):
         OracleSettings(min_gap_s=5.0).validate()
     assert CATEGORIES[0] == "brake"
+
+
+def test_a_car_off_the_road_or_crawling_hears_nothing(line) -> None:
+    # far right of the line (in the gravel) on car 0, right of it on the road on car 1
+    far = _drive(line, 60.0, offset=lambda s, t: np.where(np.arange(s.size) == 0, -12.0, -2.0),
+                 cars=2)
+    assert {i.car for i in far.spoken} == {1}
+    slow = _drive(line, 60.0, offset=lambda s, t: -2.0 + 0.0 * s, faster=lambda s, t: -40.0 + 0 * s)
+    assert slow.spoken == []  # at 3 m/s, a car recovering from an off

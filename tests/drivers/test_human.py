@@ -165,3 +165,24 @@ def test_a_bad_profile_or_coach_is_named_and_writes_nothing(tmp_path, flag, valu
     assert run.returncode != 0 and message in run.stderr
     assert len(run.stderr.strip().splitlines()) == 1
     assert not list(tmp_path.iterdir())
+
+
+def test_instructions_move_a_student_within_its_own_range(setup) -> None:
+    """Told the same thing again and again, a student does not add it up past what it would
+    ever do: no grip beyond its ceiling, no line bias beyond 2.5 m, no braking point beyond
+    25 m early."""
+    track, params, line = setup
+    p = dataclasses.replace(profile("novice"), compliance=1.0)
+    student = HumanDriver(track, line, params, [p], seed=0)
+    k = 3
+    s_in = float(student.corners.brake_s_m[k]) + 1.0  # in corner k, before its apex
+    for t in range(40):
+        for category in ("accelerate", "stay_left", "brake"):
+            student._act_on(0, category, s_in, float(t))
+    m = student.memory
+    assert m.grip[0, k] <= p.grip_ceiling + 1e-9
+    assert m.bias_m[0, k] <= 2.5 + 1e-9
+    assert m.brake_late_m[0, k] >= -25.0 - 1e-9
+    assert m.grip[0, k] >= p.grip_fraction - 0.1 - 1e-9
+    others = [j for j in range(student.corners.count) if j != k]
+    np.testing.assert_array_equal(m.grip[0, others], p.grip_fraction)  # only corner k learnt
