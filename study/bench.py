@@ -197,23 +197,32 @@ def bench_coach(checkpoint: str | None = None) -> str:
     # the whole online step: state buffer, window, local map and network for one car
     track, params = load_track("thunderhill_west"), load_vehicle()
     line = read_raceline_csv(shipped_path(track.name, params.name))
-    cars = Cars(build_world(track, params), 1)
-    cars.reset(speed_mps=30.0)
+    from drivers.scripted import PathFollower
     from sim.laps import LapTimer
 
+    cars = Cars(build_world(track, params), 1)
+    cars.reset(speed_mps=30.0)
     timer = LapTimer(track, 1)
+    follower = PathFollower(track, speed_mps=30.0, lateral_g=0.6,
+                            wheelbase_m=params.chassis.wheelbase_m)
     teacher = ModelTeacher(Coach(ckpt, min_interval_s=0.0, threshold=2.0), track, line)
     loop_ms = []
     for k in range(HISTORY_STEPS + 300):
-        state = cars.state()
-        pos, _ = timer.update(state.t, np.column_stack([state.x, state.y]), state.patch_xy,
-                              state.valid)
-        start = time.perf_counter()
-        teacher.watch(Observation(state, pos), np.zeros(1), np.zeros(1))
-        if k >= HISTORY_STEPS + 50:
-            loop_ms.append(1e3 * (time.perf_counter() - start))
-        for _ in range(5):  # five control periods of 20 ms: the next 10 Hz tick
+        for step in range(5):  # five control periods of 20 ms: the next 10 Hz tick
+            state = cars.state()
+            pos, _ = timer.update(state.t, np.column_stack([state.x, state.y]),
+                                  state.patch_xy, state.valid)
+            obs = Observation(state, pos)
+            controls = follower.act(obs)
+            if step == 0:
+                start = time.perf_counter()
+                teacher.watch(obs, controls.throttle, controls.brake)
+                if k >= HISTORY_STEPS + 50:
+                    loop_ms.append(1e3 * (time.perf_counter() - start))
+            cars.set_controls(controls)
             cars.step()
+    if teacher.last_window is None or teacher.last_window[0] < float(state.t[0]) - 0.2:
+        raise RuntimeError("bench coach: the watched car stopped (its ticks were not measured)")
     loop_ms = np.array(loop_ms)
     torch.set_num_threads(min(2, os.cpu_count() or 1))
     n = 20_000

@@ -113,3 +113,13 @@ def test_drive_with_the_model_coach_logs_its_instructions(checkpoint, tmp_path) 
         assert np.all(spoken["t"] >= 3.9 - 1e-9)  # only once it has 4 s of history
     assert main(["drive", "--driver", "human", "--coach", "model:/nonexistent",
                  "--duration", "1", "--out", str(tmp_path / "x.mcap")]) == 2
+
+
+def test_bench_coach_measures_a_checkpoint(checkpoint) -> None:
+    from study.bench import bench_coach
+
+    out, _ = checkpoint
+    report = bench_coach(str(out))
+    assert str(out) in report
+    for line in ("decision", "online", "batched"):
+        assert any(r.startswith(line) for r in report.splitlines())
