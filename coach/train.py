@@ -243,7 +243,7 @@ def train(data, cfg: TrainConfig, progress=None) -> TrainResult:
     optimiser = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     rng = np.random.default_rng([cfg.seed, 17])
     auxiliary = any(TASKS[cfg.tasks][1:])
-    n_lab_batch = min(lab_train.size, cfg.batch_size // 2) if auxiliary else cfg.batch_size
+    n_lab_batch = min(lab_train.size, cfg.batch_size // 2 if auxiliary else cfg.batch_size)
     steps = max(1, math.ceil((train_pool.size if auxiliary else lab_train.size) / cfg.batch_size))
     best, best_epoch, best_state, stale = math.inf, 0, None, 0
     record: list[dict] = []
@@ -253,13 +253,15 @@ def train(data, cfg: TrainConfig, progress=None) -> TrainResult:
         pool_order = rng.permutation(train_pool)
         sums: dict[str, float] = {}
         for step in range(steps):
-            take = []
-            for _ in range(n_lab_batch if auxiliary else min(n_lab_batch, lab_train.size)):
+            # the next labelled windows of a cycling shuffle (a new order once it is used up)
+            parts, need = [], n_lab_batch
+            while need:
                 if lab_at >= lab_order.size:
                     lab_order, lab_at = rng.permutation(lab_train), 0
-                take.append(lab_order[lab_at])
-                lab_at += 1
-            idx_lab = np.array(take, dtype=int)
+                k = min(need, lab_order.size - lab_at)
+                parts.append(lab_order[lab_at:lab_at + k])
+                lab_at, need = lab_at + k, need - k
+            idx_lab = np.concatenate(parts).astype(int)
             if auxiliary:
                 n_rest = cfg.batch_size - idx_lab.size
                 idx_rest = pool_order[step * n_rest:(step + 1) * n_rest]

@@ -366,9 +366,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         print(md.read_text(encoding="utf-8"))
         print(f"written    {md}, {js}")
         return 0
-    import numpy as np
-
     from coach.evaluate import evaluate
+    from coach.instructions import CATEGORIES
     from coach.train import CheckpointError, load_checkpoint
     from study.training import load_windows
 
@@ -386,8 +385,6 @@ def _evaluate(args: argparse.Namespace) -> int:
     train_idx = np.flatnonzero(~np.isin(data.driver, held_out) & data.labelled)
     prevalence = data.labels[train_idx].mean(axis=0)
     ev = evaluate(ckpt.net, ckpt.norm, ckpt.threshold, data, idx, prevalence)
-    from coach.instructions import CATEGORIES
-
     print(f"held out   {len(ev.drivers)} drivers, {ev.coach.windows} labelled windows")
     print(f"coach      weighted F1 {ev.coach.weighted_f1:.3f}, Hamming loss "
           f"{ev.coach.hamming_loss:.3f}; per class " + ", ".join(

@@ -117,13 +117,12 @@ def _write_manifest(directory: Path, manifest: dict) -> None:
 def build_shard(cfg: DatasetConfig, index: int, directory: str | Path) -> dict:
     """Drive shard ``index``'s session, cut its windows and write the shard; returns its
     manifest entry. Deterministic per (cfg.seed, index)."""
-    from coach.oracle import OracleSettings, OracleTeacher
     from drivers.human import HumanDriver, sample_population
     from drivers.raceline import read_raceline_csv, shipped_path
     from sim.recording import read_log
     from sim.run import drive
     from sim.world import build_world
-    from study.coaching import CoachedDriver
+    from study.coaching import CoachedDriver, teacher_for
     from tracks.catalog import load_track
     from vehicles.params import load_vehicle
 
@@ -137,8 +136,7 @@ def build_shard(cfg: DatasetConfig, index: int, directory: str | Path) -> dict:
     world = build_world(track, params)
     students = HumanDriver(track, line, params, profiles, seed=cfg.seed * 100_003 + index,
                            control_dt_s=world.config.control_dt_s)
-    teacher = OracleTeacher(line, track.length_m, cfg.students, OracleSettings(gamma=cfg.gamma)) \
-        if cfg.coach == "oracle" else None
+    teacher = teacher_for(cfg.coach, track, line, cfg.students, gamma=cfg.gamma)
     driver = CoachedDriver(students, teacher)
     parts = []
     with tempfile.TemporaryDirectory(prefix="trackcoach-shard-") as scratch:

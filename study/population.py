@@ -99,12 +99,11 @@ class _Counting:
 
 def _drive_chunk(cfg: PopulationConfig, ids: list[int], directory: str, queue=None) -> list[int]:
     """Drive students ``ids`` of the population together and log each one's session."""
-    from coach.oracle import OracleSettings, OracleTeacher
     from drivers.human import HumanDriver, sample_population
     from drivers.raceline import read_raceline_csv, shipped_path
     from sim.run import drive
     from sim.world import build_world
-    from study.coaching import CoachedDriver
+    from study.coaching import CoachedDriver, teacher_for
     from tracks.catalog import load_track
     from vehicles.params import load_vehicle
 
@@ -116,8 +115,7 @@ def _drive_chunk(cfg: PopulationConfig, ids: list[int], directory: str, queue=No
     world = build_world(track, params)
     students = HumanDriver(track, line, params, profiles, seed=cfg.seed,
                            control_dt_s=world.config.control_dt_s, student_ids=ids)
-    teacher = OracleTeacher(line, track.length_m, len(ids), OracleSettings(gamma=cfg.gamma)) \
-        if cfg.coach == "oracle" else None
+    teacher = teacher_for(cfg.coach, track, line, len(ids), gamma=cfg.gamma)
     on_lap = (lambda k: queue.put(k)) if queue is not None else None
     driver = _Counting(CoachedDriver(students, teacher), on_lap)
     logs = [log_path(directory, i) for i in ids]

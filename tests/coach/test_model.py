@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -19,25 +18,10 @@ from coach.model import CoachNet, ModelConfig, Normaliser
 from coach.online import Coach
 from coach.train import (CheckpointError, TrainConfig, load_checkpoint, min_ade, pos_weights,
                          save_checkpoint, split_by_driver, train)
+from study.windows import Windows
 
 
-@dataclass
-class _Data:
-    history: np.ndarray
-    map: np.ndarray
-    map_mask: np.ndarray
-    future: np.ndarray
-    skill: np.ndarray
-    labels: np.ndarray
-    labelled: np.ndarray
-    driver: np.ndarray
-
-    @property
-    def count(self) -> int:
-        return self.history.shape[0]
-
-
-def _synthetic(n: int = 1200, drivers: int = 12, seed: int = 0) -> _Data:
+def _synthetic(n: int = 1200, drivers: int = 12, seed: int = 0) -> Windows:
     """Windows whose labels follow from the inputs: brake when the brake pedal was pressed at
     t0, stay_left when the racing line lies left of the car, accelerate otherwise half the
     time; the future goes on at the last speed, the skill is the mean speed."""
@@ -56,9 +40,10 @@ def _synthetic(n: int = 1200, drivers: int = 12, seed: int = 0) -> _Data:
     future = np.stack([speed * t, np.zeros((n, FUTURE_STEPS))], axis=-1)
     skill = np.stack([history[:, :, 4].mean(axis=1), np.abs(side), history[:, :, 7].std(axis=1),
                       np.zeros(n)], axis=1)
-    driver = np.array([f"d{i % drivers:02d}" for i in range(n)])
-    return _Data(history, polylines, np.ones((n, 4, MAP_POINTS), bool), future, skill, labels,
-                 np.ones(n, bool), driver)
+    driver = np.array([f"d{i % drivers:02d}" for i in range(n)], dtype="U64")
+    return Windows(history=history, map=polylines, map_mask=np.ones((n, 4, MAP_POINTS), bool),
+                   future=future, skill=skill, labels=labels, labelled=np.ones(n, bool),
+                   t0_s=np.arange(n, dtype=float), lap=np.zeros(n, int), driver=driver)
 
 
 def test_the_network_gives_every_head_its_shape_for_both_encoders() -> None:

@@ -3,6 +3,7 @@ set on disk; bad checkpoints and folders are one-line errors."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -26,11 +27,7 @@ def dataset(tmp_path_factory) -> Path:
     n = data.count
     manifest = _new_manifest(DatasetConfig(shards=2, coach="oracle"))
     for k, part in enumerate((slice(0, n // 2), slice(n // 2, n))):
-        w = Windows(history=data.history[part], map=data.map[part],
-                    map_mask=data.map_mask[part], future=data.future[part],
-                    skill=data.skill[part], labels=data.labels[part],
-                    labelled=data.labelled[part], t0_s=np.arange(n)[part] * 1.0,
-                    lap=np.zeros(n, int)[part], driver=data.driver[part].astype("U64"))
+        w = Windows(**{f.name: getattr(data, f.name)[part] for f in dataclasses.fields(Windows)})
         write_shard(w, directory, k)
         manifest["shards"][str(k)] = {"windows": w.count, "seed": [0, k], "drivers": [],
                                       "labelled": int(w.labelled.sum())}
