@@ -10,7 +10,9 @@ the vocabulary gets a score, about 1 for a clear error:
 - ``accelerate``: slower than the line past the apex or on a straight, and not at full throttle;
 - ``stay_left`` / ``stay_right``: right / left of the line, more so where the line matters (from
   the braking point through the apex);
-- ``turn``: at turn-in, rotating less than the line does.
+- ``turn``: at turn-in, turning less than the line does (the curvature of its path, yaw rate
+  over speed: a student slower than the line rotates less on the line's own path, and is not
+  turning in late for it).
 
 The teacher also keeps a running estimate of each student's habitual errors (the same scores,
 averaged over about half a minute). ``gamma`` weighs that skill estimate against the immediate
@@ -33,7 +35,7 @@ from tracks.corners import Corners, find_corners
 JUDGE_S = 0.5  # the stretch of driving each judgement averages
 SPEED_ERROR_MPS = 3.0  # a speed error of this much scores 1
 LATERAL_ERROR_M = 1.0  # a lateral error of this much scores 1
-ROTATION_ERROR_RADPS = 0.1  # a rotation short of the line's by this much scores 1
+CURVATURE_ERROR_PM = 0.003  # a path curvature short of the line's by this much scores 1
 LINE_BRAKES_MPS2 = -3.0  # the line brakes hard below this deceleration
 APPROACH_S = 1.5  # the approach to a braking point, in time at the student's speed
 TURN_IN_WINDOW_S = (0.8, 0.4)  # turn-in: from this long before it to this long after
@@ -99,6 +101,8 @@ class OracleTeacher:
         self._v_line = np.asarray(line.vx_mps, dtype=float)
         self._ax_line = np.asarray(line.ax_mps2, dtype=float)
         self._r_line = np.asarray(line.r_radps, dtype=float)
+        # the line's path curvature as the car drives it (its yaw rate over its speed)
+        self._kappa_line = self._r_line / np.maximum(self._v_line, 1.0)
         self.corners: Corners = find_corners(self._s, self._v_line, line.kappa_radpm,
                                              self.length_m)
         self._period_s = 1.0 / self.cfg.decide_hz
@@ -110,7 +114,9 @@ class OracleTeacher:
         self.spoken: list[Instruction] = []
 
     def _at(self, values: np.ndarray, s: np.ndarray) -> np.ndarray:
-        return values[np.round(np.mod(s, self.length_m) / self._ds).astype(int) % self._s.size]
+        """The line's ``values`` at stations ``s``, interpolated (where the line's curvature
+        ramps in, the nearest station's is off by a good share of the error judged)."""
+        return np.interp(s, self._s, values, period=self.length_m)
 
     def scores(self, stretch: np.ndarray) -> np.ndarray:
         """Immediate scores [categories, cars] of a judged stretch [samples, fields, cars]
@@ -121,8 +127,10 @@ class OracleTeacher:
         speed_all = np.maximum(v_all, 1.0)
         e_n = (n_all - self._at(self._n_line, s_all)).mean(axis=0)  # positive: left of it
         e_v = (speed_all - self._at(self._v_line, s_all)).mean(axis=0)  # positive: faster
-        r_line_all = self._at(self._r_line, s_all)
-        short = np.maximum(np.abs(r_line_all) - r_all * np.sign(r_line_all), 0.0).mean(axis=0)
+        kappa_line_all = self._at(self._kappa_line, s_all)
+        kappa_all = r_all / speed_all
+        short = np.maximum(np.abs(kappa_line_all) - kappa_all * np.sign(kappa_line_all),
+                           0.0).mean(axis=0)
         s, speed = s_all[-1], speed_all[-1]
         c = self.corners
         k = c.section(s)
@@ -147,7 +155,7 @@ class OracleTeacher:
         before, after = TURN_IN_WINDOW_S
         turning = (to_turn_in <= speed * before) & (to_turn_in >= -speed * after)
         out[INDEX["turn"]] = turning * (np.abs(self._at(self._r_line, s)) > 0.05) * \
-            short / ROTATION_ERROR_RADPS
+            short / CURVATURE_ERROR_PM
         return out
 
     def watch(self, obs, throttle, brake) -> list[Instruction]:

@@ -51,10 +51,17 @@ GRIP_FLOOR = 0.5
 # the most an instruction moves a student's choice in a corner
 INSTRUCTION_GRIP_SPAN = 0.1  # grip share below its starting share
 INSTRUCTION_BRAKE_EARLY_M = 25.0  # braking this much before its own braking curve
-INSTRUCTION_BIAS_M = 2.5  # lateral bias from the racing line, either side
-INSTRUCTION_TURN_EARLY_M = 15.0  # turning in this much before the racing line
+INSTRUCTION_BIAS_M = 2.5  # lateral shift an instruction puts on the line, either side
+INSTRUCTION_SHIFT_M = 0.6  # how far one stay_left / stay_right moves the line (at gain 1)
+# where it moves it: from the car's place, in over the first ramp, held, out over the second
+# (the error the teacher saw is there, not in the whole corner: a shift of the corner's whole
+# line to mend its exit moved its entry off the line, and the teacher then said the opposite)
+INSTRUCTION_SHIFT_SPAN_M = (30.0, 60.0, 40.0)
+INSTRUCTION_TURN_EARLY_M = 6.0  # turning in this much before the racing line
+INSTRUCTION_TURN_STEP_M = 3.0  # how much earlier one turn makes it turn in (at gain 1)
 BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the line's braking point
 ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
+TRIAL_NONE, TRIAL_SET, TRIAL_IN, TRIAL_DRIVEN = -1, 0, 1, 2
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
 FIELD_SKILL_SD = 0.25  # a sampled student's spread, field by field, about its own skill
 FIELD_SKILL_RANGE = (-0.4, 1.2)  # the skills a sampled field may take (0 novice, 1 intermediate)
@@ -223,7 +230,8 @@ class Memory:
     """What each student has chosen per corner, arrays [cars, corners].
 
     Attributes:
-      bias_m: lateral offset of its intended line from the racing line (positive left).
+      bias_m: its own lateral offset of its intended line from the racing line (positive
+        left; what it was told to move is ``HumanDriver.shift_m``, station by station).
       grip: share of the line's cornering grip it uses.
       brake_late_m: how much later than its own braking curve it brakes (negative: earlier).
       turn_early_m: how much earlier than the racing line it turns in (negative: later).
@@ -318,6 +326,7 @@ class HumanDriver:
         to_next = np.mod(self.corners.brake_s_m[nxt] - self._s, track.length_m)
         self._braking_for = np.where(to_next <= BRAKE_APPROACH_M, nxt,
                                      np.where(self._braking_zone, self._section, -1))
+        self._turn_weight = self._turn_in_weight()
         self._turning_zone = (self.corners.ahead_m(self._s, self.corners.turn_in_s_m) <= 5.0) & \
             self._braking_zone
         self.max_steer_rad = params.steering.max_angle_rad
@@ -341,6 +350,10 @@ class HumanDriver:
         # by the retention share, if the corner went well)
         self._from_instruction = Memory(*(np.zeros((self.n, k)) for _ in range(4)))
         self._lap_grip = self.memory.grip.copy()
+        # the lateral shifts stay_left / stay_right put on the intended line, per station
+        # (positive left), and the part of them heard this lap
+        self.shift_m = np.zeros((self.n, self._s.size))
+        self._shift_lap = np.zeros((self.n, self._s.size))
         # the motor program: one preview controller per student on one compiled solver
         first = planner if planner is not None else ExpertDriver(
             track, line, params, ExpertSettings(plan_period_s=PLAN_PERIOD_S))
@@ -360,6 +373,12 @@ class HumanDriver:
         self._lap_time = np.zeros((self.n, k))
         self._lap_off = np.zeros((self.n, k))
         self._lap_heard = np.zeros((self.n, k))
+        # an instruction's change to a corner is a trial, judged once the corner is driven with
+        # it: TRIAL_NONE (no change), TRIAL_SET (changed, not yet entered), TRIAL_IN (entered
+        # with it), TRIAL_DRIVEN (driven through); the lap before's section times to judge by
+        self._trial = np.full((self.n, k), TRIAL_NONE)
+        self._section_before_s = np.full((self.n, k), np.inf)
+        self._sec = None
         self.outcomes: list[LapOutcome] = []
         self.heard: list[Instruction] = []
         self.acted: list[tuple[float, int, str]] = []
@@ -369,6 +388,25 @@ class HumanDriver:
         self._intended = np.zeros((self.n, self._s.size))
         self._v_target = np.zeros((self.n, self._s.size))
         self._plan(np.arange(self.n))
+
+    def _turn_in_weight(self) -> np.ndarray:
+        """How much of a corner's turn-in error applies at each station: none at its braking
+        point, rising to all of it at the turn-in, all of it to the apex, none again at the
+        next braking point (the line is moved along the lap smoothly: applied over the braking
+        zone only, it jumped back at the apex, a kink the student then slowed for, 2 to 4 s a
+        lap for a turn-in 10 m early)."""
+        c, length = self.corners, self.track.length_m
+        k = self._section
+        start = c.brake_s_m[k]
+        at = np.mod(self._s - start, length)
+        turn_in = np.mod(c.turn_in_s_m[k] - start, length)
+        apex = np.maximum(np.mod(c.apex_s_m[k] - start, length), turn_in)
+        end = np.mod(c.brake_s_m[(k + 1) % c.count] - start, length)
+        end = np.where(end <= 0.0, length, end)
+        ease = lambda x: 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))  # noqa: E731
+        rise = ease(at / np.maximum(turn_in, 1.0))
+        fall = 1.0 - ease((at - apex) / np.maximum(end - apex, 1.0))
+        return np.where(at < apex, rise, fall)
 
     def _path_curvature(self, n_m: np.ndarray) -> np.ndarray:
         """Curvature [cars, stations] of lines given by their offsets ``n_m`` at the stations,
@@ -396,11 +434,11 @@ class HumanDriver:
         use = self.p["track_use"][cars][:, None]
         base = self._n_line * use
         # its turn-in: in a braking zone its line is the one ``turn_early_m`` further on
-        early = self.memory.turn_early_m[cars][:, sec] * self._braking_zone
+        early = self.memory.turn_early_m[cars][:, sec] * self._turn_weight
         at = np.mod(self._s[None, :] + early, self.track.length_m)
         base = np.array([np.interp(a, self._s, b, period=self.track.length_m)
                          for a, b in zip(at, base)])
-        self._intended[cars] = np.clip(base + bias, self._n_lo, self._n_hi)
+        self._intended[cars] = np.clip(base + bias + self.shift_m[cars], self._n_lo, self._n_hi)
         grip = self._lap_grip[cars][:, sec]
         # as fast as the grip it dares holds on its own path: the share of the lateral
         # acceleration the racing line uses there, on its own line's curvature
@@ -488,9 +526,10 @@ class HumanDriver:
             change("grip", 0.3 * gain * max(ceiling - m.grip[car, k], 0.0), grip_lo, ceiling)
         elif category in ("stay_left", "stay_right"):
             side = 1.0 if category == "stay_left" else -1.0
-            change("bias_m", 0.6 * gain * side, -INSTRUCTION_BIAS_M, INSTRUCTION_BIAS_M)
+            self._shift(car, s_m, INSTRUCTION_SHIFT_M * gain * side)
         elif category == "turn":
-            change("turn_early_m", 5.0 * gain, -np.inf, INSTRUCTION_TURN_EARLY_M)
+            change("turn_early_m", INSTRUCTION_TURN_STEP_M * gain, -np.inf,
+                   INSTRUCTION_TURN_EARLY_M)
         self._lap_grip[car, k] = m.grip[car, k]
         self._boost_until[category_index(category), car] = t_s + INSTRUCTION_EFFECT_S
         self._lap_heard[car, k_now] += 1
@@ -498,10 +537,40 @@ class HumanDriver:
         # a corner ahead is driven the new way now; in the corner it is in, the student cannot
         # re-plan under its wheels (its line and speed would jump where it is): it goes on as it
         # was and drives the corner the new way from the next lap
-        if k != k_now:
+        # (a lateral shift starts where the car is, so it is driven at once)
+        lateral = category in ("stay_left", "stay_right")
+        if k != k_now or lateral:
             self._plan(np.array([car]))
+        # the trial: driven from here on in the corner it is in (a shift), or from its next
+        # entry; a change not yet driven stays so
+        now_driven = k == k_now and lateral and self._trial[car, k] != TRIAL_SET
+        self._trial[car, k] = TRIAL_IN if now_driven else TRIAL_SET
+
+    def _shift(self, car: int, s_m: float, by_m: float) -> None:
+        """Move student ``car``'s intended line ``by_m`` sideways over the stretch ahead of
+        ``s_m`` (``INSTRUCTION_SHIFT_SPAN_M``), within ``INSTRUCTION_BIAS_M`` either side."""
+        ramp_in, hold, ramp_out = INSTRUCTION_SHIFT_SPAN_M
+        ahead = np.mod(self._s - s_m, self.track.length_m)
+        up = 0.5 - 0.5 * np.cos(np.pi * np.clip(ahead / ramp_in, 0.0, 1.0))
+        down = 0.5 + 0.5 * np.cos(np.pi * np.clip((ahead - ramp_in - hold) / ramp_out, 0.0, 1.0))
+        bump = up * down
+        new = np.clip(self.shift_m[car] + by_m * bump, -INSTRUCTION_BIAS_M, INSTRUCTION_BIAS_M)
+        self._shift_lap[car] += new - self.shift_m[car]
+        self.shift_m[car] = new
 
     # ------------------------------------------------------------------ learning
+    def _track_trials(self, sec_now: np.ndarray) -> None:
+        """The sections the cars are in now [cars]: a corner entered with a change on trial is
+        being driven with it, one left so is driven through."""
+        if self._sec is not None:
+            moved = np.flatnonzero(sec_now != self._sec)
+            left, entered = self._sec[moved], sec_now[moved]
+            was = self._trial[moved, left]
+            self._trial[moved, left] = np.where(was == TRIAL_IN, TRIAL_DRIVEN, was)
+            was = self._trial[moved, entered]
+            self._trial[moved, entered] = np.where(was == TRIAL_SET, TRIAL_IN, was)
+        self._sec = np.array(sec_now, copy=True)
+
     def _learn(self, car: int, lap: int) -> None:
         """After a lap: each corner's choices move along the student's practice curve from what
         happened there (and what it heard there)."""
@@ -512,10 +581,16 @@ class HumanDriver:
         m, f, p = self.memory, self._from_instruction, self.p
         rate = p["learning_rate"][car] * np.where(heard > 0, 2.0, 1.0)
         went_off = off > 0
-        keep = np.where(went_off, 0.0, p["retention"][car])
-        # an instruction's change that did not end off the track is kept by the retention share
+        # an instruction's change is judged by how the corner went with it: kept by the
+        # retention share if the corner stayed on the track and was no slower than the lap
+        # before; one not yet driven through waits for its corner's next pass
+        section_s = self._lap_time[car]
+        judged = self._trial[car] != TRIAL_SET
+        judged &= self._trial[car] != TRIAL_IN
+        worse = went_off | (section_s > self._section_before_s[car])
+        keep = np.where(worse, 0.0, p["retention"][car])
         for name in ("bias_m", "grip", "brake_late_m", "turn_early_m"):
-            getattr(m, name)[car] -= (1.0 - keep) * getattr(f, name)[car]
+            getattr(m, name)[car] -= np.where(judged, 1.0 - keep, 0.0) * getattr(f, name)[car]
         ceiling = p["grip_ceiling"][car]
         grip = m.grip[car]
         m.grip[car] = np.where(went_off, grip - 0.04, grip + rate * (ceiling - grip))
@@ -525,7 +600,14 @@ class HumanDriver:
         m.bias_m[car] = m.bias_m[car] * np.where(went_off, 0.5, 1.0 - rate)
         m.turn_early_m[car] = m.turn_early_m[car] * (1.0 - rate)
         for arr in (f.bias_m, f.grip, f.brake_late_m, f.turn_early_m):
-            arr[car] = 0.0
+            arr[car] = np.where(judged, 0.0, arr[car])
+        # so is a lateral shift, station by station; what is kept stays: it is where the
+        # student now knows the line goes
+        judged_at, keep_at = judged[self._section], keep[self._section]
+        self.shift_m[car] -= np.where(judged_at, 1.0 - keep_at, 0.0) * self._shift_lap[car]
+        self._shift_lap[car] = np.where(judged_at, 0.0, self._shift_lap[car])
+        self._trial[car] = np.where(judged, TRIAL_NONE, self._trial[car])
+        self._section_before_s[car] = section_s
         # this lap's grip: the remembered one, give or take the student's consistency
         spread = p["consistency_sd"][car] * self._lap_rng[car].standard_normal(grip.size)
         self._lap_grip[car] = np.clip(m.grip[car] + spread, GRIP_FLOOR, 1.05)
@@ -578,6 +660,7 @@ class HumanDriver:
         # outcomes of the lap under way, per corner, from what really happened
         sec_now = self.corners.section(pos.s)
         cars = np.arange(self.n)
+        self._track_trials(sec_now)
         self._lap_time[cars, sec_now] += self.dt
         self._lap_off[cars, sec_now] += pos.wheels_off >= 2
         for car in np.flatnonzero(pos.lap > self._lap):

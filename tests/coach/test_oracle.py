@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from coach.instructions import CATEGORIES
-from coach.oracle import OracleSettings, OracleTeacher
+from coach.oracle import JUDGE_S, OracleSettings, OracleTeacher
 from drivers.raceline import read_raceline_csv, shipped_path
 
 DT = 0.02
@@ -84,6 +84,41 @@ def test_a_student_slow_out_of_the_corners_is_told_to_accelerate(line) -> None:
 
     said = _categories(_drive(line, 300.0, faster=slower))
     assert said.count("accelerate") > 0.5 * len(said)
+
+
+def test_turn_is_about_the_path_not_the_yaw_rate_of_a_slower_car(line) -> None:
+    """At every turn-in, a student 15% slower on the line's own path rotates 15% less but is
+    not turning in late: its turn score is nil. One on the line's path 25 m late scores high."""
+    from coach.instructions import INDEX
+
+    length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
+    teacher = OracleTeacher(line, length, 2)
+    corners = teacher.corners
+    curvature = line.r_radps / line.vx_mps
+    for turn_in in corners.turn_in_s_m:
+        v_line = float(np.interp(turn_in, line.s_m, line.vx_mps, period=length))
+        s = np.mod(turn_in + np.arange(-int(JUDGE_S / DT), 1) * DT * v_line, length)
+        v = np.interp(s, line.s_m, line.vx_mps, period=length)
+        slow_v, late_v = 0.85 * v, v
+        kappa_on = np.interp(s, line.s_m, curvature, period=length)
+        kappa_late = np.interp(s - 25.0, line.s_m, curvature, period=length)
+        stretch = np.stack([np.stack([s, s]), np.stack([np.interp(s, line.s_m, line.n_m,
+                                                                  period=length)] * 2),
+                            np.stack([slow_v, late_v]),
+                            np.stack([slow_v * kappa_on, late_v * kappa_late]),
+                            np.full((2, s.size), 0.5), np.zeros((2, s.size))])
+        turn = teacher.scores(stretch.transpose(2, 0, 1))[INDEX["turn"]]
+        assert turn[0] < 0.1
+    late_scores = []
+    for turn_in in corners.turn_in_s_m:  # the late one, where the line turns hard
+        v_line = float(np.interp(turn_in, line.s_m, line.vx_mps, period=length))
+        s = np.mod(turn_in + 8.0 + np.arange(-int(JUDGE_S / DT), 1) * DT * v_line, length)
+        v = np.interp(s, line.s_m, line.vx_mps, period=length)
+        kappa_late = np.interp(s - 25.0, line.s_m, curvature, period=length)
+        stretch = np.stack([s, np.interp(s, line.s_m, line.n_m, period=length), v,
+                            v * kappa_late, np.full(s.size, 0.5), np.zeros(s.size)])[..., None]
+        late_scores.append(teacher.scores(stretch.transpose(1, 0, 2))[INDEX["turn"], 0])
+    assert np.median(late_scores) > 1.0
 
 
 def test_it_speaks_about_every_four_seconds_and_never_twice_within_one_and_a_half(line) -> None:

@@ -181,8 +181,40 @@ def test_instructions_move_a_student_within_its_own_range(setup) -> None:
             student._act_on(0, category, s_in, float(t))
     m = student.memory
     assert m.grip[0, k] <= p.grip_ceiling + 1e-9
-    assert m.bias_m[0, k] <= 2.5 + 1e-9
+    assert np.abs(student.shift_m[0]).max() <= 2.5 + 1e-9
     assert m.brake_late_m[0, k] >= -25.0 - 1e-9
     assert m.grip[0, k] >= p.grip_fraction - 0.1 - 1e-9
     others = [j for j in range(student.corners.count) if j != k]
     np.testing.assert_array_equal(m.grip[0, others], p.grip_fraction)  # only corner k learnt
+
+
+@pytest.mark.parametrize("slower_s, kept", [(0.5, False), (-0.5, True)])
+def test_an_instructions_change_is_judged_once_its_corner_is_driven_with_it(
+        setup, slower_s, kept) -> None:
+    """Told to brake earlier for the corner ahead, a student keeps the change by its retention
+    share if that corner then went no slower than the lap before, and drops it if it went
+    slower; a lap that ends before the corner is driven judges nothing."""
+    track, params, line = setup
+    p = dataclasses.replace(profile("novice"), compliance=1.0, consistency_sd=0.0)
+    student = HumanDriver(track, line, params, [p], seed=0)
+    c = student.corners
+    k = 3
+    student._track_trials(np.array([k - 1]))
+    before = float(student.memory.brake_late_m[0, k])
+    student._act_on(0, "brake", float(c.brake_s_m[k]) - 1.0, 0.0)  # past corner k-1's apex
+    changed = float(student.memory.brake_late_m[0, k])
+    assert changed < before
+    student._section_before_s[0] = 10.0
+    student._lap_time[0] = 10.0
+    student._learn(0, 0)  # corner k not yet driven: nothing judged, the change stands
+    rate = p.learning_rate  # (heard in corner k-1, so corner k learns at the plain rate)
+    assert student.memory.brake_late_m[0, k] == pytest.approx(changed * (1.0 - rate))
+    for sec in (k, k + 1):
+        student._track_trials(np.array([sec]))
+    student._lap_time[0] = 10.0
+    student._lap_time[0, k] = 10.0 + slower_s
+    now = float(student.memory.brake_late_m[0, k])
+    student._learn(0, 1)
+    dropped = (1.0 - p.retention) if kept else 1.0
+    expected = (now - dropped * (changed - before)) * (1.0 - rate)
+    assert student.memory.brake_late_m[0, k] == pytest.approx(expected)
