@@ -21,6 +21,9 @@ MAP_AHEAD_M = 150.0
 HISTORY_FEATURES = ("x_m", "y_m", "cos_dpsi", "sin_dpsi", "vx_mps", "vy_mps", "yaw_rate_radps",
                     "steer_rad", "throttle", "brake")
 POLYLINES = ("left_edge", "centre_line", "right_edge", "racing_line")
+# a map point: its position in the car's frame and the racing line's speed at its station (the
+# teacher's speed errors are against that speed, which the line's shape alone does not say)
+MAP_FEATURES = ("x_m", "y_m", "line_speed_mps")
 SKILL_FEATURES = ("steering_rate_rms_radps", "line_distance_m", "speed_over_line",
                   "out_of_bounds_share")
 
@@ -29,6 +32,7 @@ def layout() -> dict:
     """The layout as a plain record (stored with data sets and checkpoints, compared on load)."""
     return {"rate_hz": RATE_HZ, "history_s": HISTORY_S, "future_s": FUTURE_S,
             "history_features": list(HISTORY_FEATURES), "polylines": list(POLYLINES),
+            "map_features": list(MAP_FEATURES),
             "map_points": MAP_POINTS, "map_behind_m": MAP_BEHIND_M, "map_ahead_m": MAP_AHEAD_M,
             "skill_features": list(SKILL_FEATURES)}
 
@@ -52,17 +56,20 @@ def history_features(x, y, yaw, vx, vy, yaw_rate, steer, throttle, brake) -> np.
 
 
 def local_map(track, line, s0, x0, y0, yaw0) -> tuple[np.ndarray, np.ndarray]:
-    """The polylines around stations ``s0`` [N] (``POLYLINES``, [N, 4, P, 2]) in the frames of
-    the cars at (x0, y0, yaw0) [N], and their mask [N, 4, P] (all points exist on a closed
-    track); ``line`` is the racing line (``s_m``, ``n_m``)."""
+    """The polylines around stations ``s0`` [N] (``POLYLINES``, [N, 4, P, 3] of
+    ``MAP_FEATURES``) in the frames of the cars at (x0, y0, yaw0) [N], and their mask [N, 4, P]
+    (all points exist on a closed track); ``line`` is the racing line (``s_m``, ``n_m``,
+    ``vx_mps``)."""
     s0, x0, y0, yaw0 = (np.asarray(a, dtype=float).reshape(-1, 1) for a in (s0, x0, y0, yaw0))
     length = track.length_m
     stations = np.mod(s0 + np.linspace(-MAP_BEHIND_M, MAP_AHEAD_M, MAP_POINTS)[None, :], length)
     wl, wr = track.widths(stations)
     n_line = np.interp(stations, line.s_m, line.n_m, period=length)
+    speed = np.interp(stations, line.s_m, line.vx_mps, period=length)
     polylines = []
     for n in (wl, np.zeros_like(wl), -wr, n_line):
         xy = track.to_xy(stations, n)
-        polylines.append(to_frame(xy[..., 0], xy[..., 1], x0, y0, yaw0))
+        polylines.append(np.concatenate([to_frame(xy[..., 0], xy[..., 1], x0, y0, yaw0),
+                                         speed[..., None]], axis=-1))
     out = np.stack(polylines, axis=1)
     return out, np.ones(out.shape[:3], dtype=bool)

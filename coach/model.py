@@ -5,7 +5,8 @@ The paper's architecture (after VectorNet and MultiPath), on dense tensors with 
 - a trajectory encoder over the 4 s history: a per-step MLP (of two 10 Hz samples at a time),
   then an LSTM (the paper's choice for track data) or a transformer encoder;
 - a map encoder over the polylines (left edge, centre line, right edge, racing line): a per-point
-  MLP of each point, its segment to the next point and its polyline's kind, max-pooled per
+  MLP of each point (position and the racing line's speed there), its segment to the next point
+  and its polyline's kind, max-pooled per
   polyline, then self-attention across the polylines;
 - cross-attention of every history step to the polylines;
 - anchor layers: Q learned anchors attend over the fused sequence, each one mode of the future
@@ -27,8 +28,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from coach.features import (FUTURE_STEPS, HISTORY_FEATURES, HISTORY_STEPS, POLYLINES,
-                            SKILL_FEATURES)
+from coach.features import (FUTURE_STEPS, HISTORY_FEATURES, HISTORY_STEPS, MAP_FEATURES,
+                            POLYLINES, SKILL_FEATURES)
 from coach.instructions import CATEGORIES
 
 
@@ -99,11 +100,11 @@ class CoachNet(nn.Module):
                                                batch_first=True)
             self.sequence = nn.TransformerEncoder(layer, cfg.transformer_layers,
                                                   enable_nested_tensor=False)
-        # a point: its position and the segment to the next point, then its polyline's kind
+        # a point: its features and the segment to the next point, then its polyline's kind
         # (a learned offset per kind: the first layer of a one-hot input, without the one-hots)
-        # (a point is four numbers: half the width suffices inside its MLP, and the map is the
+        # (a point is five numbers: half the width suffices inside its MLP, and the map is the
         # largest tensor the network handles)
-        self.point_in = nn.Linear(4, d // 2)
+        self.point_in = nn.Linear(len(MAP_FEATURES) + 2, d // 2)
         self.kind_embedding = nn.Parameter(torch.zeros(n_poly, d // 2))
         self.point_out = nn.Linear(d // 2, d)
         self.polyline_attention = nn.MultiheadAttention(d, cfg.heads, batch_first=True)
@@ -125,7 +126,8 @@ class CoachNet(nn.Module):
                                                                               torch.Tensor]:
         """Polyline codes [B, L, d] and which polylines have any point [B, L]."""
         # the segment to the next point, where that point exists (the last point's is zero)
-        segment = torch.diff(polylines, dim=2, append=polylines[:, :, -1:])
+        xy = polylines[..., :2]
+        segment = torch.diff(xy, dim=2, append=xy[:, :, -1:])
         segment = segment * torch.cat([mask[:, :, 1:], torch.zeros_like(mask[:, :, :1])],
                                       dim=2)[..., None]
         first = self.point_in(torch.cat([polylines, segment], dim=-1))
@@ -166,26 +168,37 @@ class CoachNet(nn.Module):
 class Normaliser:
     """Feature scales fitted on a training set: per-feature mean and spread of the history and
     skill, one length scale for map and trajectory positions (so the car's frame keeps its
-    geometry)."""
+    geometry), and the mean and spread of the map's line speed."""
 
     history_mean: np.ndarray
     history_std: np.ndarray
     skill_mean: np.ndarray
     skill_std: np.ndarray
     position_scale_m: float
+    line_speed_mean_mps: float
+    line_speed_std_mps: float
 
     @staticmethod
     def fit(history: np.ndarray, skill: np.ndarray, polylines: np.ndarray) -> Normaliser:
         flat = history.reshape(-1, history.shape[-1])
+        speed = polylines[..., 2]
         return Normaliser(flat.mean(axis=0), np.maximum(flat.std(axis=0), 1e-3),
                           skill.mean(axis=0), np.maximum(skill.std(axis=0), 1e-3),
-                          float(max(np.abs(polylines).mean(), 1.0)))
+                          float(max(np.abs(polylines[..., :2]).mean(), 1.0)),
+                          float(speed.mean()), float(max(speed.std(), 1e-3)))
 
     def history(self, h: np.ndarray) -> np.ndarray:
         return ((h - self.history_mean) / self.history_std).astype(np.float32)
 
     def polylines(self, p: np.ndarray) -> np.ndarray:
-        return (p / self.position_scale_m).astype(np.float32)
+        out = np.empty(p.shape, dtype=np.float32)
+        out[..., :2] = self.positions(p[..., :2])
+        out[..., 2] = (p[..., 2] - self.line_speed_mean_mps) / self.line_speed_std_mps
+        return out
+
+    def positions(self, xy: np.ndarray) -> np.ndarray:
+        """Positions (future trajectories) in the map's length scale."""
+        return (xy / self.position_scale_m).astype(np.float32)
 
     def skill(self, s: np.ndarray) -> np.ndarray:
         return ((s - self.skill_mean) / self.skill_std).astype(np.float32)
@@ -197,10 +210,13 @@ class Normaliser:
         return {"history_mean": self.history_mean.tolist(),
                 "history_std": self.history_std.tolist(),
                 "skill_mean": self.skill_mean.tolist(), "skill_std": self.skill_std.tolist(),
-                "position_scale_m": self.position_scale_m}
+                "position_scale_m": self.position_scale_m,
+                "line_speed_mean_mps": self.line_speed_mean_mps,
+                "line_speed_std_mps": self.line_speed_std_mps}
 
     @staticmethod
     def from_dict(d: dict) -> Normaliser:
         return Normaliser(np.array(d["history_mean"]), np.array(d["history_std"]),
                           np.array(d["skill_mean"]), np.array(d["skill_std"]),
-                          float(d["position_scale_m"]))
+                          float(d["position_scale_m"]), float(d["line_speed_mean_mps"]),
+                          float(d["line_speed_std_mps"]))

@@ -141,7 +141,7 @@ class Tensors:
         self.history = torch.from_numpy(norm.history(np.asarray(data.history)))
         self.polylines = torch.from_numpy(norm.polylines(np.asarray(data.map)))
         self.mask = torch.from_numpy(np.asarray(data.map_mask, dtype=bool))
-        self.future = torch.from_numpy(norm.polylines(np.asarray(data.future)))
+        self.future = torch.from_numpy(norm.positions(np.asarray(data.future)))
         self.skill = torch.from_numpy(norm.skill(np.asarray(data.skill)))
         self.labels = torch.from_numpy(np.asarray(data.labels, dtype=np.float32))
 

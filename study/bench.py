@@ -165,7 +165,8 @@ def bench_coach(checkpoint: str | None = None) -> str:
     and local map built from the car's state, as in the loop) and batched inference throughput."""
     import torch
 
-    from coach.features import HISTORY_FEATURES, HISTORY_STEPS, MAP_POINTS, POLYLINES
+    from coach.features import (HISTORY_FEATURES, HISTORY_STEPS, MAP_FEATURES, MAP_POINTS,
+                                POLYLINES)
     from coach.model import CoachNet, ModelConfig, Normaliser
     from coach.online import Coach, ModelTeacher
     from coach.train import Checkpoint, load_checkpoint
@@ -178,12 +179,12 @@ def bench_coach(checkpoint: str | None = None) -> str:
         ckpt, source = load_checkpoint(path), str(path)
     else:
         k = len(HISTORY_FEATURES)
-        norm = Normaliser(np.zeros(k), np.ones(k), np.zeros(4), np.ones(4), 50.0)
+        norm = Normaliser(np.zeros(k), np.ones(k), np.zeros(4), np.ones(4), 50.0, 30.0, 10.0)
         ckpt, source = Checkpoint(CoachNet(ModelConfig()).eval(), norm, 0.5, {}), \
             "an untrained network of the default architecture"
     rng = np.random.default_rng(0)
     history = rng.standard_normal((HISTORY_STEPS, len(HISTORY_FEATURES)))
-    polylines = 30.0 * rng.standard_normal((len(POLYLINES), MAP_POINTS, 2))
+    polylines = 30.0 * rng.standard_normal((len(POLYLINES), MAP_POINTS, len(MAP_FEATURES)))
     torch.set_num_threads(1)
     coach = Coach(ckpt, min_interval_s=0.0, threshold=2.0)  # never speaks: every call decides
     for _ in range(50):
@@ -227,7 +228,7 @@ def bench_coach(checkpoint: str | None = None) -> str:
     torch.set_num_threads(min(2, os.cpu_count() or 1))
     n = 20_000
     hist = rng.standard_normal((n, HISTORY_STEPS, len(HISTORY_FEATURES)))
-    maps = 30.0 * rng.standard_normal((n, len(POLYLINES), MAP_POINTS, 2))
+    maps = 30.0 * rng.standard_normal((n, len(POLYLINES), MAP_POINTS, len(MAP_FEATURES)))
     from coach.evaluate import predict
 
     predict(ckpt.net, ckpt.norm, hist[:4096], maps[:4096], np.ones(maps.shape[:3], bool)[:4096])

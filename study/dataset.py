@@ -24,8 +24,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from coach.features import FUTURE_S, HISTORY_FEATURES, HISTORY_S, POLYLINES, RATE_HZ, \
-    SKILL_FEATURES
+from coach.features import layout
 from study.shards import list_shards, shard_path, write_shard
 from study.windows import Windows, cut_windows
 
@@ -90,21 +89,26 @@ def _software_version() -> str:
 def _new_manifest(cfg: DatasetConfig) -> dict:
     return {"format": DATASET_FORMAT, "config": dataclasses.asdict(cfg),
             "config_digest": cfg.digest(), "software_version": _software_version(),
-            "schema": {"rate_hz": RATE_HZ, "history_s": HISTORY_S, "future_s": FUTURE_S,
-                       "history_features": list(HISTORY_FEATURES), "polylines": list(POLYLINES),
-                       "skill_features": list(SKILL_FEATURES)},
+            "schema": layout(),
             "shards": {}}
 
 
 def read_manifest(directory: str | Path) -> dict:
-    """A data set's manifest; a missing or unreadable one is a ``DatasetError`` naming it."""
+    """A data set's manifest; a missing or unreadable one, or one cut in another window layout
+    than this software's (the coach could not read it), is a ``DatasetError`` naming it."""
     path = Path(directory) / MANIFEST
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        manifest = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise DatasetError(f"{path}: no manifest (not a data set)") from None
     except (OSError, json.JSONDecodeError) as exc:
         raise DatasetError(f"{path}: unreadable manifest ({exc.__class__.__name__})") from None
+    held = manifest.get("schema") if isinstance(manifest, dict) else None
+    for key, value in layout().items():
+        if not isinstance(held, dict) or held.get(key) != value:
+            got = held.get(key) if isinstance(held, dict) else None
+            raise DatasetError(f"{path}: schema.{key} is {got!r}, this software's is {value!r}")
+    return manifest
 
 
 def _write_manifest(directory: Path, manifest: dict) -> None:

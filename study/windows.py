@@ -6,9 +6,10 @@ Everything is in the car's frame at t0 (x forward, y left):
 
 - ``history`` [H, 10]: position x, y; heading relative to t0 as cos and sin; vx, vy and yaw rate;
   steer, throttle and brake.
-- ``map`` [4, P, 2] with ``map_mask`` [4, P]: the left edge, centre line, right edge and racing
+- ``map`` [4, P, 3] with ``map_mask`` [4, P]: the left edge, centre line, right edge and racing
   line as polylines of P points from ``MAP_BEHIND_M`` behind the car's station to
-  ``MAP_AHEAD_M`` ahead of it (the mask marks points that exist; here all do, the layout of
+  ``MAP_AHEAD_M`` ahead of it, each point its position and the racing line's speed at its
+  station (the mask marks points that exist; here all do, the layout of
   MTR's polyline encoders).
 - ``future`` [F, 2]: positions after t0.
 - ``skill`` [4]: computed offline from the whole window (history and future): steering
@@ -26,8 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from coach.features import (FUTURE_S, HISTORY_FEATURES, HISTORY_S, MAP_POINTS, RATE_HZ,
-                            SKILL_FEATURES, history_features, local_map, to_frame)
+from coach.features import (FUTURE_S, HISTORY_FEATURES, HISTORY_S, MAP_FEATURES, MAP_POINTS,
+                            RATE_HZ, SKILL_FEATURES, history_features, local_map, to_frame)
 from coach.instructions import CATEGORIES, INDEX
 from sim.recording import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_STATE, RunLog
 from tracks.geometry import Track
@@ -38,7 +39,8 @@ class Windows:
 
     Attributes:
       history: [N, H, 10] ego history in the car's frame at t0 (``HISTORY_FEATURES``).
-      map: [N, 4, P, 2] polylines in the car's frame at t0 (``POLYLINES``).
+      map: [N, 4, P, 3] polylines in the car's frame at t0 (``POLYLINES``, points of
+        ``MAP_FEATURES``).
       map_mask: [N, 4, P] True where a polyline point exists.
       future: [N, F, 2] future positions in the car's frame at t0.
       skill: [N, 4] skill vector (``SKILL_FEATURES``).
@@ -68,7 +70,7 @@ class Windows:
         """The batch itself; inconsistent shapes or non-finite values are a ``ValueError``."""
         n = self.count
         h, f = int(round(HISTORY_S * RATE_HZ)), int(round(FUTURE_S * RATE_HZ))
-        shapes = {"history": (n, h, len(HISTORY_FEATURES)), "map": (n, 4, MAP_POINTS, 2),
+        shapes = {"history": (n, h, len(HISTORY_FEATURES)), "map": (n, 4, MAP_POINTS, len(MAP_FEATURES)),
                   "map_mask": (n, 4, MAP_POINTS), "future": (n, f, 2),
                   "skill": (n, len(SKILL_FEATURES)), "labels": (n, len(CATEGORIES)),
                   "labelled": (n,), "t0_s": (n,), "lap": (n,), "driver": (n,)}
@@ -163,7 +165,8 @@ def cut_windows(log: RunLog, track: Track, line, stride_s: float = 1.0,
 def _empty(driver: str) -> Windows:
     h_n, f_n = int(round(HISTORY_S * RATE_HZ)), int(round(FUTURE_S * RATE_HZ))
     return Windows(history=np.zeros((0, h_n, len(HISTORY_FEATURES))),
-                   map=np.zeros((0, 4, MAP_POINTS, 2)), map_mask=np.zeros((0, 4, MAP_POINTS), bool),
+                   map=np.zeros((0, 4, MAP_POINTS, len(MAP_FEATURES))),
+                   map_mask=np.zeros((0, 4, MAP_POINTS), bool),
                    future=np.zeros((0, f_n, 2)), skill=np.zeros((0, len(SKILL_FEATURES))),
                    labels=np.zeros((0, len(CATEGORIES))), labelled=np.zeros(0, bool),
                    t0_s=np.zeros(0), lap=np.zeros(0, int), driver=np.zeros(0, dtype="U64"))

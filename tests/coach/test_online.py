@@ -40,7 +40,7 @@ def test_the_online_window_is_the_logged_one(tmp_path) -> None:
     line = read_raceline_csv(shipped_path(track.name, params.name))
     k = len(HISTORY_FEATURES)
     ckpt = Checkpoint(CoachNet(ModelConfig()).eval(),
-                      Normaliser(np.zeros(k), np.ones(k), np.zeros(4), np.ones(4), 50.0), 0.5, {})
+                      Normaliser(np.zeros(k), np.ones(k), np.zeros(4), np.ones(4), 50.0, 30.0, 10.0), 0.5, {})
     teacher = ModelTeacher(Coach(ckpt, n_cars=1, threshold=2.0), track, line)
     driver = _Watched(PathFollower(track, speed_mps=30.0, lateral_g=0.6,
                                    wheelbase_m=params.chassis.wheelbase_m), teacher)

@@ -64,6 +64,21 @@ def test_another_data_sets_folder_is_refused_and_left_alone(built) -> None:
     json.loads(text)
 
 
+def test_a_set_cut_in_another_window_layout_is_named(built, tmp_path) -> None:
+    """A data set from a layout the coach no longer reads (the map's point features, here)
+    is refused on loading, naming the manifest and the field."""
+    import shutil
+
+    directory, _ = built
+    old = tmp_path / "old"
+    shutil.copytree(directory, old)
+    manifest = json.loads((old / "manifest.json").read_text())
+    manifest["schema"]["map_features"] = ["x_m", "y_m"]
+    (old / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match=r"manifest.json: schema.map_features is"):
+        load_dataset(old)
+
+
 def test_bad_settings_are_named() -> None:
     with pytest.raises(DatasetError, match="coach"):
         DatasetConfig(coach="model").validate()
