@@ -267,6 +267,7 @@ def _population(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from drivers.raceline import read_raceline_csv, shipped_path
+    from study.instruction_effects import EffectsError
     from study.population import (PopulationConfig, PopulationError, check_folder,
                                   drive_population, reference_lap_s, write_summary)
 
@@ -276,6 +277,11 @@ def _population(args: argparse.Namespace) -> int:
         cfg.validate()
         if args.expert_log:
             reference_lap_s(args.expert_log, 0.0)  # a bad reference log fails before the drive
+        if args.against:
+            from dataclasses import asdict
+
+            from study.instruction_effects import check_against
+            check_against(asdict(cfg), args.against)
         check_folder(cfg, args.out)
         track, params = load_track(cfg.track), load_vehicle(cfg.vehicle)
         with tqdm(total=cfg.students * cfg.laps, desc="laps", unit="lap") as bar:
@@ -283,8 +289,8 @@ def _population(args: argparse.Namespace) -> int:
             bar.update(bar.total - bar.n)  # a session's last lap ends the drive, uncounted
         line = read_raceline_csv(shipped_path(track.name, params.name))
         reference_s, reference = reference_lap_s(args.expert_log, line.lap_time_s)
-        md, curve = write_summary(cfg, args.out, logs, reference_s, reference)
-    except PopulationError as exc:
+        md, curve = write_summary(cfg, args.out, logs, reference_s, reference, args.against)
+    except (PopulationError, EffectsError) as exc:
         raise CliError(str(exc)) from None
     print(md.read_text(encoding="utf-8").split("## Instructions")[0].rstrip())
     print(f"\nwritten    {md}, {Path(args.out) / 'laps.csv'}, {Path(args.out) / 'laps.png'}; "
@@ -517,6 +523,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gamma", type=float, default=0.0, help="the oracle's habit weight")
     p.add_argument("--expert-log", help="an expert's MCAP log: its best flying lap is the "
                    "reference (default: the racing line's lap time)")
+    p.add_argument("--against", help="the uncoached run of the same population (its folder): "
+                   "the summary then says what each instruction changed")
     p.add_argument("--workers", type=int, default=None, help="processes (default: the cores)")
     p.set_defaults(func=_population)
 

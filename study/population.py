@@ -412,10 +412,30 @@ def histogram_lines(over_pct: np.ndarray, bin_pct: float = HISTOGRAM_BIN_PCT) ->
     return lines
 
 
+def lap_difference_lines(table: LapTable, against: LapTable) -> list[str]:
+    """Per flying lap, the coached laps against the same students' uncoached ones (both valid)."""
+    out = ["Lap times against the same students' uncoached laps:", "",
+           "| flying lap | students | coached - uncoached, median s | mean s | coached faster |",
+           "| --- | --- | --- | --- | --- |"]
+    theirs = {(n, k): t for n, k, t, v in zip(against.student, against.lap, against.lap_time_s,
+                                              against.valid) if v}
+    for lap in sorted(set(table.lap[table.lap >= 1].tolist())):
+        d = np.array([t - theirs[(n, k)] for n, k, t, v in zip(table.student, table.lap,
+                                                              table.lap_time_s, table.valid)
+                      if k == lap and v and (n, k) in theirs])
+        if d.size:
+            out.append(f"| {lap} | {d.size} | {np.median(d):+.2f} | {d.mean():+.2f} | "
+                       f"{np.mean(d < 0):.0%} |")
+    return out + [""]
+
+
 def write_summary(cfg: PopulationConfig, directory: str | Path, logs: list[Path],
-                  reference_s: float, reference_name: str) -> tuple[Path, PracticeCurve]:
+                  reference_s: float, reference_name: str,
+                  against: str | Path | None = None) -> tuple[Path, PracticeCurve]:
     """``laps.csv``, ``population.md`` and ``laps.png`` (histogram and practice curve) in
-    ``directory``, from the run's ``logs``; returns the Markdown's path and the curve."""
+    ``directory``, from the run's ``logs``; returns the Markdown's path and the curve. With
+    ``against`` (the uncoached run of the same population), the summary also says what the
+    instructions changed (``study.instruction_effects``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -486,6 +506,14 @@ def write_summary(cfg: PopulationConfig, directory: str | Path, logs: list[Path]
         lines.append(f"| {name} | {times} | "
                      f"{int(np.sum(table.out_of_bounds_fraction[own][table.lap[own] >= 1] > 0))} |")
     lines += ["", "Lap 0 in brackets (standing start); * an invalid lap.", ""]
+    if against is not None:
+        from study.instruction_effects import compare, effect_lines
+        from tracks.catalog import load_track
+
+        effects = compare(asdict(cfg), directory, against, load_track(cfg.track).length_m)
+        lines += effect_lines(effects, against)
+        lines += lap_difference_lines(table, read_laps(
+            [log_path(against, i) for i in range(cfg.students)]))
     md = directory / "population.md"
     md.write_text("\n".join(lines), encoding="utf-8")
 

@@ -64,6 +64,42 @@ def test_a_finished_run_is_kept_and_another_runs_folder_refused(run, capsys) -> 
     assert (out / "population.json").read_text() == config
 
 
+def test_coached_against_uncoached_the_instructions_move_the_student_their_way(run) -> None:
+    """The same students and seed, coached by the oracle: the summary, read from both runs'
+    logs, says what each instruction changed; after stay_left the line is further left, after
+    stay_right further right."""
+    out, _ = run
+    coached = out.parent / "coached"
+    assert main(["population", "--students", "2", "--laps", "2", "--seed", "5", "--coach",
+                 "oracle", "--against", str(out), "--out", str(coached)]) == 0
+    md = (coached / "population.md").read_text()
+    assert "## Against the uncoached run" in md
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+            for line in md.split("## Against the uncoached run")[1].splitlines()
+            if line.startswith("| ") and "---" not in line}
+    left, right = rows["stay_left"], rows["stay_right"]
+    assert int(left[0]) >= 5 and int(right[0]) >= 5
+    assert float(left[1]) > 0.05 and float(right[1]) < -0.05
+    assert "coached - uncoached" in md
+
+
+@pytest.mark.parametrize("seed, coach, message", [("6", "none", "seed is 5"),
+                                                  ("5", "oracle", "coach is 'oracle'")])
+def test_a_run_to_compare_with_that_is_not_the_same_uncoached_population_is_named(
+        run, tmp_path, capsys, seed, coach, message) -> None:
+    out, _ = run
+    against = tmp_path / "against"
+    against.mkdir()
+    config = json.loads((out / "population.json").read_text())
+    (against / "population.json").write_text(json.dumps({**config, "coach": coach}))
+    assert main(["population", "--students", "2", "--laps", "2", "--seed", seed,
+                 "--coach", "oracle", "--against", str(against),
+                 "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "population.json" in err and "\n" not in err
+    assert not (tmp_path / "p").exists()
+
+
 @pytest.mark.parametrize("args, field", [(["--students", "0"], "students"),
                                          (["--laps", "1"], "laps"),
                                          (["--coach", "shouty"], "coach")])
