@@ -18,8 +18,11 @@ FUTURE_STEPS = int(round(FUTURE_S * RATE_HZ))
 MAP_POINTS = 32
 MAP_BEHIND_M = 20.0
 MAP_AHEAD_M = 150.0
+# the car's own motion and controls, then its errors against the racing line at its station
+# (what a coach watching the line judges; in the map's car-frame points a 0.5 m offset is a
+# hundredth of the scale the positions are normalised by)
 HISTORY_FEATURES = ("x_m", "y_m", "cos_dpsi", "sin_dpsi", "vx_mps", "vy_mps", "yaw_rate_radps",
-                    "steer_rad", "throttle", "brake")
+                    "steer_rad", "throttle", "brake", "offset_from_line_m", "speed_over_line_mps")
 POLYLINES = ("left_edge", "centre_line", "right_edge", "racing_line")
 # a map point: its position in the car's frame and the racing line's speed at its station (the
 # teacher's speed errors are against that speed, which the line's shape alone does not say)
@@ -44,15 +47,25 @@ def to_frame(x, y, x0, y0, yaw0) -> np.ndarray:
     return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
 
 
-def history_features(x, y, yaw, vx, vy, yaw_rate, steer, throttle, brake) -> np.ndarray:
-    """History [N, H, 10] (``HISTORY_FEATURES``) from samples [N, H] on the 10 Hz grid whose
-    last column is t0; ``yaw`` unwrapped along each row."""
+def line_errors(line, length_m: float, s, n, vx) -> tuple[np.ndarray, np.ndarray]:
+    """The car's lateral offset from the racing line (positive left) and its speed over the
+    line's, at its stations ``s`` (any shape; ``line`` has ``s_m``, ``n_m``, ``vx_mps``)."""
+    s = np.mod(np.asarray(s, dtype=float), length_m)
+    return (np.asarray(n, dtype=float) - np.interp(s, line.s_m, line.n_m, period=length_m),
+            np.asarray(vx, dtype=float) - np.interp(s, line.s_m, line.vx_mps, period=length_m))
+
+
+def history_features(x, y, yaw, vx, vy, yaw_rate, steer, throttle, brake, offset_m,
+                     speed_over_mps) -> np.ndarray:
+    """History [N, H, 12] (``HISTORY_FEATURES``) from samples [N, H] on the 10 Hz grid whose
+    last column is t0; ``yaw`` unwrapped along each row; ``offset_m`` and ``speed_over_mps``
+    from ``line_errors``."""
     x0, y0, yaw0 = x[:, -1:], y[:, -1:], yaw[:, -1:]
     pos = to_frame(x, y, x0, y0, yaw0)
     dpsi = yaw - yaw0
     return np.concatenate([pos, np.cos(dpsi)[..., None], np.sin(dpsi)[..., None],
-                           vx[..., None], vy[..., None], yaw_rate[..., None], steer[..., None],
-                           throttle[..., None], brake[..., None]], axis=2)
+                           *(a[..., None] for a in (vx, vy, yaw_rate, steer, throttle, brake,
+                                                    offset_m, speed_over_mps))], axis=2)
 
 
 def local_map(track, line, s0, x0, y0, yaw0) -> tuple[np.ndarray, np.ndarray]:

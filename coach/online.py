@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from coach.features import HISTORY_STEPS, RATE_HZ, history_features, local_map
+from coach.features import HISTORY_STEPS, RATE_HZ, history_features, line_errors, local_map
 from coach.instructions import CATEGORIES, Instruction
 from coach.train import Checkpoint, load_checkpoint
 
@@ -63,7 +63,7 @@ class Coach:
 
     def decide(self, history: np.ndarray, polylines: np.ndarray, t_s: float = 0.0,
                car: int = 0, mask: np.ndarray | None = None) -> Instruction | None:
-        """One window (history [H, 10], map [4, P, 2]) of car ``car`` at time ``t_s``: an
+        """One window (history [H, 12], map [4, P, 3]) of car ``car`` at time ``t_s``: an
         instruction, or None."""
         probs = self.probabilities(history[None], polylines[None],
                                    None if mask is None else mask[None])
@@ -77,7 +77,7 @@ class ModelTeacher:
     def __init__(self, coach: Coach, track, line) -> None:
         self.coach, self.track, self.line = coach, track, line
         self.n = coach.n
-        self._buffer = np.zeros((HISTORY_STEPS, 9, self.n))
+        self._buffer = np.zeros((HISTORY_STEPS, 11, self.n))
         self._count = 0
         self._next_t = 0.0
         self._yaw_prev = None
@@ -96,14 +96,15 @@ class ModelTeacher:
         if self._yaw_prev is not None:  # unwrap over the ticks (a car turns under pi in 0.1 s)
             self._yaw_turns += np.round((self._yaw_prev - yaw) / (2 * np.pi))
         self._yaw_prev = yaw
+        offset, speed_over = line_errors(self.line, self.track.length_m, pos.s, pos.n, st.vx)
         row = np.vstack([st.x, st.y, yaw + 2 * np.pi * self._yaw_turns, st.vx, st.vy,
-                         st.yaw_rate, st.steer, throttle, brake])
+                         st.yaw_rate, st.steer, throttle, brake, offset, speed_over])
         self._buffer = np.roll(self._buffer, -1, axis=0)
         self._buffer[-1] = row
         self._count += 1
         if self._count < HISTORY_STEPS:
             return []
-        b = self._buffer.transpose(1, 2, 0)  # [9, cars, H]
+        b = self._buffer.transpose(1, 2, 0)  # [11, cars, H]
         history = history_features(*b)
         polylines, mask = local_map(self.track, self.line, pos.s, st.x, st.y,
                                     b[2][:, -1])

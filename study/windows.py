@@ -4,8 +4,9 @@ A window is anchored at a time t0 of a logged session, in the layout of ``coach.
 resampled at 10 Hz: the history is the 4 s up to and including t0, the future the 4 s after it.
 Everything is in the car's frame at t0 (x forward, y left):
 
-- ``history`` [H, 10]: position x, y; heading relative to t0 as cos and sin; vx, vy and yaw rate;
-  steer, throttle and brake.
+- ``history`` [H, 12]: position x, y; heading relative to t0 as cos and sin; vx, vy and yaw rate;
+  steer, throttle and brake; the offset from the racing line and the speed over its, at the
+  car's station.
 - ``map`` [4, P, 3] with ``map_mask`` [4, P]: the left edge, centre line, right edge and racing
   line as polylines of P points from ``MAP_BEHIND_M`` behind the car's station to
   ``MAP_AHEAD_M`` ahead of it, each point its position and the racing line's speed at its
@@ -28,7 +29,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coach.features import (FUTURE_S, HISTORY_FEATURES, HISTORY_S, MAP_FEATURES, MAP_POINTS,
-                            RATE_HZ, SKILL_FEATURES, history_features, local_map, to_frame)
+                            RATE_HZ, SKILL_FEATURES, history_features, line_errors, local_map,
+                            to_frame)
 from coach.instructions import CATEGORIES, INDEX
 from sim.recording import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_STATE, RunLog
 from tracks.geometry import Track
@@ -38,7 +40,7 @@ class Windows:
     """A batch of windows (arrays over windows first).
 
     Attributes:
-      history: [N, H, 10] ego history in the car's frame at t0 (``HISTORY_FEATURES``).
+      history: [N, H, 12] ego history in the car's frame at t0 (``HISTORY_FEATURES``).
       map: [N, 4, P, 3] polylines in the car's frame at t0 (``POLYLINES``, points of
         ``MAP_FEATURES``).
       map_mask: [N, 4, P] True where a polyline point exists.
@@ -70,7 +72,8 @@ class Windows:
         """The batch itself; inconsistent shapes or non-finite values are a ``ValueError``."""
         n = self.count
         h, f = int(round(HISTORY_S * RATE_HZ)), int(round(FUTURE_S * RATE_HZ))
-        shapes = {"history": (n, h, len(HISTORY_FEATURES)), "map": (n, 4, MAP_POINTS, len(MAP_FEATURES)),
+        shapes = {"history": (n, h, len(HISTORY_FEATURES)),
+                  "map": (n, 4, MAP_POINTS, len(MAP_FEATURES)),
                   "map_mask": (n, 4, MAP_POINTS), "future": (n, f, 2),
                   "skill": (n, len(SKILL_FEATURES)), "labels": (n, len(CATEGORIES)),
                   "labelled": (n,), "t0_s": (n,), "lap": (n,), "driver": (n,)}
@@ -125,10 +128,12 @@ def cut_windows(log: RunLog, track: Track, line, stride_s: float = 1.0,
     s_g = np.mod(np.interp(grid, t_all, s_unwrapped), length)
     h = slice(0, h_n)
     i0 = h_n - 1  # t0's column
-    history = history_features(x_g[:, h], y_g[:, h], yaw_g[:, h], at(state, "vx")[:, h],
+    n_g, v_g = at(state, "n"), at(state, "vx")
+    offset_g, speed_over_g = line_errors(line, length, s_g, n_g, v_g)
+    history = history_features(x_g[:, h], y_g[:, h], yaw_g[:, h], v_g[:, h],
                                at(state, "vy")[:, h], at(state, "yaw_rate")[:, h],
                                at(controls, "steer")[:, h], at(controls, "throttle")[:, h],
-                               at(controls, "brake")[:, h])
+                               at(controls, "brake")[:, h], offset_g[:, h], speed_over_g[:, h])
     x0, y0, yaw0 = x_g[:, i0:i0 + 1], y_g[:, i0:i0 + 1], yaw_g[:, i0:i0 + 1]
     future = to_frame(x_g[:, h_n:], y_g[:, h_n:], x0, y0, yaw0)
     # the map around the car's station at t0
@@ -137,13 +142,10 @@ def cut_windows(log: RunLog, track: Track, line, stride_s: float = 1.0,
     # skill over the whole window
     steer = at(controls, "steer")
     steer_rate = np.diff(steer, axis=1) / dt
-    n_g = at(state, "n")
-    v_g = at(state, "vx")
-    line_n = np.interp(s_g, line.s_m, line.n_m, period=length)
-    line_v = np.interp(s_g, line.s_m, line.vx_mps, period=length)
+    line_v = v_g - speed_over_g
     off = np.interp(grid, t_all, (state["wheels_off"] >= 2).astype(float)) >= 0.5
     skill = np.stack([np.sqrt(np.mean(steer_rate ** 2, axis=1)),
-                      np.mean(np.abs(n_g - line_n), axis=1),
+                      np.mean(np.abs(offset_g), axis=1),
                       np.mean(v_g / np.maximum(line_v, 1.0), axis=1),
                       np.mean(off, axis=1)], axis=1)
 

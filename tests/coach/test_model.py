@@ -12,7 +12,8 @@ import torch
 from sklearn.metrics import f1_score, hamming_loss
 
 from coach.evaluate import choose_thresholds, score, weighted_random
-from coach.features import FUTURE_STEPS, HISTORY_STEPS, MAP_FEATURES, MAP_POINTS
+from coach.features import (FUTURE_STEPS, HISTORY_FEATURES, HISTORY_STEPS, MAP_FEATURES,
+                            MAP_POINTS)
 from coach.instructions import CATEGORIES
 from coach.model import CoachNet, ModelConfig, Normaliser
 from coach.online import Coach
@@ -26,12 +27,17 @@ def _synthetic(n: int = 1200, drivers: int = 12, seed: int = 0) -> Windows:
     t0, stay_left when the racing line lies left of the car, accelerate otherwise half the
     time; the future goes on at the last speed, the skill is the mean speed."""
     rng = np.random.default_rng(seed)
-    history = rng.standard_normal((n, HISTORY_STEPS, 10)).astype(np.float64)
+    history = rng.standard_normal((n, HISTORY_STEPS, len(HISTORY_FEATURES))).astype(np.float64)
     history[:, :, 9] = (rng.uniform(size=(n, 1)) < 0.3) * rng.uniform(0.2, 1.0, (n, 1))
     polylines = rng.standard_normal((n, 4, MAP_POINTS, 3)) * 5.0
     polylines[..., 2] = 30.0 + 10.0 * rng.standard_normal((n, 1, MAP_POINTS))
     side = rng.choice([-1.0, 1.0], size=n)
     polylines[:, 3, :, 1] = side[:, None] * 3.0 + 0.1 * rng.standard_normal((n, MAP_POINTS))
+    # a car's speed is smooth: one per window; its offset from the racing line the opposite
+    # of the line's from the car, its speed over the line's nil
+    history[:, :, 4] = history[:, -1:, 4]
+    history[:, :, 10] = -polylines[:, 3, :1, 1]
+    history[:, :, 11] = 0.0
     labels = np.zeros((n, len(CATEGORIES)))
     labels[:, 0] = history[:, -1, 9] > 0.1
     labels[:, 2] = side > 0
@@ -50,7 +56,7 @@ def _synthetic(n: int = 1200, drivers: int = 12, seed: int = 0) -> Windows:
 def test_the_network_gives_every_head_its_shape_for_both_encoders() -> None:
     for encoder in ("lstm", "transformer"):
         net = CoachNet(ModelConfig(encoder=encoder, anchors=5))
-        logits, traj, skill = net(torch.randn(3, HISTORY_STEPS, 10),
+        logits, traj, skill = net(torch.randn(3, HISTORY_STEPS, len(HISTORY_FEATURES)),
                                   torch.randn(3, 4, MAP_POINTS, len(MAP_FEATURES)),
                                   torch.ones(3, 4, MAP_POINTS, dtype=torch.bool))
         assert logits.shape == (3, len(CATEGORIES)) and skill.shape == (3, 4)
@@ -62,7 +68,7 @@ def test_the_network_gives_every_head_its_shape_for_both_encoders() -> None:
 def test_masked_points_and_polylines_do_not_change_the_output() -> None:
     torch.manual_seed(0)
     net = CoachNet(ModelConfig()).eval()
-    h, p = torch.randn(2, HISTORY_STEPS, 10), torch.randn(2, 4, MAP_POINTS, len(MAP_FEATURES))
+    h, p = torch.randn(2, HISTORY_STEPS, len(HISTORY_FEATURES)), torch.randn(2, 4, MAP_POINTS, len(MAP_FEATURES))
     mask = torch.ones(2, 4, MAP_POINTS, dtype=torch.bool)
     mask[:, :, 20:] = False
     mask[:, 1] = False  # a whole polyline absent
@@ -236,7 +242,7 @@ def _checkpoint(result):
 
 def test_normaliser_round_trips() -> None:
     rng = np.random.default_rng(0)
-    n = Normaliser.fit(rng.standard_normal((50, HISTORY_STEPS, 10)) * 3 + 1,
+    n = Normaliser.fit(rng.standard_normal((50, HISTORY_STEPS, len(HISTORY_FEATURES))) * 3 + 1,
                        rng.standard_normal((50, 4)), rng.standard_normal((50, 4, 8, 3)) * 40)
     m = Normaliser.from_dict(json.loads(json.dumps(n.to_dict())))
     np.testing.assert_allclose(m.history_std, n.history_std)

@@ -14,7 +14,8 @@ from sim.recording import TOPIC_INSTRUCTION, read_log
 from sim.run import drive
 from sim.world import build_world
 from study.shards import ShardError, list_shards, read_shard, write_shard
-from coach.features import (FUTURE_S, HISTORY_S, MAP_AHEAD_M, MAP_BEHIND_M, MAP_POINTS, RATE_HZ)
+from coach.features import (FUTURE_S, HISTORY_FEATURES, HISTORY_S, MAP_AHEAD_M, MAP_BEHIND_M,
+                            MAP_POINTS, RATE_HZ)
 from study.windows import cut_windows
 from tracks.catalog import load_track
 from vehicles.params import load_vehicle
@@ -38,7 +39,7 @@ def test_windows_span_the_session_in_the_cars_frame(session) -> None:
     expected = int(np.floor((st["t"][-1] - st["t"][0] - HISTORY_S + 1 / RATE_HZ - FUTURE_S)
                             / 1.0 + 1e-9)) + 1
     assert w.count == expected
-    assert w.history.shape[1:] == (int(HISTORY_S * RATE_HZ), 10)
+    assert w.history.shape[1:] == (int(HISTORY_S * RATE_HZ), len(HISTORY_FEATURES))
     # at t0 the car is at its own origin, pointing along x
     np.testing.assert_allclose(w.history[:, -1, :4], np.tile([0, 0, 1, 0], (w.count, 1)),
                                atol=1e-9)
@@ -50,6 +51,24 @@ def test_windows_span_the_session_in_the_cars_frame(session) -> None:
     # the distance between consecutive history samples is the speed over the sample time
     step = np.linalg.norm(np.diff(w.history[-1, :, :2], axis=0), axis=1)
     np.testing.assert_allclose(step, w.history[-1, 1:, 4] / RATE_HZ, rtol=0.1, atol=0.05)
+
+
+def test_the_history_holds_the_cars_errors_against_the_racing_line(session) -> None:
+    """The follower drives 1 m left of the centre line at 22 m/s: its offset from the racing
+    line is 1 m less the line's offset there, its speed over the line's 22 m/s less the
+    line's, sample by sample."""
+    track, line, log = session
+    w = cut_windows(log, track, line, stride_s=2.0)
+    st = log.topics["/vehicle/state"]
+    j_off, j_speed = HISTORY_FEATURES.index("offset_from_line_m"), \
+        HISTORY_FEATURES.index("speed_over_line_mps")
+    for i in range(w.count):
+        k = np.searchsorted(st["t"], w.t0_s[i])
+        s = float(st["s"][k])
+        n_line = np.interp(s, line.s_m, line.n_m, period=track.length_m)
+        v_line = np.interp(s, line.s_m, line.vx_mps, period=track.length_m)
+        assert w.history[i, -1, j_off] == pytest.approx(st["n"][k] - n_line, abs=0.05)
+        assert w.history[i, -1, j_speed] == pytest.approx(st["vx"][k] - v_line, abs=0.3)
 
 
 def test_the_local_map_is_the_road_around_the_car(session) -> None:
