@@ -13,15 +13,18 @@ expectation. Its hands and feet lag the plan (first-order lags) and are noisy (O
 motor noise on the steering and the pedals).
 
 An instruction it hears (``coach.instructions``) is acted on after a latency, with a probability
-(compliance), by changing the student's own state: its intended line, its speed, its braking
-point or its turn-in (for a corner ahead at once, for the corner it is in from the next lap;
-each change bounded by the student's own range), never by copying anyone's controls; for a
-moment it also brakes or pushes a little more. What a student chooses in each corner
-is remembered and updated after every lap from its own outcome (wheels off, time lost against the
-line) along an exponential practice curve; a change an instruction made in a corner is kept (by
-the student's retention share) if that corner did not put the car off, and a corner where it
-heard something learns at twice its rate. The student does not know whether it is coached: any
-effect of coaching comes out of this mechanism alone.
+(compliance), by changing the student's own state, never by copying anyone's controls:
+``stay_left`` / ``stay_right`` move its intended line sideways over the stretch ahead of where it
+is (at once: the move starts at the car); ``brake`` moves its braking point earlier and
+``accelerate`` its grip share up, ``turn`` its turn-in earlier, for the corner ahead at once and
+for the corner it is in from the next lap. Each change is bounded by the student's own range;
+for a moment it also brakes or pushes a little more. What a student chooses in each corner is
+remembered and updated after every lap from its own outcome (wheels off, time lost against the
+line) along an exponential practice curve. A change an instruction made is a trial: once its
+corner has been driven with it, it is kept (by the student's retention share) if that corner
+stayed on the track and was no slower than the lap before, and dropped otherwise; a corner
+where it heard something learns at twice its rate. The student does not know whether it is
+coached: any effect of coaching comes out of this mechanism alone.
 
 Planning (intended line and speed target along the lap) is vectorised over the batch; the motor
 program plans one car at a time, on one compiled solver shared by the batch.
