@@ -65,6 +65,7 @@ INSTRUCTION_TURN_STEP_M = 3.0  # how much earlier one turn makes it turn in (at 
 BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the line's braking point
 ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
 TRIAL_NONE, TRIAL_SET, TRIAL_IN, TRIAL_DRIVEN = -1, 0, 1, 2
+TURN_IN_RAMP_OUT_M = 30.0  # a turn-in error fades out over this much past the apex
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
 FIELD_SKILL_SD = 0.25  # a sampled student's spread, field by field, about its own skill
 FIELD_SKILL_RANGE = (-0.4, 1.2)  # the skills a sampled field may take (0 novice, 1 intermediate)
@@ -408,7 +409,7 @@ class HumanDriver:
         end = np.where(end <= 0.0, length, end)
         ease = lambda x: 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))  # noqa: E731
         rise = ease(at / np.maximum(turn_in, 1.0))
-        fall = 1.0 - ease((at - apex) / np.maximum(end - apex, 1.0))
+        fall = 1.0 - ease((at - apex) / np.clip(end - apex, 1.0, TURN_IN_RAMP_OUT_M))
         return np.where(at < apex, rise, fall)
 
     def _path_curvature(self, n_m: np.ndarray) -> np.ndarray:
