@@ -1,14 +1,18 @@
 """What each instruction changed: a coached population run against the uncoached run of the same students and seed.
 
 The same student with the same seed drives the same until it first hears something; from then on
-the two sessions differ by what it was told (and by what that led to). For every instruction of
-the coached session this module compares the two sessions over the stretch of road after it, at
-the same lap and station:
+the two sessions differ by what it was told and by what that led to. What one instruction changed
+is measured as a difference in differences: over the stretch of road after it, how the coached
+session's driving moved from its own driving of the same stretch the lap before, less how the
+uncoached session's moved over the same two laps (its practice alone). The differences the two
+sessions have built up by then, instruction upon instruction, cancel out:
 
 - the lateral offset over ``OFFSET_STRETCH_M`` (after the student's latency): after ``stay_left``
-  it should be further left, after ``stay_right`` further right;
-- the braking point within ``BRAKE_STRETCH_M``: after ``brake`` it should brake earlier;
+  it should move left, after ``stay_right`` right;
+- the braking point within ``BRAKE_STRETCH_M``: after ``brake`` it should come earlier;
 - speed and throttle over the stretch, for the other categories.
+
+Instructions on a session's first lap (no lap before) are not counted.
 
 It reads both runs' MCAP logs (``study.population``'s folders) and nothing else.
 """
@@ -40,12 +44,15 @@ class CategoryEffect:
 
     Attributes:
       category: the instruction.
-      count: instructions compared (both sessions reached the stretch after it).
-      offset_change_m: mean change of the lateral offset over the stretch (positive: left).
-      share_left: share of instructions after which the offset was further left on average.
+      count: instructions compared (both sessions drove the stretch after it, this lap and
+        the lap before).
+      offset_change_m: mean move of the lateral offset over the stretch, coached less
+        uncoached (positive: left).
+      share_left: share of instructions after which it moved left on average.
       speed_change_mps: mean change of speed over the stretch.
       throttle_change: mean change of the throttle pedal over the stretch.
-      brake_earlier_m: mean distance the braking point came earlier (positive: earlier), over
+      brake_earlier_m: mean distance the braking point moved earlier, coached less uncoached
+        (positive: earlier), over
         ``brake_count`` instructions after which both sessions braked.
       brake_count: instructions with a braking point in both sessions.
       share_earlier: share of those after which it braked earlier.
@@ -114,24 +121,30 @@ def compare(coached: dict, coached_dir: str | Path, uncoached_dir: str | Path,
             continue
         d_a, d_b = _progress(st_a, length_m), _progress(st_b, length_m)
         end = min(d_a[-1], d_b[-1])
+        start = max(d_a[0], d_b[0])
         for t, category in zip(spoken["t"], spoken["category"]):
             d0 = float(d_a[min(np.searchsorted(st_a["t"], t), d_a.size - 1)])
             lo, hi = d0 + OFFSET_STRETCH_M[0], d0 + OFFSET_STRETCH_M[1]
-            if hi > end:
-                continue
+            if hi > end or d0 - length_m < start:
+                continue  # no stretch after it, or no lap before it
             grid = np.arange(lo, hi, GRID_M)
             diff = {}
             for key, sa, sb in (("n", st_a, st_b), ("vx", st_a, st_b),
                                 ("throttle", ctl_a, ctl_b)):
-                diff[key] = float(np.mean(np.interp(grid, d_a, sa[key]) -
-                                          np.interp(grid, d_b, sb[key])))
-            onset = []
+                # each session's change over its own lap before, the coached less the uncoached
+                moved = [np.interp(grid, d, x[key]) - np.interp(grid - length_m, d, x[key])
+                         for d, x in ((d_a, sa), (d_b, sb))]
+                diff[key] = float(np.mean(moved[0] - moved[1]))
+            earlier = []
             brake_grid = np.arange(d0, min(d0 + BRAKE_STRETCH_M, end), 1.0)
             for d, ctl in ((d_a, ctl_a), (d_b, ctl_b)):
-                on = np.interp(brake_grid, d, ctl["brake"]) > BRAKE_ON
-                onset.append(float(brake_grid[np.argmax(on)]) if on.any() else np.nan)
+                onset = []
+                for back in (0.0, length_m):
+                    on = np.interp(brake_grid - back, d, ctl["brake"]) > BRAKE_ON
+                    onset.append(float(brake_grid[np.argmax(on)]) if on.any() else np.nan)
+                earlier.append(onset[1] - onset[0])  # positive: earlier than the lap before
             rows[str(category)].append((diff["n"], diff["vx"], diff["throttle"],
-                                        onset[1] - onset[0]))
+                                        earlier[0] - earlier[1]))
     out = []
     for category in CATEGORIES:
         r = np.array(rows[category], dtype=float).reshape(-1, 4)
@@ -146,11 +159,12 @@ def compare(coached: dict, coached_dir: str | Path, uncoached_dir: str | Path,
 def effect_lines(effects: list[CategoryEffect], uncoached_dir: str | Path) -> list[str]:
     """The Markdown section of ``population.md`` for the comparison."""
     lines = ["## Against the uncoached run", "",
-             f"The same students and seed uncoached: `{uncoached_dir}`. After each instruction, "
-             f"the coached session against the uncoached one at the same lap and stations, "
-             f"{OFFSET_STRETCH_M[0]:.0f} to {OFFSET_STRETCH_M[1]:.0f} m on (the braking point "
-             f"within {BRAKE_STRETCH_M:.0f} m).", "",
-             "| instruction | compared | offset change, m (left +) | further left | speed change, "
+             f"The same students and seed uncoached: `{uncoached_dir}`. After each instruction "
+             f"(laps 1 on), over the stretch {OFFSET_STRETCH_M[0]:.0f} to "
+             f"{OFFSET_STRETCH_M[1]:.0f} m on (the braking point within "
+             f"{BRAKE_STRETCH_M:.0f} m): how the coached session's driving moved from its own "
+             "the lap before, less how the uncoached session's moved over the same laps.", "",
+             "| instruction | compared | offset move, m (left +) | moved left | speed change, "
              "m/s | throttle change | braking point earlier, m | braked earlier |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for e in effects:
