@@ -96,7 +96,6 @@ class OracleTeacher:
         self.length_m = float(track_length_m)
         self.n = int(n_cars)
         self._s = np.asarray(line.s_m, dtype=float)
-        self._ds = self.length_m / self._s.size
         self._n_line = np.asarray(line.n_m, dtype=float)
         self._v_line = np.asarray(line.vx_mps, dtype=float)
         self._ax_line = np.asarray(line.ax_mps2, dtype=float)

@@ -589,8 +589,7 @@ class HumanDriver:
         # retention share if the corner stayed on the track and was no slower than the lap
         # before; one not yet driven through waits for its corner's next pass
         section_s = self._lap_time[car]
-        judged = self._trial[car] != TRIAL_SET
-        judged &= self._trial[car] != TRIAL_IN
+        judged = ~np.isin(self._trial[car], (TRIAL_SET, TRIAL_IN))
         worse = went_off | (section_s > self._section_before_s[car])
         keep = np.where(worse, 0.0, p["retention"][car])
         for name in ("bias_m", "grip", "brake_late_m", "turn_early_m"):
