@@ -8,11 +8,12 @@ the vocabulary gets a score, about 1 for a clear error:
 - ``brake``: faster than the line from the braking point to the apex, or off the brake where the
   line brakes hard;
 - ``accelerate``: slower than the line past the apex or on a straight, and not at full throttle;
-- ``stay_left`` / ``stay_right``: right / left of the line, more so where the line matters (from
-  the braking point through the apex);
+- ``stay_left`` / ``stay_right``: right / left of the line by more than a dead band, more so
+  where the line matters (from the braking point through the apex);
 - ``turn``: at turn-in, turning less than the line does (the curvature of its path, yaw rate
   over speed: a student slower than the line rotates less on the line's own path, and is not
-  turning in late for it).
+  turning in late for it) while off the line, still where the line was (one on the line's
+  path that turns less is lagging it, not late).
 
 The teacher also keeps a running estimate of each student's habitual errors (the same scores,
 averaged over about half a minute). ``gamma`` weighs that skill estimate against the immediate
@@ -34,8 +35,13 @@ from tracks.corners import Corners, find_corners
 
 JUDGE_S = 0.5  # the stretch of driving each judgement averages
 SPEED_ERROR_MPS = 3.0  # a speed error of this much scores 1
-LATERAL_ERROR_M = 1.0  # a lateral error of this much scores 1
+LATERAL_ERROR_M = 1.0  # a lateral error of this much beyond the dead band scores 1
+# a lateral error within this is not worth a word (the teacher's speaking bar falls while it is
+# silent, and without it the teacher spoke about centimetres: told to move 0.6 m about them,
+# the students wove about the line)
+LATERAL_DEAD_BAND_M = 0.3
 CURVATURE_ERROR_PM = 0.003  # a path curvature short of the line's by this much scores 1
+LATE_OFF_LINE_M = 0.25  # at turn-in, this far off the line makes a short curvature a late turn-in
 LINE_BRAKES_MPS2 = -3.0  # the line brakes hard below this deceleration
 APPROACH_S = 1.5  # the approach to a braking point, in time at the student's speed
 TURN_IN_WINDOW_S = (0.8, 0.4)  # turn-in: from this long before it to this long after
@@ -130,6 +136,10 @@ class OracleTeacher:
         kappa_all = r_all / speed_all
         short = np.maximum(np.abs(kappa_line_all) - kappa_all * np.sign(kappa_line_all),
                            0.0).mean(axis=0)
+        # how far off the line: a car that turns in late is still where the line was, off it
+        # (one on the line's path that turns less only lags it, and turning in earlier would
+        # move its whole corner off the line)
+        off_line = np.abs(n_all - self._at(self._n_line, s_all)).mean(axis=0)
         s, speed = s_all[-1], speed_all[-1]
         c = self.corners
         k = c.section(s)
@@ -149,12 +159,14 @@ class OracleTeacher:
         out[INDEX["accelerate"]] = (past_apex & ~approach) * (throttle.mean(axis=0) < 0.8) * \
             np.maximum(-e_v, 0.0) / SPEED_ERROR_MPS
         where = np.where(braking_zone, 1.0, 0.5)  # the line matters most into a corner
-        out[INDEX["stay_left"]] = where * np.maximum(-e_n, 0.0) / LATERAL_ERROR_M
-        out[INDEX["stay_right"]] = where * np.maximum(e_n, 0.0) / LATERAL_ERROR_M
+        out[INDEX["stay_left"]] = where * np.maximum(-e_n - LATERAL_DEAD_BAND_M, 0.0) / \
+            LATERAL_ERROR_M
+        out[INDEX["stay_right"]] = where * np.maximum(e_n - LATERAL_DEAD_BAND_M, 0.0) / \
+            LATERAL_ERROR_M
         before, after = TURN_IN_WINDOW_S
         turning = (to_turn_in <= speed * before) & (to_turn_in >= -speed * after)
         out[INDEX["turn"]] = turning * (np.abs(self._at(self._r_line, s)) > 0.05) * \
-            short / CURVATURE_ERROR_PM
+            short / CURVATURE_ERROR_PM * np.minimum(off_line / LATE_OFF_LINE_M, 1.0)
         return out
 
     def watch(self, obs, throttle, brake) -> list[Instruction]:

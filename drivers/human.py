@@ -14,16 +14,18 @@ motor noise on the steering and the pedals).
 
 An instruction it hears (``coach.instructions``) is acted on after a latency, with a probability
 (compliance), by changing the student's own state, never by copying anyone's controls:
-``stay_left`` / ``stay_right`` move its intended line sideways over the stretch ahead of where it
-is (at once: the move starts at the car); ``brake`` moves its braking point earlier and
-``accelerate`` its grip share up, ``turn`` its turn-in earlier, for the corner ahead at once and
+``stay_left`` / ``stay_right`` move its intended line sideways about where it heard it (from the
+car on at once, the rest from the next lap); ``brake`` moves its braking point earlier and
+``accelerate`` its grip share up, ``turn`` its turn-in earlier towards where it acts on it (if
+it had not turned in yet), for the corner ahead at once and
 for the corner it is in from the next lap. Each change is bounded by the student's own range;
 for a moment it also brakes or pushes a little more. What a student chooses in each corner is
 remembered and updated after every lap from its own outcome (wheels off, time lost against the
 line) along an exponential practice curve. A change an instruction made is a trial: once its
 corner has been driven with it, it is kept (by the student's retention share) if that corner
-stayed on the track and was no slower than the lap before, and dropped otherwise; a corner
-where it heard something learns at twice its rate. The student does not know whether it is
+stayed on the track and was no slower than the lap before, and dropped otherwise; what is kept
+fades as its own practice takes over; a corner where it heard something learns at twice its
+rate. The student does not know whether it is
 coached: any effect of coaching comes out of this mechanism alone.
 
 Planning (intended line and speed target along the lap) is vectorised over the batch; the motor
@@ -56,12 +58,20 @@ INSTRUCTION_GRIP_SPAN = 0.1  # grip share below its starting share
 INSTRUCTION_BRAKE_EARLY_M = 25.0  # braking this much before its own braking curve
 INSTRUCTION_BIAS_M = 2.5  # lateral shift an instruction puts on the line, either side
 INSTRUCTION_SHIFT_M = 0.6  # how far one stay_left / stay_right moves the line (at gain 1)
-# where it moves it: from the car's place, in over the first ramp, held, out over the second
-# (the error the teacher saw is there, not in the whole corner: a shift of the corner's whole
-# line to mend its exit moved its entry off the line, and the teacher then said the opposite)
-INSTRUCTION_SHIFT_SPAN_M = (30.0, 60.0, 40.0)
+# where it moves it: from this far before the station where the student heard it to this far
+# after, eased in and out over the ramp (the error the teacher saw is about there, in the half
+# second before it spoke and what follows, not in the whole corner: a shift of the corner's
+# whole line to mend its exit moved its entry off the line; and one starting where the student
+# acted, half a second on, mended the stretch past the error and put a new one there). Over
+# 50 m ramps a full shift bends the line by at most 0.0012 /m, a sixth of a fast corner's
+# curvature (ramps of 30 m bent it 0.0033 /m; ten random shifts then cost 2 s a lap)
+INSTRUCTION_SHIFT_SPAN_M = (60.0, 120.0)
+INSTRUCTION_SHIFT_RAMP_M = 50.0
+RECOVERING_M = 1.5  # this far off its own line, a student is getting back to it, not placing it
+SHIFT_MEMORY_M = 50.0  # the remembered shifts are blurred (twice) over this length after each lap
+INSTRUCTION_SHIFT_NOW_M = 30.0  # on the lap it hears it, the shift ramps in from the car over this
 INSTRUCTION_TURN_EARLY_M = 6.0  # turning in this much before the racing line
-INSTRUCTION_TURN_STEP_M = 3.0  # how much earlier one turn makes it turn in (at gain 1)
+INSTRUCTION_TURN_STEP_M = 3.0  # the most one turn moves its turn-in earlier (at gain 1)
 BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the line's braking point
 ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
 TRIAL_NONE, TRIAL_SET, TRIAL_IN, TRIAL_DRIVEN = -1, 0, 1, 2
@@ -252,6 +262,7 @@ class _Pending:
     t_s: float
     car: int
     category: str
+    heard_s_m: float  # the station where the student heard it
 
 
 @dataclass
@@ -358,6 +369,9 @@ class HumanDriver:
         # (positive left), and the part of them heard this lap
         self.shift_m = np.zeros((self.n, self._s.size))
         self._shift_lap = np.zeros((self.n, self._s.size))
+        # the part of this lap's shifts on stations the car has passed (or is upon) when it
+        # heard them: driven from the next lap on
+        self._shift_later = np.zeros((self.n, self._s.size))
         # the motor program: one preview controller per student on one compiled solver
         first = planner if planner is not None else ExpertDriver(
             track, line, params, ExpertSettings(plan_period_s=PLAN_PERIOD_S))
@@ -442,7 +456,8 @@ class HumanDriver:
         at = np.mod(self._s[None, :] + early, self.track.length_m)
         base = np.array([np.interp(a, self._s, b, period=self.track.length_m)
                          for a, b in zip(at, base)])
-        self._intended[cars] = np.clip(base + bias + self.shift_m[cars], self._n_lo, self._n_hi)
+        shift = self.shift_m[cars] - self._shift_later[cars]
+        self._intended[cars] = np.clip(base + bias + shift, self._n_lo, self._n_hi)
         grip = self._lap_grip[cars][:, sec]
         # as fast as the grip it dares holds on its own path: the share of the lateral
         # acceleration the racing line uses there, on its own line's curvature
@@ -502,10 +517,20 @@ class HumanDriver:
             self.heard.append(ins)
             if self._hear_rng[ins.car].uniform() < self.p["compliance"][ins.car]:
                 t = ins.t_s + self.p["instruction_latency_s"][ins.car]
-                self._pending.append(_Pending(t, ins.car, ins.category))
+                where = float(self._seen[-1].position.s[ins.car]) if self._seen else np.nan
+                self._pending.append(_Pending(t, ins.car, ins.category, where))
 
-    def _act_on(self, car: int, category: str, s_m: float, t_s: float) -> None:
-        """Change the student's own state for one instruction."""
+    def _act_on(self, car: int, category: str, s_m: float, t_s: float,
+                heard_s_m: float | None = None, n_m: float | None = None) -> None:
+        """Change the student's own state for one instruction, acted on at station ``s_m``
+        and offset ``n_m`` (heard at ``heard_s_m``; by default there too)."""
+        lateral = category in ("stay_left", "stay_right")
+        if lateral and n_m is not None:
+            # far off its own line it is busy getting back to it (off the road, or sliding):
+            # where it is then says nothing about where its line should go
+            i = int(np.mod(s_m, self.track.length_m) / self._ds) % self._s.size
+            if abs(n_m - self._intended[car, i]) > RECOVERING_M:
+                return
         gain = self.p["instruction_gain"][car]
         k_now = int(self.corners.section(np.array([s_m]))[0])
         past_apex = float(self.corners.ahead_m(np.array([s_m]), self.corners.apex_s_m)[0]) < 0
@@ -530,37 +555,52 @@ class HumanDriver:
             change("grip", 0.3 * gain * max(ceiling - m.grip[car, k], 0.0), grip_lo, ceiling)
         elif category in ("stay_left", "stay_right"):
             side = 1.0 if category == "stay_left" else -1.0
-            self._shift(car, s_m, INSTRUCTION_SHIFT_M * gain * side)
+            heard = s_m if heard_s_m is None or not np.isfinite(heard_s_m) else heard_s_m
+            self._shift(car, heard, s_m, INSTRUCTION_SHIFT_M * gain * side)
         elif category == "turn":
-            change("turn_early_m", INSTRUCTION_TURN_STEP_M * gain, -np.inf,
-                   INSTRUCTION_TURN_EARLY_M)
+            # "turn" is a cue to turn in: acting on it before its own turn-in, it turns in
+            # earlier next time, towards where it acted (acting after it, it had turned in
+            # already and moves nothing: its turn-in is not what was wrong)
+            own = self.corners.turn_in_s_m[k] - m.turn_early_m[car, k]
+            length = self.track.length_m
+            before_own = np.mod(own - s_m + length / 2, length) - length / 2
+            step = float(np.clip(before_own, 0.0, INSTRUCTION_TURN_STEP_M)) * gain
+            change("turn_early_m", step, -np.inf, INSTRUCTION_TURN_EARLY_M)
         self._lap_grip[car, k] = m.grip[car, k]
         self._boost_until[category_index(category), car] = t_s + INSTRUCTION_EFFECT_S
         self._lap_heard[car, k_now] += 1
         self.acted.append((t_s, car, category))
         # a corner ahead is driven the new way now; in the corner it is in, the student cannot
         # re-plan under its wheels (its line and speed would jump where it is): it goes on as it
-        # was and drives the corner the new way from the next lap
-        # (a lateral shift starts where the car is, so it is driven at once)
-        lateral = category in ("stay_left", "stay_right")
+        # was and drives the corner the new way from the next lap (a lateral shift ramps in
+        # from the car, so it is driven at once; its trial is set by ``_shift``)
         if k != k_now or lateral:
             self._plan(np.array([car]))
-        # the trial: driven from here on in the corner it is in (a shift), or from its next
-        # entry; a change not yet driven stays so
-        now_driven = k == k_now and lateral and self._trial[car, k] != TRIAL_SET
-        self._trial[car, k] = TRIAL_IN if now_driven else TRIAL_SET
+        if not lateral:
+            self._trial[car, k] = TRIAL_SET
 
-    def _shift(self, car: int, s_m: float, by_m: float) -> None:
-        """Move student ``car``'s intended line ``by_m`` sideways over the stretch ahead of
-        ``s_m`` (``INSTRUCTION_SHIFT_SPAN_M``), within ``INSTRUCTION_BIAS_M`` either side."""
-        ramp_in, hold, ramp_out = INSTRUCTION_SHIFT_SPAN_M
-        ahead = np.mod(self._s - s_m, self.track.length_m)
-        up = 0.5 - 0.5 * np.cos(np.pi * np.clip(ahead / ramp_in, 0.0, 1.0))
-        down = 0.5 + 0.5 * np.cos(np.pi * np.clip((ahead - ramp_in - hold) / ramp_out, 0.0, 1.0))
-        bump = up * down
+    def _shift(self, car: int, heard_s_m: float, car_s_m: float, by_m: float) -> None:
+        """Move student ``car``'s intended line ``by_m`` sideways about the station where it
+        heard the instruction (``INSTRUCTION_SHIFT_SPAN_M``), within ``INSTRUCTION_BIAS_M``
+        either side; this lap from where the car is (``car_s_m``) on, ramped in."""
+        length = self.track.length_m
+        before, after = INSTRUCTION_SHIFT_SPAN_M
+        ramp = INSTRUCTION_SHIFT_RAMP_M
+        at = np.mod(self._s - heard_s_m + length / 2, length) - length / 2  # signed, metres
+        ease = lambda x: 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))  # noqa: E731
+        bump = ease((at + before) / ramp) * ease((after - at) / ramp)
         new = np.clip(self.shift_m[car] + by_m * bump, -INSTRUCTION_BIAS_M, INSTRUCTION_BIAS_M)
-        self._shift_lap[car] += new - self.shift_m[car]
+        added = new - self.shift_m[car]
+        self._shift_lap[car] += added
         self.shift_m[car] = new
+        # this lap: only ahead of the car, eased in from it (the line does not jump under it)
+        ahead = np.mod(self._s - car_s_m, length)
+        now = np.where(ahead < length / 2, 0.5 - 0.5 * np.cos(
+            np.pi * np.clip(ahead / INSTRUCTION_SHIFT_NOW_M, 0.0, 1.0)), 0.0)
+        self._shift_later[car] += added * (1.0 - now)
+        # its trial: every corner it touches, judged once driven through with all of it
+        touched = np.unique(self._section[np.abs(added) > 0.05 * abs(by_m)])
+        self._trial[car, touched] = TRIAL_SET
 
     # ------------------------------------------------------------------ learning
     def _track_trials(self, sec_now: np.ndarray) -> None:
@@ -604,11 +644,21 @@ class HumanDriver:
         m.turn_early_m[car] = m.turn_early_m[car] * (1.0 - rate)
         for arr in (f.bias_m, f.grip, f.brake_late_m, f.turn_early_m):
             arr[car] = np.where(judged, 0.0, arr[car])
-        # so is a lateral shift, station by station; what is kept stays: it is where the
-        # student now knows the line goes
+        # so is a lateral shift, station by station; what is kept fades as the student's own
+        # practice takes over, at the rate its own line bias does (kept for good, every
+        # shift a teacher's small errors asked for added up lap after lap)
         judged_at, keep_at = judged[self._section], keep[self._section]
         self.shift_m[car] -= np.where(judged_at, 1.0 - keep_at, 0.0) * self._shift_lap[car]
         self._shift_lap[car] = np.where(judged_at, 0.0, self._shift_lap[car])
+        fade = 1.0 - rate[self._section]
+        self.shift_m[car] *= fade
+        self._shift_lap[car] *= fade
+        self._shift_later[car] = 0.0
+        # and what it remembers of where its line goes is smooth: its shifts blur into one
+        # line over about SHIFT_MEMORY_M (shifts kept side by side as told, each with its own
+        # ramps, made a wavy line whose curvature cost more than the shifts gained)
+        both = self._smooth(np.vstack([self.shift_m[car], self._shift_lap[car]]), SHIFT_MEMORY_M)
+        self.shift_m[car], self._shift_lap[car] = self._smooth(both, SHIFT_MEMORY_M)
         self._trial[car] = np.where(judged, TRIAL_NONE, self._trial[car])
         self._section_before_s[car] = section_s
         # this lap's grip: the remembered one, give or take the student's consistency
@@ -672,7 +722,8 @@ class HumanDriver:
         due = [q for q in self._pending if q.t_s <= t + 1e-9]
         self._pending = [q for q in self._pending if q.t_s > t + 1e-9]
         for q in due:
-            self._act_on(q.car, q.category, float(pos.s[q.car]), t)
+            self._act_on(q.car, q.category, float(pos.s[q.car]), t, q.heard_s_m,
+                         float(pos.n[q.car]))
 
         steer_cmd = np.zeros(self.n)
         throttle_cmd = np.zeros(self.n)

@@ -88,7 +88,8 @@ def test_a_student_slow_out_of_the_corners_is_told_to_accelerate(line) -> None:
 
 def test_turn_is_about_the_path_not_the_yaw_rate_of_a_slower_car(line) -> None:
     """At every turn-in, a student 15% slower on the line's own path rotates 15% less but is
-    not turning in late: its turn score is nil. One on the line's path 25 m late scores high."""
+    not turning in late: its turn score is nil. One on the line's path 25 m late scores high;
+    one where the line is but turning as it did 25 m back only lags it, and scores nil."""
     from coach.instructions import INDEX
 
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
@@ -115,9 +116,14 @@ def test_turn_is_about_the_path_not_the_yaw_rate_of_a_slower_car(line) -> None:
         s = np.mod(turn_in + 8.0 + np.arange(-int(JUDGE_S / DT), 1) * DT * v_line, length)
         v = np.interp(s, line.s_m, line.vx_mps, period=length)
         kappa_late = np.interp(s - 25.0, line.s_m, curvature, period=length)
-        stretch = np.stack([s, np.interp(s, line.s_m, line.n_m, period=length), v,
-                            v * kappa_late, np.full(s.size, 0.5), np.zeros(s.size)])[..., None]
-        late_scores.append(teacher.scores(stretch.transpose(1, 0, 2))[INDEX["turn"], 0])
+        n_late = np.interp(s - 25.0, line.s_m, line.n_m, period=length)  # still out wide
+        n_on = np.interp(s, line.s_m, line.n_m, period=length)
+        stretch = np.stack([np.stack([s, s]), np.stack([n_late, n_on]), np.stack([v, v]),
+                            np.stack([v * kappa_late] * 2), np.full((2, s.size), 0.5),
+                            np.zeros((2, s.size))])
+        turn = teacher.scores(stretch.transpose(2, 0, 1))[INDEX["turn"]]
+        late_scores.append(turn[0])
+        assert turn[1] < 0.1
     assert np.median(late_scores) > 1.0
 
 
