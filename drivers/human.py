@@ -15,18 +15,18 @@ motor noise on the steering and the pedals).
 An instruction it hears (``coach.instructions``) is acted on after a latency, with a probability
 (compliance), by changing the student's own state, never by copying anyone's controls:
 ``stay_left`` / ``stay_right`` move its intended line sideways about where it heard it (from the
-car on at once, the rest from the next lap); ``brake`` moves its braking point earlier and
-``accelerate`` its grip share up, ``turn`` its turn-in earlier towards where it acts on it (if
-it had not turned in yet), for the corner ahead at once and
-for the corner it is in from the next lap. Each change is bounded by the student's own range;
-for a moment it also brakes or pushes a little more. What a student chooses in each corner is
-remembered and updated after every lap from its own outcome (wheels off, time lost against the
-line) along an exponential practice curve. A change an instruction made is a trial: once its
-corner has been driven with it, it is kept (by the student's retention share) if that corner
-stayed on the track and was no slower than the lap before, and dropped otherwise; what is kept
-fades as its own practice takes over; a corner where it heard something learns at twice its
-rate. The student does not know whether it is
-coached: any effect of coaching comes out of this mechanism alone.
+car on at once, the rest from the next lap; not while it is far off its own line, getting back
+to it); ``brake`` moves its braking point earlier and ``accelerate`` its grip share up, for the
+corner ahead at once and for the corner it is in from the next lap; ``turn`` moves its turn-in
+earlier, towards where it acted on it, if it had not turned in yet. Each change is bounded by
+the student's own range; for a moment it also brakes or pushes a little more. What a student
+chooses in each corner is remembered and updated after every lap from its own outcome (wheels
+off, time lost against the line) along an exponential practice curve. A change an instruction
+made is a trial: once its corner has been driven with it, it is kept (by the student's retention
+share) if that corner stayed on the track and was no slower than the lap before, and dropped
+otherwise; a kept lateral shift blurs into the student's line and fades as its own practice takes
+over; a corner where it heard something learns at twice its rate. The student does not know
+whether it is coached: any effect of coaching comes out of this mechanism alone.
 
 Planning (intended line and speed target along the lap) is vectorised over the batch; the motor
 program plans one car at a time, on one compiled solver shared by the batch.

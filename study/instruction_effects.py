@@ -2,17 +2,21 @@
 
 The same student with the same seed drives the same until it first hears something; from then on
 the two sessions differ by what it was told and by what that led to. What one instruction changed
-is measured as a difference in differences: over the stretch of road after it, how the coached
-session's driving moved from its own driving of the same stretch the lap before, less how the
-uncoached session's moved over the same two laps (its practice alone). The differences the two
-sessions have built up by then, instruction upon instruction, cancel out:
+is measured as a difference in differences: how the coached session's driving moved from its own
+driving of the same road the lap before the instruction, less how the uncoached session's moved
+over the same laps (its practice alone). The differences the two sessions have built up by then,
+instruction upon instruction, cancel out. Each is measured twice, as a student acts on an
+instruction twice: at once, on the stretch after it (``NOW_STRETCH_M``), and the next lap, on
+the road about where it was heard (``NEXT_STRETCH_M``, what it remembered):
 
-- the lateral offset over ``OFFSET_STRETCH_M`` (after the student's latency): after ``stay_left``
-  it should move left, after ``stay_right`` right;
-- the braking point within ``BRAKE_STRETCH_M``: after ``brake`` it should come earlier;
-- speed and throttle over the stretch, for the other categories.
+- the lateral offset: after ``stay_left`` it should move left, after ``stay_right`` right;
+- the braking point (the first braking within ``BRAKE_STRETCH_M`` after the instruction, and
+  the next lap within ``NEXT_BRAKE_STRETCH_M`` of it): after ``brake`` it should come earlier;
+- speed over the stretch after it, for the other categories.
 
-Instructions on a session's first lap (no lap before) are not counted.
+The moves are medians (a lap with an off in either session moves the offset by metres, whatever
+was said), with the share of instructions after which the move went one way. Instructions on a
+session's first lap (no lap before) are not counted.
 
 It reads both runs' MCAP logs (``study.population``'s folders) and nothing else.
 """
@@ -28,14 +32,38 @@ import numpy as np
 from coach.instructions import CATEGORIES
 from sim.recording import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_STATE, read_log
 
-OFFSET_STRETCH_M = (20.0, 150.0)  # from the instruction's station: its latency, then its reach
-BRAKE_STRETCH_M = 200.0  # the braking point looked for this far after an instruction
+NOW_STRETCH_M = (20.0, 150.0)  # from the instruction's station: its latency, then its reach
+NEXT_STRETCH_M = (-50.0, 100.0)  # the next lap, about the instruction's station
+BRAKE_STRETCH_M = (0.0, 200.0)  # where a braking point is looked for after an instruction
+NEXT_BRAKE_STRETCH_M = (-150.0, 50.0)  # and the next lap, about its station
 BRAKE_ON = 0.1  # pedal share that counts as braking
 GRID_M = 2.0
 
 
 class EffectsError(ValueError):
     """Two runs that are not the same population coached and not; ``str()`` names the file."""
+
+
+@dataclass(frozen=True)
+class Move:
+    """One measure's coached-less-uncoached moves after one category's instructions.
+
+    Attributes:
+      count: instructions it was measured after.
+      median: the median move.
+      share_up: share of them after which it moved up (left, faster, earlier).
+    """
+
+    count: int
+    median: float
+    share_up: float
+
+    @classmethod
+    def of(cls, values) -> Move:
+        v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+        if not v.size:
+            return cls(0, float("nan"), float("nan"))
+        return cls(int(v.size), float(np.median(v)), float(np.mean(v > 0)))
 
 
 @dataclass(frozen=True)
@@ -46,27 +74,19 @@ class CategoryEffect:
       category: the instruction.
       count: instructions compared (both sessions drove the stretch after it, this lap and
         the lap before).
-      offset_change_m: mean move of the lateral offset over the stretch, coached less
-        uncoached (positive: left).
-      share_left: share of instructions after which it moved left on average.
-      speed_change_mps: mean change of speed over the stretch.
-      throttle_change: mean change of the throttle pedal over the stretch.
-      brake_earlier_m: mean distance the braking point moved earlier, coached less uncoached
-        (positive: earlier), over
-        ``brake_count`` instructions after which both sessions braked.
-      brake_count: instructions with a braking point in both sessions.
-      share_earlier: share of those after which it braked earlier.
+      offset_now, offset_next: lateral offset (m, positive left) over the stretch after it,
+        and the next lap about where it was heard.
+      speed_now: speed (m/s) over the stretch after it.
+      brake_now, brake_next: braking point (m, positive earlier) after it, and the next lap.
     """
 
     category: str
     count: int
-    offset_change_m: float
-    share_left: float
-    speed_change_mps: float
-    throttle_change: float
-    brake_earlier_m: float
-    brake_count: int
-    share_earlier: float
+    offset_now: Move
+    offset_next: Move
+    speed_now: Move
+    brake_now: Move
+    brake_next: Move
 
 
 def _session(path: Path):
@@ -105,13 +125,40 @@ def check_against(coached: dict, uncoached_dir: str | Path) -> dict:
     return held
 
 
+def _moved(d_a, x_a, d_b, x_b, grid, back_m: float) -> float:
+    """Mean over ``grid`` of how the coached session's ``x`` moved from ``back_m`` before,
+    less how the uncoached session's moved."""
+    moved = [np.mean(np.interp(grid, d, x) - np.interp(grid - back_m, d, x))
+             for d, x in ((d_a, x_a), (d_b, x_b))]
+    return float(moved[0] - moved[1])
+
+
+def _onset(d, brake, grid) -> float:
+    """The first place on ``grid`` where the brake is on (nan: none)."""
+    on = np.interp(grid, d, brake) > BRAKE_ON
+    return float(grid[np.argmax(on)]) if on.any() else np.nan
+
+
+def _earlier(d_a, b_a, d_b, b_b, grid, back_m: float) -> float:
+    """How much earlier the coached session's braking point on ``grid`` came than ``back_m``
+    before, less the uncoached session's."""
+    out = []
+    for d, b in ((d_a, b_a), (d_b, b_b)):
+        then, now = _onset(d, b, grid - back_m), _onset(d, b, grid)
+        out.append(then + back_m - now)
+    return out[0] - out[1]
+
+
 def compare(coached: dict, coached_dir: str | Path, uncoached_dir: str | Path,
             length_m: float) -> list[CategoryEffect]:
     """Per category, what the coached run's instructions (its configuration ``coached``, its
     folder ``coached_dir``) changed against the uncoached run in ``uncoached_dir``."""
     coached_dir, uncoached_dir = Path(coached_dir), Path(uncoached_dir)
     check_against(coached, uncoached_dir)
-    rows: dict[str, list[tuple]] = {c: [] for c in CATEGORIES}
+    keys = ("offset_now", "offset_next", "speed_now", "brake_now", "brake_next")
+    rows = {c: {k: [] for k in keys} for c in CATEGORIES}
+    counts = dict.fromkeys(CATEGORIES, 0)
+    lap = length_m
     for student in range(int(coached["students"])):
         name = f"logs/student_{student:03d}.mcap"
         log_a, st_a, ctl_a = _session(coached_dir / name)
@@ -124,57 +171,61 @@ def compare(coached: dict, coached_dir: str | Path, uncoached_dir: str | Path,
         start = max(d_a[0], d_b[0])
         for t, category in zip(spoken["t"], spoken["category"]):
             d0 = float(d_a[min(np.searchsorted(st_a["t"], t), d_a.size - 1)])
-            lo, hi = d0 + OFFSET_STRETCH_M[0], d0 + OFFSET_STRETCH_M[1]
-            if hi > end or d0 - length_m < start:
+            now = np.arange(d0 + NOW_STRETCH_M[0], d0 + NOW_STRETCH_M[1], GRID_M)
+            if now[-1] > end or d0 - lap + min(NEXT_STRETCH_M[0], NEXT_BRAKE_STRETCH_M[0]) < start:
                 continue  # no stretch after it, or no lap before it
-            grid = np.arange(lo, hi, GRID_M)
-            diff = {}
-            for key, sa, sb in (("n", st_a, st_b), ("vx", st_a, st_b),
-                                ("throttle", ctl_a, ctl_b)):
-                # each session's change over its own lap before, the coached less the uncoached
-                moved = [np.interp(grid, d, x[key]) - np.interp(grid - length_m, d, x[key])
-                         for d, x in ((d_a, sa), (d_b, sb))]
-                diff[key] = float(np.mean(moved[0] - moved[1]))
-            earlier = []
-            brake_grid = np.arange(d0, min(d0 + BRAKE_STRETCH_M, end), 1.0)
-            for d, ctl in ((d_a, ctl_a), (d_b, ctl_b)):
-                onset = []
-                for back in (0.0, length_m):
-                    on = np.interp(brake_grid - back, d, ctl["brake"]) > BRAKE_ON
-                    onset.append(float(brake_grid[np.argmax(on)]) if on.any() else np.nan)
-                earlier.append(onset[1] - onset[0])  # positive: earlier than the lap before
-            rows[str(category)].append((diff["n"], diff["vx"], diff["throttle"],
-                                        earlier[0] - earlier[1]))
-    out = []
-    for category in CATEGORIES:
-        r = np.array(rows[category], dtype=float).reshape(-1, 4)
-        braked = r[np.isfinite(r[:, 3]), 3]
-        mean = lambda x: float(np.mean(x)) if x.size else float("nan")  # noqa: E731
-        out.append(CategoryEffect(category, int(r.shape[0]), mean(r[:, 0]), mean(r[:, 0] > 0),
-                                  mean(r[:, 1]), mean(r[:, 2]), mean(braked), int(braked.size),
-                                  mean(braked > 0)))
-    return out
+            r, category = rows[str(category)], str(category)
+            counts[category] += 1
+            r["offset_now"].append(_moved(d_a, st_a["n"], d_b, st_b["n"], now, lap))
+            r["speed_now"].append(_moved(d_a, st_a["vx"], d_b, st_b["vx"], now, lap))
+            brake = np.arange(d0 + BRAKE_STRETCH_M[0], min(d0 + BRAKE_STRETCH_M[1], end), 1.0)
+            r["brake_now"].append(_earlier(d_a, ctl_a["brake"], d_b, ctl_b["brake"], brake, lap))
+            # the next lap against the lap before the instruction: two laps back
+            nxt = np.arange(d0 + lap + NEXT_STRETCH_M[0], d0 + lap + NEXT_STRETCH_M[1], GRID_M)
+            if nxt[-1] <= end:
+                r["offset_next"].append(_moved(d_a, st_a["n"], d_b, st_b["n"], nxt, 2 * lap))
+            brake = np.arange(d0 + lap + NEXT_BRAKE_STRETCH_M[0],
+                              d0 + lap + NEXT_BRAKE_STRETCH_M[1], 1.0)
+            if brake[-1] <= end:
+                r["brake_next"].append(_earlier(d_a, ctl_a["brake"], d_b, ctl_b["brake"],
+                                                brake, 2 * lap))
+    return [CategoryEffect(c, counts[c], *(Move.of(rows[c][k]) for k in keys))
+            for c in CATEGORIES]
 
 
 def effect_lines(effects: list[CategoryEffect], uncoached_dir: str | Path) -> list[str]:
     """The Markdown section of ``population.md`` for the comparison."""
+    def cell(m: Move, unit: str = "") -> str:
+        if not m.count:
+            return "(none) | "
+        return f"{m.median:+.2f}{unit} | {m.share_up:.0%}"
+
+    def brake(m: Move) -> str:
+        if not m.count:
+            return "(no braking point in both) | "
+        return f"{m.median:+.1f} (of {m.count}) | {m.share_up:.0%}"
+
     lines = ["## Against the uncoached run", "",
              f"The same students and seed uncoached: `{uncoached_dir}`. After each instruction "
-             f"(laps 1 on), over the stretch {OFFSET_STRETCH_M[0]:.0f} to "
-             f"{OFFSET_STRETCH_M[1]:.0f} m on (the braking point within "
-             f"{BRAKE_STRETCH_M:.0f} m): how the coached session's driving moved from its own "
-             "the lap before, less how the uncoached session's moved over the same laps.", "",
-             "| instruction | compared | offset move, m (left +) | moved left | speed change, "
-             "m/s | throttle change | braking point earlier, m | braked earlier |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "(laps 1 on): how the coached session's driving moved from its own the lap before "
+             "the instruction, less how the uncoached session's moved over the same laps; "
+             f"at once over the stretch {NOW_STRETCH_M[0]:.0f} to {NOW_STRETCH_M[1]:.0f} m on "
+             f"(the braking point within {BRAKE_STRETCH_M[1]:.0f} m), and the next lap from "
+             f"{-NEXT_STRETCH_M[0]:.0f} m before to {NEXT_STRETCH_M[1]:.0f} m after where it was "
+             f"said (the braking point from {-NEXT_BRAKE_STRETCH_M[0]:.0f} m before to "
+             f"{NEXT_BRAKE_STRETCH_M[1]:.0f} m after). Medians, and the share of instructions "
+             "after which the move went that way.", "",
+             "| instruction | compared | offset move at once, m (left +) | moved left | "
+             "offset move next lap, m | moved left | speed change at once, m/s | faster | "
+             "braking point earlier at once, m | earlier | braking point earlier next lap, m | "
+             "earlier |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for e in effects:
         if not e.count:
-            lines.append(f"| {e.category} | 0 | | | | | | |")
+            lines.append(f"| {e.category} | 0 |" + " |" * 10)
             continue
-        braking = (f"{e.brake_earlier_m:+.1f} (of {e.brake_count}) | {e.share_earlier:.0%}"
-                   if e.brake_count else "(no braking point in both) |")
-        lines.append(f"| {e.category} | {e.count} | {e.offset_change_m:+.2f} | "
-                     f"{e.share_left:.0%} | {e.speed_change_mps:+.2f} | "
-                     f"{e.throttle_change:+.3f} | {braking} |")
+        lines.append(f"| {e.category} | {e.count} | {cell(e.offset_now)} | "
+                     f"{cell(e.offset_next)} | {cell(e.speed_now)} | {brake(e.brake_now)} | "
+                     f"{brake(e.brake_next)} |")
     lines.append("")
     return lines

@@ -218,3 +218,45 @@ def test_an_instructions_change_is_judged_once_its_corner_is_driven_with_it(
     dropped = (1.0 - p.retention) if kept else 1.0
     expected = (now - dropped * (changed - before)) * (1.0 - rate)
     assert student.memory.brake_late_m[0, k] == pytest.approx(expected)
+
+
+def test_a_lateral_instruction_is_remembered_where_it_was_heard_and_driven_from_the_car(
+        setup) -> None:
+    """stay_left heard at one station and acted on 25 m on: the remembered line moves left
+    about the station where it was heard (from 60 m before it to 120 m after), this lap only
+    from the car on; a student far off its own line remembers nothing of it."""
+    track, params, line = setup
+    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
+    student = HumanDriver(track, line, params, [p], seed=0)
+    ds = student._ds
+    heard, acted = 700.0, 725.0
+    i_acted = int(acted / ds)
+    on_line = float(student._intended[0, i_acted])
+    before = student._intended[0].copy()
+    student._act_on(0, "stay_left", acted, 10.0, heard_s_m=heard, n_m=on_line)
+    at = lambda x: int(round(x / ds))  # noqa: E731
+    shift = student.shift_m[0]
+    assert shift[at(heard)] == pytest.approx(0.6, abs=0.01)  # remembered where it was heard
+    assert shift[at(heard - 60.0)] < 0.01 and shift[at(heard + 120.0)] < 0.01
+    moved = student._intended[0] - before
+    assert abs(moved[at(acted)]) < 0.01 and abs(moved[at(heard)]) < 0.01  # not under the car
+    assert moved[at(heard + 60.0)] > 0.5  # ahead of the car, at once
+    far = HumanDriver(track, line, params, [p], seed=0)
+    far._act_on(0, "stay_left", acted, 10.0, heard_s_m=heard, n_m=on_line + 3.0)
+    assert not far.shift_m.any()
+
+
+def test_turn_moves_the_turn_in_towards_where_it_was_acted_on(setup) -> None:
+    """Acting on turn 10 m before its own turn-in, a student turns in up to 3 m earlier;
+    acting on it past its own turn-in, it moves nothing."""
+    track, params, line = setup
+    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
+    student = HumanDriver(track, line, params, [p], seed=0)
+    c = student.corners
+    k = 2
+    student.memory.turn_early_m[0, k] = 0.0
+    turn_in = float(c.turn_in_s_m[k])
+    student._act_on(0, "turn", turn_in - 10.0, 1.0)
+    assert student.memory.turn_early_m[0, k] == pytest.approx(3.0)
+    student._act_on(0, "turn", turn_in + 5.0, 5.0)  # its turn-in is now 3 m before the line's
+    assert student.memory.turn_early_m[0, k] == pytest.approx(3.0)
