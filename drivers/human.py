@@ -81,6 +81,11 @@ FIELD_SKILL_SD = 0.25  # a sampled student's spread, field by field, about its o
 FIELD_SKILL_RANGE = (-0.4, 1.2)  # the skills a sampled field may take (0 novice, 1 intermediate)
 
 
+def _ease(x):
+    """A raised-cosine ramp: 0 up to x = 0, 1 from x = 1, smooth between (no kink in a line)."""
+    return 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))
+
+
 class ProfileError(ValueError):
     """A driver profile that is unknown or out of range; ``str()`` names the profile and field."""
 
@@ -421,9 +426,8 @@ class HumanDriver:
         apex = np.maximum(np.mod(c.apex_s_m[k] - start, length), turn_in)
         end = np.mod(c.brake_s_m[(k + 1) % c.count] - start, length)
         end = np.where(end <= 0.0, length, end)
-        ease = lambda x: 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))  # noqa: E731
-        rise = ease(at / np.maximum(turn_in, 1.0))
-        fall = 1.0 - ease((at - apex) / np.clip(end - apex, 1.0, TURN_IN_RAMP_OUT_M))
+        rise = _ease(at / np.maximum(turn_in, 1.0))
+        fall = 1.0 - _ease((at - apex) / np.clip(end - apex, 1.0, TURN_IN_RAMP_OUT_M))
         return np.where(at < apex, rise, fall)
 
     def _path_curvature(self, n_m: np.ndarray) -> np.ndarray:
@@ -587,16 +591,14 @@ class HumanDriver:
         before, after = INSTRUCTION_SHIFT_SPAN_M
         ramp = INSTRUCTION_SHIFT_RAMP_M
         at = np.mod(self._s - heard_s_m + length / 2, length) - length / 2  # signed, metres
-        ease = lambda x: 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))  # noqa: E731
-        bump = ease((at + before) / ramp) * ease((after - at) / ramp)
+        bump = _ease((at + before) / ramp) * _ease((after - at) / ramp)
         new = np.clip(self.shift_m[car] + by_m * bump, -INSTRUCTION_BIAS_M, INSTRUCTION_BIAS_M)
         added = new - self.shift_m[car]
         self._shift_lap[car] += added
         self.shift_m[car] = new
         # this lap: only ahead of the car, eased in from it (the line does not jump under it)
         ahead = np.mod(self._s - car_s_m, length)
-        now = np.where(ahead < length / 2, 0.5 - 0.5 * np.cos(
-            np.pi * np.clip(ahead / INSTRUCTION_SHIFT_NOW_M, 0.0, 1.0)), 0.0)
+        now = np.where(ahead < length / 2, _ease(ahead / INSTRUCTION_SHIFT_NOW_M), 0.0)
         self._shift_later[car] += added * (1.0 - now)
         # its trial: every corner it touches, judged once driven through with all of it
         touched = np.unique(self._section[np.abs(added) > 0.05 * abs(by_m)])

@@ -195,10 +195,10 @@ def compare(coached: dict, coached_dir: str | Path, uncoached_dir: str | Path,
 
 def effect_lines(effects: list[CategoryEffect], uncoached_dir: str | Path) -> list[str]:
     """The Markdown section of ``population.md`` for the comparison."""
-    def cell(m: Move, unit: str = "") -> str:
+    def cell(m: Move) -> str:
         if not m.count:
             return "(none) | "
-        return f"{m.median:+.2f}{unit} | {m.share_up:.0%}"
+        return f"{m.median:+.2f} | {m.share_up:.0%}"
 
     def brake(m: Move) -> str:
         if not m.count:
