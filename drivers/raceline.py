@@ -250,13 +250,16 @@ def write_raceline_csv(line: RacingLine, path: str | Path, meta: dict[str, str] 
     atomic_write_text(Path(path), "\n".join(lines) + "\n")
 
 
-def read_raceline_csv(path: str | Path) -> RacingLine:
-    """Read a racing-line CSV written by ``write_raceline_csv`` (or any file with its columns)."""
+def read_raceline_csv(path: str | Path, text: str | None = None) -> RacingLine:
+    """Read a racing-line CSV written by ``write_raceline_csv`` (or any file with its columns).
+    With ``text``, that is the file's content and ``path`` only names it in errors."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RacelineError(f"{path}: cannot read racing line ({exc.__class__.__name__})") from None
+    if text is None:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise RacelineError(f"{path}: cannot read racing line "
+                                f"({exc.__class__.__name__})") from None
     header = None
     lap_time = None
     rows = []

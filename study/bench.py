@@ -283,3 +283,49 @@ def bench_study(study: str = "paper", workers: int = 2, directory: str | None = 
         f"total      {total_s:.0f} s (budget {BUDGET_STUDY_S:.0f} s); "
         f"{'within budget' if total_s <= BUDGET_STUDY_S else 'OVER BUDGET'}",
     ])
+
+
+BUDGET_VIEW_OPEN_S = 3.0
+
+
+def bench_view(log: str, repeats: int = 3) -> str:
+    """Seconds from ``trackcoach view LOG`` starting to its printed address (the scene, the car
+    and the charts built and served), in a fresh process each time, against the budget for a
+    12-lap session log."""
+    import socket
+    import subprocess
+    import sys
+
+    from study.replay import load_session
+    from study.viewer import check_logs
+
+    path = check_logs([log])[0]
+    session = load_session(path)
+    finished = sum(lap.finished for lap in session.laps)
+    times = []
+    for _ in range(max(1, repeats)):
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = probe.getsockname()[1]
+        start = time.perf_counter()
+        proc = subprocess.Popen([sys.executable, "-m", "study.cli", "view", str(path), "--port",
+                                 str(port)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True)
+        try:
+            for line in proc.stdout:
+                if line.startswith("viewer"):
+                    times.append(time.perf_counter() - start)
+                    break
+            else:
+                raise RuntimeError(f"view exited without serving {path}")
+        finally:
+            proc.terminate()
+            proc.wait(timeout=30)
+    worst = max(times)
+    return "\n".join([
+        machine(),
+        f"log        {path} ({finished} laps finished, {len(session.states['t'])} states)",
+        f"open       {' '.join(f'{t:.2f}' for t in times)} s from the command to its address",
+        f"worst      {worst:.2f} s (budget {BUDGET_VIEW_OPEN_S:.0f} s for a 12-lap session); "
+        f"{'within budget' if worst <= BUDGET_VIEW_OPEN_S else 'OVER BUDGET'}",
+    ])

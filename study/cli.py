@@ -494,6 +494,29 @@ def _bench_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _view(args: argparse.Namespace) -> int:
+    from study.replay import ReplayError
+    from study.viewer import ViewerConfig, check_logs, serve
+
+    try:
+        paths = check_logs(args.logs)
+        serve(paths, ViewerConfig(host=args.host, port=args.port))
+    except ReplayError as exc:
+        raise CliError(str(exc)) from None
+    return 0
+
+
+def _bench_view(args: argparse.Namespace) -> int:
+    from study.bench import bench_view
+    from study.replay import ReplayError
+
+    try:
+        print(bench_view(args.log, args.repeats))
+    except ReplayError as exc:
+        raise CliError(str(exc)) from None
+    return 0
+
+
 def _bench_raceline(args: argparse.Namespace) -> int:
     from study.bench import bench_raceline
 
@@ -656,6 +679,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--png", help="figure (default: beside the CSV)")
     p.set_defaults(func=_raceline)
 
+    p = sub.add_parser("view", help="review logs in a browser: replay, ghost, coach, telemetry",
+                       description="Serve a browser viewer of MCAP logs and print its address. "
+                                   "The first log is replayed; the others can be chosen, or "
+                                   "raced as a ghost (the second one is, at start). Only the "
+                                   "logs named here are served.")
+    p.add_argument("logs", nargs="+", help="MCAP logs (a study's: DIR/logs/*.mcap)")
+    p.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free "
+                                                           "one if it is taken)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1, this machine only)")
+    p.set_defaults(func=_view)
+
     validate = sub.add_parser("validate", help="validate models against published figures",
                               description="Validate models against published figures.")
     validate_sub = validate.add_subparsers(dest="validate_command", required=True,
@@ -688,6 +723,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--track", default=DEFAULT_TRACK, help="bundled track with a shipped line")
     p.add_argument("--seconds", type=float, default=40.0, help="simulated time")
     p.set_defaults(func=_bench_expert)
+    p = bench_sub.add_parser("view", help="time for the viewer to open a log (budget 3 s for a "
+                                          "12-lap session)")
+    p.add_argument("log", help="the MCAP log to open (a study's subject log has 12 laps)")
+    p.add_argument("--repeats", type=int, default=3, help="openings to time (default 3)")
+    p.set_defaults(func=_bench_view)
     p = bench_sub.add_parser("study", help="the default study end to end (budget 10 minutes)")
     p.add_argument("--config", default="paper", help="study file or bundled study (default paper)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")

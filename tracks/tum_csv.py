@@ -28,13 +28,14 @@ DEFAULT_SMOOTHING_WAVELENGTH_M = 20.0
 OPEN_LOOP_FACTOR = 4.0
 
 
-def _parse(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise TrackFileError(path, "file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TrackFileError(path, f"cannot read: {exc}") from None
+def _parse(path: Path, text: str | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    if text is None:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise TrackFileError(path, "file not found") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise TrackFileError(path, f"cannot read: {exc}") from None
     lines = text.splitlines()
     header_row = next((i for i, ln in enumerate(lines) if ln.strip()), None)
     if header_row is None:
@@ -153,10 +154,12 @@ def check_geometry(path: Path, x: np.ndarray, y: np.ndarray, w_right: np.ndarray
 def read_tum_csv(path: str | Path, *, name: str | None = None, source: str | None = None,
                  smoothing_wavelength_m: float = DEFAULT_SMOOTHING_WAVELENGTH_M, ds_m: float = 1.0,
                  mu_track: float = DEFAULT_MU_TRACK,
-                 mu_offtrack: float = DEFAULT_MU_OFFTRACK) -> Track:
-    """Read and check a TUM CSV track; ``smoothing_wavelength_m=0`` keeps the rows exactly."""
+                 mu_offtrack: float = DEFAULT_MU_OFFTRACK, text: str | None = None) -> Track:
+    """Read and check a TUM CSV track; ``smoothing_wavelength_m=0`` keeps the rows exactly.
+    With ``text``, that is the file's content and ``path`` only names it in errors (a log's
+    attachment)."""
     path = Path(path)
-    cols, rows = _parse(path)
+    cols, rows = _parse(path, text)
     x, y = cols["x_m"], cols["y_m"]
     wr, wl = cols["w_tr_right_m"], cols["w_tr_left_m"]
     keep = check_geometry(path, x, y, wr, wl, rows)

@@ -19,24 +19,7 @@ from study.protocol import StudyError, bundled_studies, load_study, subjects
 from study.runner import PhaseGate, chunks, log_path, pending
 from study.statistics import compare, hedges_g, mixed_effects, subjects_for_power
 
-GROUPS = """
-[[groups]]
-name = "placebo"
-condition = "placebo"
-subjects = 1
-
-[[groups]]
-name = "none"
-condition = "none"
-subjects = 1
-"""
-TINY = 'name = "tiny"\nseed = 4\n[phases]\npractice = 1\ntraining = 1\nretention = 1\n' + GROUPS
-
-
-def _file(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
-    path = tmp_path / name
-    path.write_text(text, encoding="utf-8")
-    return path
+from tests.study.conftest import TINY, _file
 
 
 @pytest.mark.parametrize("text, named", [
@@ -136,18 +119,6 @@ def test_statistics_against_known_values() -> None:
     trials = offsets[:, None] + rng.normal(0, 0.01, (16, 6)) + np.repeat([0.2, 0.0], 8)[:, None]
     effect, p = mixed_effects(trials, np.repeat([1.0, 0.0], 8))
     assert effect == pytest.approx(0.2, abs=0.06) and p < 0.01
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    """A placebo subject against an uncoached one, a lap a phase, driven through the command."""
-    if shipped_coach() is None:
-        pytest.skip("no coach checkpoint shipped in assets/coach")
-    tmp = tmp_path_factory.mktemp("study")
-    path = _file(tmp, TINY)
-    out = tmp / "out"
-    assert main(["study", "--config", str(path), "--out", str(out), "--workers", "2"]) == 0
-    return load_study(path), out
 
 
 def test_each_subject_is_logged_with_its_group_and_the_phase_of_each_lap(tiny) -> None:

@@ -1,0 +1,175 @@
+"""Fast reads of chosen numeric fields of a finished log's topics, for the viewer's open time.
+
+``read_log`` walks every record through the mcap library and decodes every message into Python
+objects: about 12 s for a 12-lap session log (67,000 states and as many controls). A replay needs
+a dozen numbers per message, so this module takes the summary's chunk index and each chunk's
+message index (written by ``mcap.writer.Writer``), slices the wanted channels' messages out of the
+decompressed chunks by their indexed offsets, and decodes each topic in one msgspec call into
+structs of only the wanted fields: under a second for the same log.
+
+A log without a usable summary (a killed run's ``.partial``, a cut copy) falls back to
+``read_log``, which reads it up to its last complete chunk.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import zstandard
+from mcap.reader import SeekingReader
+
+from sim.recording import LOG_TIME_COLUMN, LogFileError, read_log
+
+_CHUNK_OPCODE = 0x06
+_MESSAGE_INDEX_OPCODE = 0x07
+_MESSAGE_OPCODE = 0x05
+# a message record: opcode u8, length u64, channel u16, sequence u32, log time u64, publish u64
+_MESSAGE_DATA_OFFSET = 1 + 8 + 2 + 4 + 8 + 8
+
+
+def read_numeric(path: str | Path, wanted: Mapping[str, Sequence[str]]
+                 ) -> dict[str, dict[str, np.ndarray]]:
+    """topic -> field -> float64 array (JSON null as NaN) plus ``log_time_ns``, for each wanted
+    topic that has messages, in log-time order (ties in write order), as ``read_log`` gives.
+
+    Raises:
+      LogFileError: the file is missing, not MCAP, corrupt, or a wanted field is absent.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as file:
+            data = file.read()
+    except FileNotFoundError:
+        raise LogFileError(path, "no such file") from None
+    except IsADirectoryError:
+        raise LogFileError(path, "is a directory, not an MCAP log") from None
+    except OSError as error:
+        raise LogFileError(path, f"cannot open: {error.strerror or error}") from None
+    raw = _indexed_messages(path, data, wanted)
+    if raw is None:
+        return _via_read_log(path, wanted)
+    out = {}
+    for topic, (payload, times) in raw.items():
+        fields = list(wanted[topic])
+        struct_type = msgspec.defstruct("Row", [(name, float | None) for name in fields])
+        try:
+            rows = msgspec.json.decode(payload, type=list[struct_type])
+        except msgspec.ValidationError as error:
+            raise LogFileError(path, f"topic {topic}: {error}") from None
+        except msgspec.DecodeError as error:
+            raise LogFileError(path, f"topic {topic}: a message is not valid JSON: "
+                                     f"{error}") from None
+        table = np.array([msgspec.structs.astuple(row) for row in rows], dtype=np.float64)
+        table = table.reshape(len(rows), len(fields))
+        columns = {name: table[:, k].copy() for k, name in enumerate(fields)}
+        columns[LOG_TIME_COLUMN] = times
+        out[topic] = columns
+    return out
+
+
+def _via_read_log(path: Path, wanted: Mapping[str, Sequence[str]]
+                  ) -> dict[str, dict[str, np.ndarray]]:
+    log = read_log(path, topics=list(wanted))
+    out = {}
+    for topic, fields in wanted.items():
+        columns = log.topics.get(topic)
+        if columns is None:
+            continue
+        missing = [name for name in fields if name not in columns]
+        if missing:
+            raise LogFileError(path, f"topic {topic}: messages lack field {missing[0]!r}")
+        out[topic] = {name: np.asarray(columns[name], dtype=np.float64) for name in fields}
+        out[topic][LOG_TIME_COLUMN] = columns[LOG_TIME_COLUMN]
+    return out
+
+
+def _indexed_messages(path: Path, data: bytes, wanted: Mapping[str, Sequence[str]]
+                      ) -> dict[str, tuple[bytes, np.ndarray]] | None:
+    """topic -> (a JSON array of its messages, their log times), or None without an index."""
+    import io
+
+    try:
+        summary = SeekingReader(io.BytesIO(data), validate_crcs=True).get_summary()
+    except Exception:  # noqa: BLE001 - no readable summary: the slow reader decides
+        return None
+    if summary is None or not summary.chunk_indexes:
+        return None
+    channel_topic = {c.id: c.topic for c in summary.channels.values() if c.topic in wanted}
+    for cid in channel_topic:
+        if summary.channels[cid].message_encoding != "json":
+            raise LogFileError(path, f"topic {channel_topic[cid]}: message encoding "
+                                     f"{summary.channels[cid].message_encoding!r} is not json")
+    parts: dict[int, list[bytes]] = {cid: [] for cid in channel_topic}
+    keys: dict[int, list[np.ndarray]] = {cid: [] for cid in channel_topic}
+    decompressor = zstandard.ZstdDecompressor()
+    try:
+        for index in summary.chunk_indexes:
+            present = [cid for cid in channel_topic if cid in index.message_index_offsets]
+            if not present:
+                continue
+            records = _chunk_records(data, index.chunk_start_offset, decompressor)
+            view = np.frombuffer(records, dtype=np.uint8)
+            for cid in present:
+                pairs = _message_index(data, index.message_index_offsets[cid], cid)
+                offsets = pairs[:, 1].astype(np.int64)
+                if len(offsets) and (offsets.max() + _MESSAGE_DATA_OFFSET > len(records)
+                                     or np.any(view[offsets] != _MESSAGE_OPCODE)):
+                    raise ValueError("a message index points outside its chunk's messages")
+                lengths = view[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
+                ends = offsets + 9 + lengths.astype(np.int64)
+                if np.any(ends > len(records)):
+                    raise ValueError("a message runs past its chunk")
+                starts = offsets + _MESSAGE_DATA_OFFSET
+                parts[cid].extend(records[a:b] for a, b in zip(starts.tolist(), ends.tolist()))
+                # sort keys: log time, then write order (chunk start, offset in the chunk)
+                keys[cid].append(np.column_stack([
+                    pairs[:, 0].astype(np.int64),
+                    np.full(len(pairs), index.chunk_start_offset, dtype=np.int64), offsets]))
+    except (ValueError, struct.error, zstandard.ZstdError) as error:
+        raise LogFileError(path, f"corrupt MCAP log: {error}") from None
+    out = {}
+    for cid, topic in channel_topic.items():
+        if not parts[cid]:
+            continue
+        key = np.concatenate(keys[cid])
+        order = np.lexsort((key[:, 2], key[:, 1], key[:, 0]))
+        chunks = parts[cid]
+        payload = b"[" + b",".join(chunks[i] for i in order.tolist()) + b"]"
+        out[topic] = (payload, key[order, 0])
+    return out
+
+
+def _chunk_records(data: bytes, start: int, decompressor) -> bytes:
+    """The records of the chunk record at ``start``, decompressed and checked against its CRC."""
+    opcode, _length, _t0, _t1, size, crc, name_len = struct.unpack_from("<BQQQQII", data, start)
+    if opcode != _CHUNK_OPCODE:
+        raise ValueError(f"no chunk record at offset {start}")
+    pos = start + struct.calcsize("<BQQQQII")
+    compression = bytes(data[pos:pos + name_len]).decode()
+    pos += name_len
+    (records_len,) = struct.unpack_from("<Q", data, pos)
+    pos += 8
+    payload = data[pos:pos + records_len]
+    if compression == "zstd":
+        records = decompressor.decompress(payload, max_output_size=size)
+    elif compression == "":
+        records = bytes(payload)
+    else:
+        raise ValueError(f"chunk compression {compression!r} is not read here")
+    if len(records) != size or (crc and zlib.crc32(records) != crc):
+        raise ValueError(f"chunk at offset {start} fails its size or CRC check")
+    return records
+
+
+def _message_index(data: bytes, offset: int, channel_id: int) -> np.ndarray:
+    """[messages, 2] (log time, offset in the chunk's records) of one message-index record."""
+    opcode, _length, cid, nbytes = struct.unpack_from("<BQHI", data, offset)
+    if opcode != _MESSAGE_INDEX_OPCODE or cid != channel_id or nbytes % 16:
+        raise ValueError(f"no message index of channel {channel_id} at offset {offset}")
+    return np.frombuffer(data, dtype="<u8", count=nbytes // 8,
+                         offset=offset + struct.calcsize("<BQHI")).reshape(-1, 2)

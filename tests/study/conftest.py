@@ -1,0 +1,43 @@
+"""Fixtures of the study tests: a tiny study driven once through the command, whose logs the
+study's and the viewer's tests both read."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from study.cli import main
+from study.coaching import shipped_coach
+from study.protocol import load_study
+
+GROUPS = """
+[[groups]]
+name = "placebo"
+condition = "placebo"
+subjects = 1
+
+[[groups]]
+name = "none"
+condition = "none"
+subjects = 1
+"""
+TINY = 'name = "tiny"\nseed = 4\n[phases]\npractice = 1\ntraining = 1\nretention = 1\n' + GROUPS
+
+
+def _file(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny(tmp_path_factory):
+    """A placebo subject against an uncoached one, a lap a phase, driven through the command."""
+    if shipped_coach() is None:
+        pytest.skip("no coach checkpoint shipped in assets/coach")
+    tmp = tmp_path_factory.mktemp("study")
+    path = _file(tmp, TINY)
+    out = tmp / "out"
+    assert main(["study", "--config", str(path), "--out", str(out), "--workers", "2"]) == 0
+    return load_study(path), out
