@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from drivers.ocp_vehicle import KN, NR, OcpVehicle, dynamics
-from drivers.raceline import RacingLine
+from drivers.raceline_csv import RacingLine
 from sim.cars import Controls
 from sim.run import Observation
 from tracks.geometry import Track

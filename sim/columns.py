@@ -104,43 +104,48 @@ def _indexed_messages(path: Path, data: bytes, wanted: Mapping[str, Sequence[str
         if summary.channels[cid].message_encoding != "json":
             raise LogFileError(path, f"topic {channel_topic[cid]}: message encoding "
                                      f"{summary.channels[cid].message_encoding!r} is not json")
-    parts: dict[int, list[bytes]] = {cid: [] for cid in channel_topic}
-    keys: dict[int, list[np.ndarray]] = {cid: [] for cid in channel_topic}
+    # per chunk only what must be: decompress, check, and take its message indexes; the
+    # offsets are then handled for all chunks at once in one buffer
+    blocks: list[bytes] = []
+    pairs: dict[int, list[np.ndarray]] = {cid: [] for cid in channel_topic}
     decompressor = zstandard.ZstdDecompressor()
+    base = 0
     try:
-        for index in summary.chunk_indexes:
+        for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
             present = [cid for cid in channel_topic if cid in index.message_index_offsets]
             if not present:
                 continue
             records = _chunk_records(data, index.chunk_start_offset, decompressor)
-            view = np.frombuffer(records, dtype=np.uint8)
             for cid in present:
-                pairs = _message_index(data, index.message_index_offsets[cid], cid)
-                offsets = pairs[:, 1].astype(np.int64)
-                if len(offsets) and (offsets.max() + _MESSAGE_DATA_OFFSET > len(records)
-                                     or np.any(view[offsets] != _MESSAGE_OPCODE)):
+                found = _message_index(data, index.message_index_offsets[cid], cid)
+                if len(found) and int(found[:, 1].max()) + _MESSAGE_DATA_OFFSET > len(records):
                     raise ValueError("a message index points outside its chunk's messages")
-                lengths = view[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
-                ends = offsets + 9 + lengths.astype(np.int64)
-                if np.any(ends > len(records)):
-                    raise ValueError("a message runs past its chunk")
-                starts = offsets + _MESSAGE_DATA_OFFSET
-                parts[cid].extend(records[a:b] for a, b in zip(starts.tolist(), ends.tolist()))
-                # sort keys: log time, then write order (chunk start, offset in the chunk)
-                keys[cid].append(np.column_stack([
-                    pairs[:, 0].astype(np.int64),
-                    np.full(len(pairs), index.chunk_start_offset, dtype=np.int64), offsets]))
+                found = found.astype(np.int64)
+                found[:, 1] += base
+                pairs[cid].append(found)
+            blocks.append(records)
+            base += len(records)
+        whole = b"".join(blocks)
+        view = np.frombuffer(whole, dtype=np.uint8)
+        out = {}
+        for cid, topic in channel_topic.items():
+            if not pairs[cid]:
+                continue
+            found = np.concatenate(pairs[cid])
+            # log time, then write order (the chunks are in file order, and so is the buffer)
+            found = found[np.lexsort((found[:, 1], found[:, 0]))]
+            offsets = found[:, 1]
+            if np.any(view[offsets] != _MESSAGE_OPCODE):
+                raise ValueError("a message index points at a record that is not a message")
+            lengths = view[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
+            ends = offsets + 9 + lengths.astype(np.int64)
+            if np.any(ends > len(whole)):
+                raise ValueError("a message runs past its chunk")
+            starts = (offsets + _MESSAGE_DATA_OFFSET).tolist()
+            payload = b"[" + b",".join([whole[a:b] for a, b in zip(starts, ends.tolist())]) + b"]"
+            out[topic] = (payload, found[:, 0])
     except (ValueError, struct.error, zstandard.ZstdError) as error:
         raise LogFileError(path, f"corrupt MCAP log: {error}") from None
-    out = {}
-    for cid, topic in channel_topic.items():
-        if not parts[cid]:
-            continue
-        key = np.concatenate(keys[cid])
-        order = np.lexsort((key[:, 2], key[:, 1], key[:, 0]))
-        chunks = parts[cid]
-        payload = b"[" + b",".join(chunks[i] for i in order.tolist()) + b"]"
-        out[topic] = (payload, key[order, 0])
     return out
 
 

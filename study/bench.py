@@ -131,7 +131,7 @@ BUDGET_NMPC_P99_MS = 20.0
 def bench_expert(track_name: str = "thunderhill_west", seconds: float = 40.0) -> str:
     """Closed-loop NMPC solve times of the expert on the simulator, with its fallback count."""
     from drivers.expert import ExpertDriver
-    from drivers.raceline import read_raceline_csv, shipped_path
+    from drivers.raceline_csv import read_raceline_csv, shipped_path
     from sim.run import drive
 
     track, params = load_track(track_name), load_vehicle()
@@ -171,7 +171,7 @@ def bench_coach(checkpoint: str | None = None) -> str:
     from coach.model import CoachNet, ModelConfig, Normaliser
     from coach.online import Coach, ModelTeacher
     from coach.train import Checkpoint, load_checkpoint
-    from drivers.raceline import read_raceline_csv, shipped_path
+    from drivers.raceline_csv import read_raceline_csv, shipped_path
     from sim.run import Observation
     from study.coaching import shipped_coach
 
@@ -296,8 +296,7 @@ def bench_view(log: str, repeats: int = 3) -> str:
     import subprocess
     import sys
 
-    from study.replay import load_session
-    from study.viewer import check_logs
+    from study.replay import check_logs, load_session
 
     path = check_logs([log])[0]
     session = load_session(path)

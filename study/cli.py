@@ -7,15 +7,17 @@ import json
 import sys
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from drivers.raceline import RacelineError
+# only light modules here: `view` must open a log within its budget, and the track, solver and
+# simulation stacks cost seconds to import; each command imports what it uses
 from sim.recording import LogFileError
-from study.validate import ScenarioLogError
-from tracks.catalog import DEFAULT_TRACK, bundled_dir, list_tracks, load_track, write_track
-from tracks.errors import TrackFileError
-from tracks.geometry import Track
 from vehicles.params import ParameterError, load_vehicle
+
+if TYPE_CHECKING:
+    from tracks.geometry import Track
 
 DRIVERS = ("path_follower", "accel", "braking", "step_steer", "rest", "expert", "human")
 
@@ -44,6 +46,8 @@ def _summary(track: Track) -> list[str]:
 
 
 def _track_list(args: argparse.Namespace) -> int:
+    from tracks.catalog import DEFAULT_TRACK, list_tracks, load_track
+
     for name in list_tracks():
         track = load_track(name)
         default = "  (default)" if name == DEFAULT_TRACK else ""
@@ -53,6 +57,7 @@ def _track_list(args: argparse.Namespace) -> int:
 
 def _track_show(args: argparse.Namespace) -> int:
     from study.figures import plan_view
+    from tracks.catalog import load_track
 
     import mujoco
 
@@ -74,6 +79,7 @@ def _track_show(args: argparse.Namespace) -> int:
 
 
 def _track_build(args: argparse.Namespace) -> int:
+    from tracks.catalog import bundled_dir, write_track
     from tracks.thunderhill import build_thunderhill_west
 
     builders = {"thunderhill_west": build_thunderhill_west}
@@ -114,6 +120,7 @@ def _drive(args: argparse.Namespace) -> int:
     from drivers.scripted import BrakeFromSpeed, PathFollower, PedalSchedule, StepSteer
     from sim.run import drive
     from sim.world import build_world
+    from tracks.catalog import load_track
 
     params = load_vehicle(args.vehicle)
     out = Path(args.out)
@@ -171,6 +178,7 @@ def _raceline(args: argparse.Namespace) -> int:
     from drivers.raceline import (RacelineSettings, cache_key, solve_raceline,
                                   write_raceline_csv)
     from study.figures import raceline_view
+    from tracks.catalog import load_track
 
     track = load_track(args.track)
     params = load_vehicle(args.vehicle)
@@ -219,8 +227,8 @@ def _human(track: Track, params, world, args):
 def _racing_line(track: Track, params):
     """The track's racing line: the shipped one, else a cached or fresh solve; and its file."""
     from drivers.expert import cache_dir
-    from drivers.raceline import (RacelineSettings, cache_key, cached_raceline, read_meta,
-                                  read_raceline_csv, shipped_path)
+    from drivers.raceline import RacelineSettings, cache_key, cached_raceline
+    from drivers.raceline_csv import read_meta, read_raceline_csv, shipped_path
 
     shipped = shipped_path(track.name, params.name)
     if shipped.exists() and read_meta(shipped).get("key") == cache_key(track, params,
@@ -266,10 +274,11 @@ def _dataset(args: argparse.Namespace) -> int:
 def _population(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from drivers.raceline import read_raceline_csv, shipped_path
+    from drivers.raceline_csv import read_raceline_csv, shipped_path
     from study.instruction_effects import EffectsError
     from study.population import (PopulationConfig, PopulationError, check_folder,
                                   drive_population, reference_lap_s, write_summary)
+    from tracks.catalog import load_track
 
     cfg = PopulationConfig(track=args.track, vehicle=args.vehicle, students=args.students,
                            laps=args.laps, seed=args.seed, coach=args.coach, gamma=args.gamma)
@@ -495,12 +504,21 @@ def _bench_study(args: argparse.Namespace) -> int:
 
 
 def _view(args: argparse.Namespace) -> int:
-    from study.replay import ReplayError
-    from study.viewer import ViewerConfig, check_logs, serve
+    import time
 
+    from study.replay import ParallelRead, ReplayError, check_logs, session_from
+
+    started_s = time.perf_counter()
     try:
         paths = check_logs(args.logs)
-        serve(paths, ViewerConfig(host=args.host, port=args.port))
+        # the first log's states are read in a second process while this one imports the
+        # track, MuJoCo and viser: on two cores that saves a second of the open time
+        reading = ParallelRead(paths[0])
+        from study.viewer import ViewerConfig, serve
+
+        first = session_from(reading.result())
+        serve(paths, ViewerConfig(host=args.host, port=args.port), first=first,
+              started_s=started_s)
     except ReplayError as exc:
         raise CliError(str(exc)) from None
     return 0
@@ -535,6 +553,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="trackcoach",
         description="MuJoCo vehicle-dynamics harness for computational driving coaching.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    from tracks.catalog import DEFAULT_TRACK
 
     track = sub.add_parser("track", help="list, show and build tracks",
                            description="List, show and build race tracks.")
@@ -680,16 +699,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_raceline)
 
     p = sub.add_parser("view", help="review logs in a browser: replay, ghost, coach, telemetry",
-                       description="Serve a browser viewer of MCAP logs and print its address. "
-                                   "The first log is replayed; the others can be chosen, or "
-                                   "raced as a ghost (the second one is, at start). Only the "
-                                   "logs named here are served.")
-    p.add_argument("logs", nargs="+", help="MCAP logs (a study's: DIR/logs/*.mcap)")
-    p.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free "
-                                                           "one if it is taken)")
-    p.add_argument("--host", default="127.0.0.1",
-                   help="address to listen on (default 127.0.0.1, this machine only)")
-    p.set_defaults(func=_view)
+                       description=VIEW_DESCRIPTION)
+    _view_arguments(p)
 
     validate = sub.add_parser("validate", help="validate models against published figures",
                               description="Validate models against published figures.")
@@ -736,13 +747,46 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _user_errors() -> tuple[type[Exception], ...]:
+    """The errors that are the user's input, reported in one line. An error class of a module
+    that was never imported is not looked up: the command cannot have raised it, and importing
+    it costs ``view`` its open time."""
+    errors = [ParameterError, LogFileError, CliError]
+    for module, name in (("tracks.errors", "TrackFileError"),
+                         ("drivers.raceline_csv", "RacelineError"),
+                         ("study.validate", "ScenarioLogError")):
+        if module in sys.modules:
+            errors.append(getattr(sys.modules[module], name))
+    return tuple(errors)
+
+
+def _view_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("logs", nargs="+", help="MCAP logs (a study's: DIR/logs/*.mcap)")
+    p.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free "
+                                                           "one if it is taken)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1, this machine only)")
+    p.set_defaults(func=_view)
+
+
+VIEW_DESCRIPTION = ("Serve a browser viewer of MCAP logs and print its address. The first log is "
+                    "replayed; the others can be chosen, or raced as a ghost (the second one is, "
+                    "at start). Only the logs named here are served.")
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["view"]:
+        # the viewer's open time: its own parser, so that building every command's (which
+        # imports the track stack for defaults) does not delay it
+        parser = argparse.ArgumentParser(prog="trackcoach view", description=VIEW_DESCRIPTION)
+        _view_arguments(parser)
+        args = parser.parse_args(argv[1:])
+    else:
+        args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (TrackFileError, ParameterError, LogFileError, RacelineError, ScenarioLogError,
-            CliError) as exc:
+    except _user_errors() as exc:
         print(f"trackcoach: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except OSError as exc:  # a path that cannot be written or read: the file and the reason

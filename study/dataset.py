@@ -121,7 +121,7 @@ def build_shard(cfg: DatasetConfig, index: int, directory: str | Path) -> dict:
     """Drive shard ``index``'s session, cut its windows and write the shard; returns its
     manifest entry. Deterministic per (cfg.seed, index)."""
     from drivers.human import HumanDriver, sample_population
-    from drivers.raceline import read_raceline_csv, shipped_path
+    from drivers.raceline_csv import read_raceline_csv, shipped_path
     from sim.recording import read_log
     from sim.run import drive
     from sim.world import build_world

@@ -101,7 +101,7 @@ def _drive_chunk(job, queue=None) -> list[int]:
     ``study.parallel`` job: (config, ids, folder))."""
     cfg, ids, directory = job
     from drivers.human import HumanDriver, sample_population
-    from drivers.raceline import read_raceline_csv, shipped_path
+    from drivers.raceline_csv import read_raceline_csv, shipped_path
     from sim.run import drive
     from sim.world import build_world
     from study.coaching import CoachedDriver, teacher_for
@@ -153,7 +153,7 @@ def drive_population(cfg: PopulationConfig, directory: str | Path, workers: int 
                      progress=None) -> list[Path]:
     """Drive the population (over ``workers`` processes, the cores by default) and return its
     logs; ``progress(k)`` is called as laps complete, ``k`` at a time."""
-    from drivers.raceline import shipped_path
+    from drivers.raceline_csv import shipped_path
     from study.parallel import run_jobs
     from tracks.catalog import load_track
     from vehicles.params import load_vehicle

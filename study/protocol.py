@@ -268,7 +268,7 @@ def _checkpoint(path: Path, field: str, given) -> str:
 
 def _check_world(path: Path, cfg: StudyConfig) -> None:
     """The track, vehicle and racing line the study needs exist."""
-    from drivers.raceline import shipped_path
+    from drivers.raceline_csv import shipped_path
     from tracks.catalog import load_track
     from tracks.errors import TrackFileError
     from vehicles.params import ParameterError, load_vehicle

@@ -13,16 +13,22 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from drivers.raceline import RacelineError, RacingLine, read_raceline_csv
 from sim.columns import read_numeric
-from sim.recording import (LOG_TIME_COLUMN, TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_LAP,
-                           TOPIC_STATE, LogFileError, read_log)
-from tracks.errors import TrackFileError
-from tracks.geometry import Track
-from tracks.tum_csv import read_tum_csv
+from sim.recording import (INSTRUCTION_CATEGORIES as CATEGORIES, LOG_TIME_COLUMN, MCAP_MAGIC,
+                           TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_LAP, TOPIC_STATE,
+                           LogFileError, RunLog, read_log)
+
+if TYPE_CHECKING:
+    from drivers.raceline_csv import RacingLine
+    from tracks.geometry import Track
+
+# Reading a log (``read_session``) imports only numpy and the log readers, so that the viewer can
+# read its first log in a second process while it imports the track and 3D stacks; turning the
+# columns into a session (``session_from``) imports those.
 
 STATE_FIELDS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "speed", "ax", "ay", "s", "n",
                 "lap", "wheels_off")
@@ -241,12 +247,26 @@ def quaternion_zyx(roll, pitch, yaw) -> np.ndarray:
                      cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
 
 
-def load_session(path: str | Path) -> Session:
-    """Reads a log for replay.
+@dataclass(frozen=True, eq=False)
+class SessionData:
+    """What a replay reads from a log, before it becomes a ``Session``.
+
+    Attributes:
+      path: the log.
+      numeric: topic -> field -> array of the states and controls (``sim.columns``).
+      log: the log's metadata, attachments, laps and instructions.
+    """
+
+    path: Path
+    numeric: dict[str, dict[str, np.ndarray]]
+    log: RunLog
+
+
+def read_session(path: str | Path) -> SessionData:
+    """Reads what a replay needs from a log (light imports: safe in a worker process).
 
     Raises:
-      ReplayError: the file is not a readable log, or lacks the states, the track attachment or
-        a field the replay needs; one line naming the file and what is missing.
+      ReplayError: the file is not a readable log; one line naming it.
     """
     path = Path(path)
     try:
@@ -255,6 +275,55 @@ def load_session(path: str | Path) -> Session:
         log = read_log(path, topics=[TOPIC_LAP, TOPIC_INSTRUCTION])
     except LogFileError as error:
         raise ReplayError(str(error)) from None
+    return SessionData(path=path, numeric=numeric, log=log)
+
+
+def _read_columns(path: Path) -> dict[str, dict[str, np.ndarray]]:
+    try:
+        return read_numeric(path, {TOPIC_STATE: STATE_FIELDS, TOPIC_CONTROLS: CONTROL_FIELDS})
+    except LogFileError as error:
+        raise ReplayError(str(error)) from None
+
+
+class ParallelRead:
+    """A log read beside other work: its states and controls (the bulk) in a second process,
+    started here, the few laps and instructions by ``result()`` in this one, which meanwhile is
+    free to import what it needs (the viewer's track, MuJoCo and 3D stacks). The process is
+    forked, so start it before any thread."""
+
+    def __init__(self, path: str | Path) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.path = Path(path)
+        self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"))
+        self._columns = self._pool.submit(_read_columns, self.path)
+
+    def result(self) -> SessionData:
+        try:
+            try:
+                log = read_log(self.path, topics=[TOPIC_LAP, TOPIC_INSTRUCTION])
+            except LogFileError as error:
+                raise ReplayError(str(error)) from None
+            numeric = self._columns.result()
+        finally:
+            self._pool.shutdown(cancel_futures=True)
+        return SessionData(path=self.path, numeric=numeric, log=log)
+
+
+def load_session(path: str | Path) -> Session:
+    """Reads a log for replay.
+
+    Raises:
+      ReplayError: the file is not a readable log, or lacks the states, the track attachment or
+        a field the replay needs; one line naming the file and what is missing.
+    """
+    return session_from(read_session(path))
+
+
+def session_from(data: SessionData) -> Session:
+    """The session of what ``read_session`` read (see ``load_session``)."""
+    path, numeric, log = data.path, data.numeric, data.log
     states = numeric.get(TOPIC_STATE)
     if states is None or len(states["t"]) < 2:
         raise ReplayError(f"{path}: {TOPIC_STATE}: no vehicle states to replay")
@@ -286,6 +355,9 @@ def _matched_controls(controls: dict[str, np.ndarray] | None, states: dict[str, 
 
 
 def _attached_track(path: Path, attachments: dict[str, bytes], metadata: dict[str, str]) -> Track:
+    from tracks.errors import TrackFileError
+    from tracks.tum_csv import read_tum_csv
+
     data = attachments.get(TRACK_ATTACHMENT)
     if data is None:
         raise ReplayError(f"{path}: attachment {TRACK_ATTACHMENT}: missing (a log carries its "
@@ -303,6 +375,8 @@ def _attached_track(path: Path, attachments: dict[str, bytes], metadata: dict[st
 
 
 def _attached_raceline(path: Path, attachments: dict[str, bytes]) -> RacingLine | None:
+    from drivers.raceline_csv import RacelineError, read_raceline_csv
+
     data = attachments.get(RACELINE_ATTACHMENT)
     if data is None:
         return None
@@ -353,9 +427,12 @@ def _instructions(path: Path, topic: dict[str, np.ndarray] | None,
             raise ReplayError(f"{path}: {TOPIC_INSTRUCTION}: messages lack field {name!r}")
     category = topic["category"].astype(object)
     probability = np.full(len(category), np.nan)
+    columns = [topic[f"probabilities.{c}"] for c in CATEGORIES if f"probabilities.{c}" in topic]
+    # a source with no probabilities (the oracle, the placebo) logs zeros: none given, not p 0
+    given = np.sum(columns, axis=0) > 0 if columns else np.zeros(len(category), bool)
     for i, name in enumerate(category):
         column = topic.get(f"probabilities.{name}")
-        if column is not None:
+        if column is not None and given[i]:
             probability[i] = column[i]
     row = np.searchsorted(states[LOG_TIME_COLUMN], topic[LOG_TIME_COLUMN], side="right") - 1
     row = np.clip(row, 0, len(states["t"]) - 1)
@@ -380,3 +457,28 @@ def describe(session: Session) -> str:
 
 def metadata_json(session: Session) -> str:
     return json.dumps(session.metadata, indent=1, sort_keys=True)
+
+
+def check_logs(paths: list[str | Path]) -> list[Path]:
+    """The paths as logs to serve, each checked to be a readable file that starts like MCAP.
+
+    Raises:
+      ReplayError: one line naming the first path that is not.
+    """
+    out = []
+    for raw in paths:
+        path = Path(raw)
+        if not path.exists():
+            raise ReplayError(f"{path}: no such file")
+        if not path.is_file():
+            raise ReplayError(f"{path}: not a file (give the logs, e.g. DIR/logs/*.mcap)")
+        try:
+            with open(path, "rb") as file:
+                head = file.read(len(MCAP_MAGIC))
+        except OSError as error:
+            raise ReplayError(f"{path}: cannot read: {error.strerror or error}") from None
+        if head != MCAP_MAGIC:
+            raise ReplayError(f"{path}: not an MCAP log (the file does not start with the MCAP "
+                              "magic bytes)")
+        out.append(path)
+    return out

@@ -22,13 +22,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
 import mujoco
 import numpy as np
-import trimesh
 import viser
 
-from sim.recording import MCAP_MAGIC
 from study.replay import (GRAVITY_MPS2, Lap, ReplayError, Session, describe, load_session,
                           metadata_json, reference_clock, time_delta)
 from tracks.heightfield import HeightfieldConfig, build_heightfield
@@ -118,30 +115,65 @@ def car_parts(params: VehicleParams) -> tuple[list[CarPart], np.ndarray]:
         mesh = _primitive(int(model.geom_type[g]), model.geom_size[g])
         if mesh is None:
             continue
-        pose = np.eye(4)
+        vertices, faces = mesh
         rot = np.zeros(9)
         mujoco.mju_quat2Mat(rot, model.geom_quat[g])
-        pose[:3, :3] = rot.reshape(3, 3)
-        pose[:3, 3] = model.geom_pos[g]
-        mesh.apply_transform(pose)
+        vertices = vertices @ rot.reshape(3, 3).T + model.geom_pos[g]
         rgb = tuple(int(round(255 * c)) for c in model.geom_rgba[g][:3])
-        parts.append(CarPart(wheel, np.asarray(mesh.vertices, np.float32),
-                             np.asarray(mesh.faces, np.uint32), rgb))
+        parts.append(CarPart(wheel, vertices.astype(np.float32), faces.astype(np.uint32), rgb))
     return parts, centres
 
 
-def _primitive(kind: int, size: np.ndarray) -> trimesh.Trimesh | None:
+def _primitive(kind: int, size: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Vertices and faces of a MuJoCo primitive in its own frame (None for other geoms)."""
     if kind == mujoco.mjtGeom.mjGEOM_BOX:
-        return trimesh.creation.box(extents=2.0 * size[:3])
-    if kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
-        mesh = trimesh.creation.icosphere(subdivisions=3)
-        mesh.apply_scale(size[:3])
-        return mesh
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+        faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                          [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+        return corners * size[:3], faces
+    if kind in (mujoco.mjtGeom.mjGEOM_ELLIPSOID, mujoco.mjtGeom.mjGEOM_SPHERE):
+        radii = size[:3] if kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID else np.full(3, size[0])
+        return _sphere(24, 14, radii)
     if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
-        return trimesh.creation.cylinder(radius=size[0], height=2.0 * size[1], sections=28)
-    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
-        return trimesh.creation.icosphere(subdivisions=2, radius=size[0])
+        return _cylinder(28, size[0], size[1])
     return None
+
+
+def _sphere(around: int, rings: int, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A UV sphere scaled to ``radii``: rings of ``around`` points between the two poles."""
+    polar = np.linspace(0.0, np.pi, rings + 1)[1:-1]
+    azimuth = np.linspace(0.0, 2 * np.pi, around, endpoint=False)
+    p, a = np.meshgrid(polar, azimuth, indexing="ij")
+    ring = np.stack([np.sin(p) * np.cos(a), np.sin(p) * np.sin(a), np.cos(p)], -1).reshape(-1, 3)
+    vertices = np.concatenate([[[0, 0, 1]], ring, [[0, 0, -1]]]) * radii
+    top, bottom = 0, len(vertices) - 1
+    j = np.arange(around)
+    k = (j + 1) % around
+    faces = [np.column_stack([np.full(around, top), 1 + j, 1 + k])]
+    for r in range(rings - 2):
+        a0, a1 = 1 + r * around, 1 + (r + 1) * around
+        faces.append(np.column_stack([a0 + j, a1 + j, a1 + k]))
+        faces.append(np.column_stack([a0 + j, a1 + k, a0 + k]))
+    last = 1 + (rings - 2) * around
+    faces.append(np.column_stack([last + j, np.full(around, bottom), last + k]))
+    return vertices, np.concatenate(faces)
+
+
+def _cylinder(around: int, radius: float, half_height: float) -> tuple[np.ndarray, np.ndarray]:
+    """A closed cylinder along z."""
+    a = np.linspace(0.0, 2 * np.pi, around, endpoint=False)
+    circle = np.column_stack([radius * np.cos(a), radius * np.sin(a)])
+    vertices = np.concatenate([np.column_stack([circle, np.full(around, half_height)]),
+                               np.column_stack([circle, np.full(around, -half_height)]),
+                               [[0, 0, half_height], [0, 0, -half_height]]])
+    j = np.arange(around)
+    k = (j + 1) % around
+    top, bottom = 2 * around, 2 * around + 1
+    faces = np.concatenate([np.column_stack([j, around + j, around + k]),
+                            np.column_stack([j, around + k, k]),
+                            np.column_stack([np.full(around, top), j, k]),
+                            np.column_stack([np.full(around, bottom), around + k, around + j])])
+    return vertices, faces
 
 
 def _vehicle(session: Session) -> VehicleParams:
@@ -189,6 +221,29 @@ def _polyline_segments(points: np.ndarray, closed: bool) -> np.ndarray:
     return np.stack([starts, ends], axis=1).astype(np.float32)
 
 
+# slow to fast: blue, cyan, green, yellow, red (a rainbow ramp, as lap-analysis tools colour
+# speed)
+SPEED_RAMP = np.array([[40, 60, 220], [0, 190, 230], [40, 200, 60], [250, 220, 0], [230, 30, 30]])
+
+
+def speed_colours(fraction: np.ndarray) -> np.ndarray:
+    """[k, 3] uint8 colours of speeds given as fractions (0 slowest, 1 fastest) of a range."""
+    stops = np.linspace(0.0, 1.0, len(SPEED_RAMP))
+    return np.column_stack([np.interp(fraction, stops, SPEED_RAMP[:, c])
+                            for c in range(3)]).astype(np.uint8)
+
+
+def _span(series: tuple[np.ndarray, ...]) -> tuple[float, float]:
+    """A y range holding every finite value of the series, with a margin."""
+    values = np.concatenate([np.asarray(v, float).ravel() for v in series])
+    values = values[np.isfinite(values)]
+    if not len(values):
+        return (-1.0, 1.0)
+    lo, hi = float(values.min()), float(values.max())
+    pad = 0.06 * (hi - lo) if hi > lo else 1.0
+    return (lo - pad, hi + pad)
+
+
 def _yaw_quaternion(angle_rad: float) -> tuple[float, float, float, float]:
     return (float(np.cos(angle_rad / 2)), 0.0, 0.0, float(np.sin(angle_rad / 2)))
 
@@ -196,13 +251,16 @@ def _yaw_quaternion(angle_rad: float) -> tuple[float, float, float, float]:
 class Viewer:
     """A viser server replaying the logs it was given."""
 
-    def __init__(self, paths: list[Path], config: ViewerConfig = ViewerConfig()) -> None:
+    def __init__(self, paths: list[Path], config: ViewerConfig = ViewerConfig(),
+                 first: Session | None = None, ghost_in_background: bool = True) -> None:
+        """``first`` is the first log's session if it was already read; the second log, the
+        ghost at start, is read after the page is ready when ``ghost_in_background``."""
         if not paths:
             raise ReplayError("view: give at least one log")
         self.config = config
         self.paths = list(paths)
         self._names = [self._name(i) for i in range(len(self.paths))]
-        self._sessions: dict[int, Session] = {}
+        self._sessions: dict[int, Session] = {} if first is None else {0: first}
         self._lock = threading.RLock()
         started = time.perf_counter()
         self.main = self._session(0)
@@ -226,12 +284,28 @@ class Viewer:
         self._ghost_car[0].visible = False
         self._build_gui()
         self._select_lap(self._lap)
-        if len(self.paths) > 1:
-            self._ghost_log.value = self._names[1]  # runs _select_ghost
         self.server.on_client_connect(self._on_connect)
         self.open_s = time.perf_counter() - started
         self._thread = threading.Thread(target=self._play_loop, daemon=True)
         self._thread.start()
+        self.ghost_ready = threading.Event()
+        if len(self.paths) > 1 and ghost_in_background:
+            threading.Thread(target=self._first_ghost, daemon=True).start()
+        elif len(self.paths) > 1:
+            self._first_ghost()
+        else:
+            self.ghost_ready.set()
+
+    def _first_ghost(self) -> None:
+        """The second log races as the ghost (read here, after the page is up)."""
+        try:
+            self._session(1)
+            if self._ghost_log.value == NO_GHOST:
+                self._ghost_log.value = self._names[1]  # runs _select_ghost
+        except ReplayError as error:
+            self._ghost_note.content = f"Ghost not loaded: {error}"
+        finally:
+            self.ghost_ready.set()
 
     # ---- data -----------------------------------------------------------------------------
 
@@ -243,9 +317,10 @@ class Viewer:
         return name
 
     def _session(self, index: int) -> Session:
-        if index not in self._sessions:
-            self._sessions[index] = load_session(self.paths[index])
-        return self._sessions[index]
+        with self._lock:
+            if index not in self._sessions:
+                self._sessions[index] = load_session(self.paths[index])
+            return self._sessions[index]
 
     @property
     def url(self) -> str:
@@ -346,7 +421,8 @@ class Viewer:
             self._log = gui.add_dropdown("Log", self._names, initial_value=self._names[0])
             self._laps = gui.add_dropdown("Lap", self._lap_labels(self.main),
                                           initial_value=self._lap.label())
-            self._play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
+            # no icon: viser reads its icon archive on first use, 0.2 s of the open time
+            self._play = gui.add_button("Play")
             self._speed = gui.add_dropdown("Speed", SPEEDS, initial_value="1x")
             self._time = gui.add_slider("Time in lap, s", min=0.0,
                                         max=max(float(self._lap.lap_time_s), 0.1), step=0.02,
@@ -408,7 +484,7 @@ class Viewer:
                  {"label": "samples", "stroke": "#d62728", "width": 0,
                   "points": {"show": True, "size": 3, "fill": "#d62728"}},
                  {"label": "1 g", "stroke": "#999999", "width": 1.0},
-                 {"label": "", "stroke": "#999999", "width": 1.0}, dot),
+                 {"label": "1 g, braking side", "stroke": "#999999", "width": 1.0}, dot),
                 title="g-g diagram: longitudinal g against lateral g",
                 scales={"x": {"time": False}}, aspect=1.2),
         }
@@ -520,7 +596,7 @@ class Viewer:
         order = np.argsort(g_lat[ok], kind="stable")
         self._gg = (g_lat[ok][order], g_lon[ok][order])
         self._gg_rows = np.flatnonzero(ok)[order]
-        self._update_charts(force=True)
+        self._update_charts(force=True, rescale=True)
 
     def _instruction_table(self) -> str:
         ins = self.main.instructions
@@ -543,8 +619,6 @@ class Viewer:
         with self._lock:
             self._playing = not self._playing
             self._play.label = "Pause" if self._playing else "Play"
-            self._play.icon = viser.Icon.PLAYER_PAUSE if self._playing else \
-                viser.Icon.PLAYER_PLAY
 
     def _play_loop(self) -> None:
         period = 1.0 / self.config.frame_rate_hz
@@ -597,8 +671,8 @@ class Viewer:
         segments = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
         speed = s["speed"][rows[:-1]]
         lo, hi = self._speed_range()
-        colours = matplotlib.colormaps["turbo"](np.clip((speed - lo) / (hi - lo), 0, 1))[:, :3]
-        colours = np.repeat((255 * colours).astype(np.uint8)[:, None, :], 2, axis=1)
+        colours = speed_colours(np.clip((speed - lo) / (hi - lo), 0.0, 1.0))
+        colours = np.repeat(colours[:, None, :], 2, axis=1)
         self.server.scene.add_line_segments("/trail", segments, colours, thickness=5.0,
                                             thickness_units="screen")
 
@@ -682,7 +756,7 @@ class Viewer:
                 position, _ = self.main.pose(self._row)
                 self._follow_camera(position, float(s["yaw"][self._row]))
 
-    def _update_charts(self, force: bool) -> None:
+    def _update_charts(self, force: bool, rescale: bool = False) -> None:
         now = time.perf_counter()
         if not force and now - self._last_chart < 1.0 / self.config.chart_rate_hz:
             return
@@ -702,10 +776,10 @@ class Viewer:
         speed = tel.speed_mps * KMH_PER_MPS
         throttle, brake = 100 * tel.throttle, 100 * tel.brake
         steer = np.degrees(tel.steer_rad)
-        self._charts["speed"].data = (tel.s_m, speed, ref["speed"] * KMH_PER_MPS, cursor(speed))
-        self._charts["pedals"].data = (tel.s_m, throttle, brake, cursor(throttle))
-        self._charts["steer"].data = (tel.s_m, steer, np.degrees(ref["steer"]), cursor(steer))
-        self._charts["delta"].data = (tel.s_m, ref["delta"], cursor(ref["delta"]))
+        charts = {"speed": (tel.s_m, speed, ref["speed"] * KMH_PER_MPS, cursor(speed)),
+                  "pedals": (tel.s_m, throttle, brake, cursor(throttle)),
+                  "steer": (tel.s_m, steer, np.degrees(ref["steer"]), cursor(steer)),
+                  "delta": (tel.s_m, ref["delta"], cursor(ref["delta"]))}
         g_lat, g_lon = self._gg
         if len(g_lat):
             ring = np.clip(g_lat, -1.0, 1.0)
@@ -714,7 +788,14 @@ class Viewer:
             now_point = np.full(len(g_lat), np.nan)
             j = int(np.argmin(np.abs(self._gg_rows - (row - self._lap.first_row))))
             now_point[j] = g_lon[j]
-            self._charts["gg"].data = (g_lat, g_lon, half, -half, now_point)
+            charts["gg"] = (g_lat, g_lon, half, -half, now_point)
+        for name, data in charts.items():
+            handle = self._charts[name]
+            if rescale:
+                # uPlot's auto range turns to NaN on a series with gaps: the y range is given
+                handle.scales = {"x": {"time": False, "auto": True},
+                                 "y": {"auto": False, "range": _span(data[1:])}}
+            handle.data = data
 
     # ---- running --------------------------------------------------------------------------
 
@@ -723,10 +804,14 @@ class Viewer:
         self.server.stop()
 
 
-def serve(paths: list[Path], config: ViewerConfig = ViewerConfig()) -> None:
-    """Starts the viewer, prints its address, and serves until interrupted."""
-    viewer = Viewer(paths, config)
-    print(f"viewer     {viewer.url}  ({len(paths)} log(s), ready in {viewer.open_s:.1f} s; "
+def serve(paths: list[Path], config: ViewerConfig = ViewerConfig(),
+          first: Session | None = None, started_s: float | None = None) -> None:
+    """Starts the viewer, prints its address, and serves until interrupted. ``started_s`` is
+    the ``time.perf_counter()`` the open time is counted from (default: now)."""
+    started_s = time.perf_counter() if started_s is None else started_s
+    viewer = Viewer(paths, config, first=first)
+    ready_s = time.perf_counter() - started_s
+    print(f"viewer     {viewer.url}  ({len(paths)} log(s), ready in {ready_s:.1f} s; "
           "Ctrl-C stops)", flush=True)
     try:
         while True:
@@ -736,27 +821,3 @@ def serve(paths: list[Path], config: ViewerConfig = ViewerConfig()) -> None:
     finally:
         viewer.stop()
 
-
-def check_logs(paths: list[str | Path]) -> list[Path]:
-    """The paths as logs to serve, each checked to be a readable file that starts like MCAP.
-
-    Raises:
-      ReplayError: one line naming the first path that is not.
-    """
-    out = []
-    for raw in paths:
-        path = Path(raw)
-        if not path.exists():
-            raise ReplayError(f"{path}: no such file")
-        if not path.is_file():
-            raise ReplayError(f"{path}: not a file (give the logs, e.g. DIR/logs/*.mcap)")
-        try:
-            with open(path, "rb") as file:
-                head = file.read(8)
-        except OSError as error:
-            raise ReplayError(f"{path}: cannot read: {error.strerror or error}") from None
-        if head != MCAP_MAGIC:
-            raise ReplayError(f"{path}: not an MCAP log (the file does not start with the MCAP "
-                              "magic bytes)")
-        out.append(path)
-    return out

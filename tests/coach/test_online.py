@@ -9,7 +9,7 @@ from coach.features import HISTORY_FEATURES
 from coach.model import CoachNet, ModelConfig, Normaliser
 from coach.online import Coach, ModelTeacher
 from coach.train import Checkpoint
-from drivers.raceline import read_raceline_csv, shipped_path
+from drivers.raceline_csv import read_raceline_csv, shipped_path
 from drivers.scripted import PathFollower
 from sim.recording import read_log
 from sim.run import drive

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from drivers.expert import ExpertDriver, cache_dir
-from drivers.raceline import read_raceline_csv, shipped_path
+from drivers.raceline_csv import read_raceline_csv, shipped_path
 from sim.run import drive
 from sim.world import build_world
 from tracks.catalog import load_track

@@ -11,7 +11,7 @@ import pytest
 from coach.instructions import Instruction
 from drivers.human import (PROFILES, DriverProfile, HumanDriver, ProfileError, profile,
                            sample_population)
-from drivers.raceline import read_raceline_csv, shipped_path
+from drivers.raceline_csv import read_raceline_csv, shipped_path
 from sim.run import drive
 from sim.world import build_world
 from tracks.catalog import load_track

@@ -12,9 +12,9 @@ import pytest
 
 from drivers.ocp_vehicle import OcpVehicle
 from drivers.qss import qss_lap
-from drivers.raceline import (RacelineError, RacelineSettings, cache_key, read_meta,
-                              read_raceline_csv, shipped_path, solve_raceline,
-                              write_raceline_csv)
+from drivers.raceline import RacelineSettings, cache_key, solve_raceline
+from drivers.raceline_csv import (RacelineError, read_meta, read_raceline_csv, shipped_path,
+                                  write_raceline_csv)
 from tracks.catalog import load_track
 from tracks.geometry import Track
 from vehicles.params import load_vehicle

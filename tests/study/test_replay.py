@@ -98,10 +98,10 @@ def test_instructions_are_placed_where_and_when_they_were_spoken(coached) -> Non
     assert set(ins.source) == {"placebo"}
     t = session.states["t"]
     assert np.all(t[ins.row] <= ins.t_s + 1e-9) and np.all(ins.t_s - t[ins.row] < 0.021)
-    # the placebo speaks only in the training lap, and says how sure the model it mimics was
+    # the placebo speaks only in the training lap, and gives no probabilities (it logs zeros)
     assert len(session.instructions_in(session.lap(1))) == len(ins.t_s) >= 5
     assert len(session.instructions_in(session.lap(0))) == 0
-    assert np.all((ins.probability >= 0.0) & (ins.probability <= 1.0))
+    assert np.all(said["probabilities.brake"] == 0.0) and np.isnan(ins.probability).all()
 
 
 def test_a_log_without_its_track_is_a_one_line_error(tmp_path: Path) -> None:

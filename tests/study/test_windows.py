@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from drivers.raceline import read_raceline_csv, shipped_path
+from drivers.raceline_csv import read_raceline_csv, shipped_path
 from drivers.scripted import PathFollower
 from sim.recording import TOPIC_INSTRUCTION, read_log
 from sim.run import drive
