@@ -137,13 +137,6 @@ class Session:
     instructions: Instructions
     _yaw_unwrapped: np.ndarray = field(repr=False, default=None)
 
-    @property
-    def label(self) -> str:
-        m = self.metadata
-        who = m.get("driver_profile") or m.get("driver", "?")
-        coach = m.get("coach", "none")
-        return f"{self.path.name}: {who}, coach {coach}"
-
     def lap(self, lap: int) -> Lap:
         for item in self.laps:
             if item.lap == lap:

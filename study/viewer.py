@@ -813,6 +813,8 @@ def serve(paths: list[Path], config: ViewerConfig = ViewerConfig(),
     ready_s = time.perf_counter() - started_s
     print(f"viewer     {viewer.url}  ({len(paths)} log(s), ready in {ready_s:.1f} s; "
           "Ctrl-C stops)", flush=True)
+    if not config.host.startswith("127.") and config.host not in ("localhost", "::1"):
+        print(f"listening  on {config.host}: other machines can reach it", flush=True)
     try:
         while True:
             time.sleep(3600)
