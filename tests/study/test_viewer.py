@@ -22,8 +22,9 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 # software WebGL: the CI machine has no GPU and no display
 CHROMIUM_ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader",
                  "--enable-unsafe-swiftshader"]
-VIEWPORT = {"width": 1280, "height": 800}
-SCENE_CROP = (slice(40, 780), slice(0, 860))  # left of the control panel, below the banner
+# small: software WebGL draws every pixel on the CPU
+VIEWPORT = {"width": 1024, "height": 640}
+SCENE_CROP = (slice(40, 620), slice(0, 600))  # left of the control panel, below the banner
 
 
 def _free_port() -> int:
