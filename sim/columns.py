@@ -13,6 +13,7 @@ A log without a usable summary (a killed run's ``.partial``, a cut copy) falls b
 
 from __future__ import annotations
 
+import io
 import struct
 import zlib
 from collections.abc import Mapping, Sequence
@@ -23,7 +24,7 @@ import numpy as np
 import zstandard
 from mcap.reader import SeekingReader
 
-from sim.recording import LOG_TIME_COLUMN, LogFileError, read_log
+from sim.recording import LOG_TIME_COLUMN, LogFileError, open_log, read_log
 
 _CHUNK_OPCODE = 0x06
 _MESSAGE_INDEX_OPCODE = 0x07
@@ -41,15 +42,8 @@ def read_numeric(path: str | Path, wanted: Mapping[str, Sequence[str]]
       LogFileError: the file is missing, not MCAP, corrupt, or a wanted field is absent.
     """
     path = Path(path)
-    try:
-        with open(path, "rb") as file:
-            data = file.read()
-    except FileNotFoundError:
-        raise LogFileError(path, "no such file") from None
-    except IsADirectoryError:
-        raise LogFileError(path, "is a directory, not an MCAP log") from None
-    except OSError as error:
-        raise LogFileError(path, f"cannot open: {error.strerror or error}") from None
+    with open_log(path) as file:
+        data = file.read()
     raw = _indexed_messages(path, data, wanted)
     if raw is None:
         return _via_read_log(path, wanted)
@@ -91,8 +85,6 @@ def _via_read_log(path: Path, wanted: Mapping[str, Sequence[str]]
 def _indexed_messages(path: Path, data: bytes, wanted: Mapping[str, Sequence[str]]
                       ) -> dict[str, tuple[bytes, np.ndarray]] | None:
     """topic -> (a JSON array of its messages, their log times), or None without an index."""
-    import io
-
     try:
         summary = SeekingReader(io.BytesIO(data), validate_crcs=True).get_summary()
     except Exception:  # noqa: BLE001 - no readable summary: the slow reader decides

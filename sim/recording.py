@@ -35,7 +35,7 @@ import zlib
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 from mcap.exceptions import EndOfFile
@@ -925,6 +925,29 @@ def _read_stream(file, size: int, collected: _Collected) -> bool:
     return True
 
 
+def open_log(path: Path) -> BinaryIO:
+    """The file at ``path`` opened for reading; LogFileError if it is missing, a folder or
+    unreadable."""
+    if path.is_dir():
+        raise LogFileError(path, "is a directory, not an MCAP log")
+    try:
+        return open(path, "rb")
+    except FileNotFoundError:
+        raise LogFileError(path, "no such file") from None
+    except OSError as error:
+        raise LogFileError(path, f"cannot open: {error.strerror or error}") from None
+
+
+def check_head(path: Path, head: bytes, *, complete: bool = False) -> None:
+    """LogFileError unless a file's first bytes start like MCAP: the whole magic if
+    ``complete``, else as much of it as a cut file holds."""
+    if not head:
+        raise LogFileError(path, "empty file, not an MCAP log")
+    if head != (MCAP_MAGIC if complete else MCAP_MAGIC[:len(head)]):
+        raise LogFileError(path, "not an MCAP log (the file does not start with the MCAP magic "
+                                 "bytes)")
+
+
 def read_log(path: str | Path, topics: Collection[str] | None = None) -> RunLog:
     """Reads a log into numpy columns; a cut or unfinished log up to its last complete chunk.
     With ``topics``, only those topics' messages are decoded (a study's outcomes need ``/lap``
@@ -935,23 +958,10 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> RunLog:
         chunk, as opposed to a cut one).
     """
     path = Path(path)
-    if path.is_dir():
-        raise LogFileError(path, "is a directory, not an MCAP log")
-    try:
-        file = open(path, "rb")
-    except FileNotFoundError:
-        raise LogFileError(path, "no such file") from None
-    except OSError as error:
-        raise LogFileError(path, f"cannot open: {error.strerror or error}") from None
     collected = _Collected(only=None if topics is None else frozenset(topics))
-    with file:
+    with open_log(path) as file:
         size = os.fstat(file.fileno()).st_size
-        head = file.read(len(MCAP_MAGIC))
-        if not head:
-            raise LogFileError(path, "empty file, not an MCAP log")
-        if head != MCAP_MAGIC[:len(head)]:
-            raise LogFileError(path, "not an MCAP log (the file does not start with the "
-                                     "MCAP magic bytes)")
+        check_head(path, file.read(len(MCAP_MAGIC)))
         try:
             if _is_finished(file, size):
                 file.seek(0)

@@ -20,7 +20,7 @@ import numpy as np
 from sim.columns import read_numeric
 from sim.recording import (INSTRUCTION_CATEGORIES as CATEGORIES, LOG_TIME_COLUMN, MCAP_MAGIC,
                            TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_LAP, TOPIC_STATE,
-                           LogFileError, RunLog, read_log)
+                           LogFileError, RunLog, check_head, open_log, read_log)
 
 if TYPE_CHECKING:
     from drivers.raceline_csv import RacingLine
@@ -136,6 +136,7 @@ class Session:
     laps: tuple[Lap, ...]
     instructions: Instructions
     _yaw_unwrapped: np.ndarray = field(repr=False, default=None)
+    _stations: dict[int, np.ndarray] = field(repr=False, default_factory=dict)
 
     def lap(self, lap: int) -> Lap:
         for item in self.laps:
@@ -166,16 +167,30 @@ class Session:
         return (np.array([s["x"][row], s["y"][row], s["z"][row]]),
                 quaternion_zyx(s["roll"][row], s["pitch"][row], s["yaw"][row]))
 
+    def station(self, lap: Lap) -> np.ndarray:
+        """The farthest station the car had reached at each of the lap's rows (a spin that runs
+        back along ``s`` does not count twice); computed once per lap."""
+        if lap.lap not in self._stations:
+            rows = slice(lap.first_row, lap.end_row)
+            self._stations[lap.lap] = np.maximum.accumulate(self.states["s"][rows])
+        return self._stations[lap.lap]
+
+    def _arrival(self, lap: Lap, s_m: np.ndarray):
+        """Rows ``a``, ``b`` and weight ``w`` of the instants the car first reached stations
+        ``s_m`` of ``lap``: a value there is ``(1 - w) * values[a] + w * values[b]``."""
+        station = self.station(lap)
+        k = np.clip(np.searchsorted(station, s_m), 1, len(station) - 1)
+        lo, hi = station[k - 1], station[k]
+        gap = np.where(hi > lo, hi - lo, 1.0)
+        w = np.where(hi > lo, np.clip((s_m - lo) / gap, 0.0, 1.0), 1.0)
+        return lap.first_row + k - 1, lap.first_row + k, w
+
     def pose_at_station(self, lap: Lap, s_m: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Position, quaternion and lap clock where the car first reached station ``s_m`` of
         ``lap``: how a ghost is placed at the same distance along the lap as the car it runs
         beside."""
-        rows = slice(lap.first_row, lap.end_row)
-        station = np.maximum.accumulate(self.states["s"][rows])
-        k = int(np.clip(np.searchsorted(station, s_m), 1, len(station) - 1))
-        lo, hi = station[k - 1], station[k]
-        w = 0.0 if hi <= lo else float(np.clip((s_m - lo) / (hi - lo), 0.0, 1.0))
-        a, b = lap.first_row + k - 1, lap.first_row + k
+        a, b, w = self._arrival(lap, np.array([s_m]))
+        a, b, w = int(a[0]), int(b[0]), float(w[0])
 
         def mix(values):
             return (1 - w) * values[a] + w * values[b]
@@ -188,16 +203,9 @@ class Session:
 
     def telemetry(self, lap: Lap, ds_m: float = 2.0) -> Telemetry:
         """The lap's channels on a station grid of ``ds_m`` from the line to where it got to."""
-        rows = slice(lap.first_row, lap.end_row)
-        station = np.maximum.accumulate(self.states["s"][rows])
-        top = float(min(station[-1], self.track.length_m))
+        top = float(min(self.station(lap)[-1], self.track.length_m))
         grid = np.arange(0.0, max(top, ds_m), ds_m)
-        # the first time each station was reached: the first row at or past it
-        k = np.clip(np.searchsorted(station, grid), 0, len(station) - 1)
-        k_prev = np.maximum(k - 1, 0)
-        lo, hi = station[k_prev], station[k]
-        w = np.where(hi > lo, np.clip((grid - lo) / np.where(hi > lo, hi - lo, 1.0), 0, 1), 1.0)
-        a, b = lap.first_row + k_prev, lap.first_row + k
+        a, b, w = self._arrival(lap, grid)
 
         def mix(values):
             return (1 - w) * values[a] + w * values[b]
@@ -456,22 +464,12 @@ def check_logs(paths: list[str | Path]) -> list[Path]:
     """The paths as logs to serve, each checked to be a readable file that starts like MCAP.
 
     Raises:
-      ReplayError: one line naming the first path that is not.
+      LogFileError: one line naming the first path that is not.
     """
     out = []
     for raw in paths:
         path = Path(raw)
-        if not path.exists():
-            raise ReplayError(f"{path}: no such file")
-        if not path.is_file():
-            raise ReplayError(f"{path}: not a file (give the logs, e.g. DIR/logs/*.mcap)")
-        try:
-            with open(path, "rb") as file:
-                head = file.read(len(MCAP_MAGIC))
-        except OSError as error:
-            raise ReplayError(f"{path}: cannot read: {error.strerror or error}") from None
-        if head != MCAP_MAGIC:
-            raise ReplayError(f"{path}: not an MCAP log (the file does not start with the MCAP "
-                              "magic bytes)")
+        with open_log(path) as file:
+            check_head(path, file.read(len(MCAP_MAGIC)), complete=True)
         out.append(path)
     return out

@@ -27,9 +27,9 @@ import numpy as np
 import viser
 
 from study.replay import (GRAVITY_MPS2, Lap, ReplayError, Session, describe, load_session,
-                          metadata_json, reference_clock, time_delta)
+                          metadata_json, quaternion_zyx, reference_clock, time_delta)
 from tracks.heightfield import HeightfieldConfig, build_heightfield
-from vehicles.mjcf import add_vehicle
+from vehicles.mjcf import CORNERS, add_vehicle
 from vehicles.params import ParameterError, VehicleParams, load_vehicle
 
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x", "8x")
@@ -98,7 +98,7 @@ def car_parts(params: VehicleParams) -> tuple[list[CarPart], np.ndarray]:
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     chassis = model.body(layout.element("chassis")).id
-    wheel_ids = [model.body(layout.element("wheel", c)).id for c in ("fl", "fr", "rl", "rr")]
+    wheel_ids = [model.body(layout.element("wheel", c)).id for c in CORNERS]
     origin, rotation = data.xpos[chassis], data.xmat[chassis].reshape(3, 3)
     centres = np.array([rotation.T @ (data.xpos[w] - origin) for w in wheel_ids])
     parts = []
@@ -179,7 +179,7 @@ def _cylinder(around: int, radius: float, half_height: float) -> tuple[np.ndarra
 def _vehicle(session: Session) -> VehicleParams:
     try:
         return load_vehicle(session.metadata.get("vehicle", "lc500"))
-    except (ParameterError, FileNotFoundError, ValueError):
+    except ParameterError:
         # a log of a vehicle file that is not at hand: draw the bundled coupe
         return load_vehicle("lc500")
 
@@ -242,10 +242,6 @@ def _span(series: tuple[np.ndarray, ...]) -> tuple[float, float]:
     lo, hi = float(values.min()), float(values.max())
     pad = 0.06 * (hi - lo) if hi > lo else 1.0
     return (lo - pad, hi + pad)
-
-
-def _yaw_quaternion(angle_rad: float) -> tuple[float, float, float, float]:
-    return (float(np.cos(angle_rad / 2)), 0.0, 0.0, float(np.sin(angle_rad / 2)))
 
 
 class Viewer:
@@ -525,6 +521,10 @@ class Viewer:
 
     def _select_lap(self, lap: Lap) -> None:
         with self._lock:
+            speed = self.main.states["speed"]
+            # the trail's colour scale: this log's speeds, so laps of one log compare
+            lo, hi = float(np.nanpercentile(speed, 1)), float(np.nanpercentile(speed, 99))
+            self._speed_span = (lo, max(hi, lo + 1.0))
             self._lap = lap
             self._telemetry = self.main.telemetry(lap, self.config.telemetry_ds_m)
             self._time.max = max(float(self.main.lap_clock(lap)[-1]), 0.1)
@@ -652,7 +652,7 @@ class Viewer:
             steer = float(session.controls["steer"][row])
             if np.isfinite(steer):
                 for k in (0, 1):
-                    wheels[k].wxyz = _yaw_quaternion(steer)
+                    wheels[k].wxyz = quaternion_zyx(0.0, 0.0, steer)
             self._draw_trail(row)
             self._place_ghost(row)
             self._caption_at(row)
@@ -670,16 +670,11 @@ class Viewer:
         pts = np.column_stack([s["x"][rows], s["y"][rows], s["z"][rows] - 0.3])
         segments = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
         speed = s["speed"][rows[:-1]]
-        lo, hi = self._speed_range()
+        lo, hi = self._speed_span
         colours = speed_colours(np.clip((speed - lo) / (hi - lo), 0.0, 1.0))
         colours = np.repeat(colours[:, None, :], 2, axis=1)
         self.server.scene.add_line_segments("/trail", segments, colours, thickness=5.0,
                                             thickness_units="screen")
-
-    def _speed_range(self) -> tuple[float, float]:
-        speed = self.main.states["speed"]
-        lo, hi = float(np.nanpercentile(speed, 1)), float(np.nanpercentile(speed, 99))
-        return lo, max(hi, lo + 1.0)
 
     def _place_ghost(self, row: int) -> None:
         root, wheels, label = self._ghost_car
@@ -687,13 +682,10 @@ class Viewer:
             root.visible = False
             self._ghost_gap = None
             return
-        station = float(np.maximum.accumulate(
-            self.main.states["s"][self._lap.first_row:row + 1])[-1])
-        _, _, ghost_clock = self._ghost.pose_at_station(self._ghost_lap, station)
+        station = float(self.main.station(self._lap)[row - self._lap.first_row])
+        position, wxyz, ghost_clock = self._ghost.pose_at_station(self._ghost_lap, station)
         self._ghost_gap = float(self.main.states["t"][row] - self._lap.start_t_s - ghost_clock)
-        if self._ghost_by.value == GHOST_PLACEMENT[0]:
-            position, wxyz, _ = self._ghost.pose_at_station(self._ghost_lap, station)
-        else:
+        if self._ghost_by.value != GHOST_PLACEMENT[0]:
             t_lap = float(self.main.states["t"][row] - self._lap.start_t_s)
             position, wxyz = self._ghost.pose(self._ghost.row_at(self._ghost_lap, t_lap))
         root.visible = True
