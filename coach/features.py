@@ -8,7 +8,13 @@ online coach's inputs from the car as it drives (``coach.online``), so the model
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from tracks.geometry import Track
+    from tracks.racing_line import RacingLine
 
 RATE_HZ = 10.0
 HISTORY_S = 4.0
@@ -47,7 +53,7 @@ def to_frame(x, y, x0, y0, yaw0) -> np.ndarray:
     return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
 
 
-def line_errors(line, length_m: float, s, n, vx) -> tuple[np.ndarray, np.ndarray]:
+def line_errors(line: RacingLine, length_m: float, s, n, vx) -> tuple[np.ndarray, np.ndarray]:
     """The car's lateral offset from the racing line (positive left) and its speed over the
     line's, at its stations ``s`` (any shape; ``line`` has ``s_m``, ``n_m``, ``vx_mps``)."""
     s = np.mod(np.asarray(s, dtype=float), length_m)
@@ -68,7 +74,7 @@ def history_features(x, y, yaw, vx, vy, yaw_rate, steer, throttle, brake, offset
                                                     offset_m, speed_over_mps))], axis=2)
 
 
-def local_map(track, line, s0, x0, y0, yaw0) -> tuple[np.ndarray, np.ndarray]:
+def local_map(track: Track, line: RacingLine, s0, x0, y0, yaw0) -> tuple[np.ndarray, np.ndarray]:
     """The polylines around stations ``s0`` [N] (``POLYLINES``, [N, 4, P, 3] of
     ``MAP_FEATURES``) in the frames of the cars at (x0, y0, yaw0) [N], and their mask [N, 4, P]
     (all points exist on a closed track); ``line`` is the racing line (``s_m``, ``n_m``,

@@ -1,17 +1,30 @@
-"""The instruction vocabulary the coach speaks and the drivers hear, shared by both.
+"""The instruction vocabulary the coach speaks and the drivers hear, and the contracts of who speaks (``Teacher``) and who hears (``Student``).
 
 The paper's taxonomy of a professional instructor's vehicle-related utterances at Thunderhill:
-brake, accelerate, adjust the lateral position (left, right) and turn. The order of ``CATEGORIES``
-is the order of every multi-label vector (data-set labels, model outputs) and is fixed.
+brake, accelerate, adjust the lateral position (left, right) and turn. The vocabulary is defined
+with the log schemas (``sim.logs.schema``, whose ``/coach/instruction`` topic names it) and
+re-exported here; the order of ``CATEGORIES`` is the order of every multi-label vector (data-set
+labels, model outputs) and is fixed.
+
+This is the one module of ``coach`` that ``drivers`` may read.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
 
-CATEGORIES: tuple[str, ...] = ("brake", "accelerate", "stay_left", "stay_right", "turn")
+from sim.driver import Driver
+from sim.logs.schema import INSTRUCTION_CATEGORIES, INSTRUCTION_SOURCES
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from sim.driver import Observation
+
+CATEGORIES: tuple[str, ...] = INSTRUCTION_CATEGORIES
 INDEX: dict[str, int] = {name: i for i, name in enumerate(CATEGORIES)}
-SOURCES: tuple[str, ...] = ("oracle", "model", "placebo")
+SOURCES: tuple[str, ...] = INSTRUCTION_SOURCES
 
 
 class InstructionError(ValueError):
@@ -51,3 +64,19 @@ class Instruction:
         if self.source not in SOURCES:
             raise InstructionError(f"unknown instruction source {self.source!r}; known: "
                                    f"{', '.join(SOURCES)}")
+
+
+class Teacher(Protocol):
+    """Who watches a batch of cars and speaks (the oracle, the trained coach, the placebo):
+    ``watch`` sees every sample, the cars' state with the pedals applied at it, and returns the
+    instructions it speaks now (none, mostly)."""
+
+    def watch(self, obs: Observation, throttle: np.ndarray, brake: np.ndarray
+              ) -> list[Instruction]: ...
+
+
+class Student(Driver, Protocol):
+    """A driver that hears: ``hear`` passes it the instructions just spoken to its cars, each
+    naming the car it was spoken to."""
+
+    def hear(self, instructions: list[Instruction]) -> None: ...

@@ -220,3 +220,21 @@ class Normaliser:
                           np.array(d["skill_mean"]), np.array(d["skill_std"]),
                           float(d["position_scale_m"]), float(d["line_speed_mean_mps"]),
                           float(d["line_speed_std_mps"]))
+
+
+@torch.no_grad()
+def predict(net: CoachNet, norm: Normaliser, history: np.ndarray, polylines: np.ndarray,
+            mask: np.ndarray, batch: int = 4096) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Instruction probabilities [N, 5], trajectories [N, Q, F, 2] (m) and skill [N, 4] of
+    windows, in batches."""
+    net.eval()
+    probs, trajs, skills = [], [], []
+    for k in range(0, history.shape[0], batch):
+        h = torch.from_numpy(norm.history(history[k:k + batch]))
+        p = torch.from_numpy(norm.polylines(polylines[k:k + batch]))
+        m = torch.from_numpy(np.asarray(mask[k:k + batch], dtype=bool))
+        logits, traj, skill = net(h, p, m)
+        probs.append(torch.sigmoid(logits).numpy())
+        trajs.append(traj.numpy() * norm.position_scale_m)
+        skills.append(norm.skill_back(skill.numpy()))
+    return np.concatenate(probs), np.concatenate(trajs), np.concatenate(skills)

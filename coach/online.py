@@ -11,12 +11,18 @@ and applies the same rule per car.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
 
 from coach.features import HISTORY_STEPS, RATE_HZ, history_features, line_errors, local_map
-from coach.instructions import CATEGORIES, Instruction
-from coach.train import Checkpoint, load_checkpoint
+from coach.instructions import CATEGORIES, Instruction, Teacher
+from coach.checkpoint import Checkpoint, load_checkpoint
+
+if TYPE_CHECKING:
+    from tracks.geometry import Track
+    from tracks.racing_line import RacingLine
 
 MIN_INTERVAL_S = 4.0  # the oracle's mean interval: a coach that spoke more would be a different teacher
 
@@ -71,10 +77,10 @@ class Coach:
         return said[0] if said else None
 
 
-class ModelTeacher:
-    """The coach watching a batch of cars (the teacher interface of ``study.coaching``)."""
+class ModelTeacher(Teacher):
+    """The trained coach watching a batch of cars and speaking (a ``Teacher``)."""
 
-    def __init__(self, coach: Coach, track, line) -> None:
+    def __init__(self, coach: Coach, track: Track, line: RacingLine) -> None:
         self.coach, self.track, self.line = coach, track, line
         self.n = coach.n
         self._buffer = np.zeros((HISTORY_STEPS, 11, self.n))

@@ -26,12 +26,17 @@ speaking), and never within ``min_gap_s`` of its last instruction.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from dataclasses import dataclass
 
 import numpy as np
 
-from coach.instructions import CATEGORIES, INDEX, Instruction
+from coach.instructions import CATEGORIES, INDEX, Instruction, Teacher
 from tracks.corners import Corners, find_corners
+
+if TYPE_CHECKING:
+    from tracks.racing_line import RacingLine
 
 JUDGE_S = 0.5  # the stretch of driving each judgement averages
 SPEED_ERROR_MPS = 3.0  # a speed error of this much scores 1
@@ -89,12 +94,12 @@ class OracleSettings:
         return self
 
 
-class OracleTeacher:
+class OracleTeacher(Teacher):
     """The rule-based instructor for a batch of students (one per car)."""
 
     source = "oracle"
 
-    def __init__(self, line, track_length_m: float, n_cars: int,
+    def __init__(self, line: RacingLine, track_length_m: float, n_cars: int,
                  settings: OracleSettings = OracleSettings()) -> None:
         """``line`` is the racing line (any object with the arrays ``s_m``, ``n_m``, ``vx_mps``,
         ``ax_mps2``, ``r_radps`` and ``kappa_radpm`` along the lap)."""

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from coach.instructions import CATEGORIES, Instruction
+from coach.instructions import CATEGORIES, Instruction, Teacher
 
 
-class PlaceboTeacher:
-    """The teacher interface of ``study.coaching`` (``watch(obs, throttle, brake)``)."""
+class PlaceboTeacher(Teacher):
+    """The sham ``Teacher``: the model teacher's moments, categories drawn at random."""
 
-    def __init__(self, model_teacher, seed) -> None:
+    def __init__(self, model_teacher: Teacher, seed) -> None:
         self.model = model_teacher
         self.rng = np.random.default_rng(seed)
 

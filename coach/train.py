@@ -1,4 +1,4 @@
-"""Training the coach: driver-wise splits, the multi-task losses, mixed batches, early stopping and checkpoints.
+"""Training the coach: driver-wise splits, the multi-task losses, mixed batches and early stopping.
 
 The data are windows (``coach.features`` layout) as arrays over windows: ``history``, ``map``,
 ``map_mask``, ``future``, ``skill``, ``labels``, ``labelled`` and ``driver`` (any object with
@@ -18,32 +18,19 @@ pool whose labels are not used (auxiliary heads only), as the paper's semi-super
 from __future__ import annotations
 
 import copy
-import hashlib
-import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
-from coach.features import layout
-from coach.instructions import CATEGORIES
-from coach.model import CoachNet, ModelConfig, Normaliser
+from coach.metrics import choose_thresholds, min_ade
+from coach.model import CoachNet, ModelConfig, Normaliser, predict
 
-CHECKPOINT_FORMAT = 1
-WEIGHTS = "model.safetensors"
-CONFIG = "config.json"
 TASKS = {"A": (True, False, False), "AT": (True, True, False), "AS": (True, False, True),
          "AST": (True, True, True)}
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be used (missing, another architecture, vocabulary or feature
-    layout); ``str()`` names the file and the mismatch."""
 
 
 @dataclass(frozen=True)
@@ -149,13 +136,6 @@ class Tensors:
         i = torch.from_numpy(np.asarray(idx, dtype=np.int64))
         return (self.history[i], self.polylines[i], self.mask[i], self.future[i],
                 self.skill[i], self.labels[i])
-
-
-def min_ade(trajectories: torch.Tensor, future: torch.Tensor) -> torch.Tensor:
-    """Per-window minimum over modes of the average displacement error; trajectories
-    [B, Q, F, 2], future [B, F, 2]."""
-    ade = torch.linalg.vector_norm(trajectories - future[:, None], dim=-1).mean(dim=-1)
-    return ade.min(dim=1).values
 
 
 @dataclass
@@ -294,8 +274,6 @@ def train(data, cfg: TrainConfig, progress=None) -> TrainResult:
     net.load_state_dict(best_state)
     net.eval()
     # the decision thresholds are the validation drivers' (never the test drivers')
-    from coach.evaluate import choose_thresholds, predict
-
     probs, _, _ = predict(net, norm, np.asarray(data.history)[val_lab],
                           np.asarray(data.map)[val_lab], np.asarray(data.map_mask)[val_lab])
     thresholds = choose_thresholds(probs, np.asarray(data.labels)[val_lab])
@@ -335,116 +313,3 @@ def evaluate_losses(net: CoachNet, tensors: Tensors, objective: Objective,
             total += cfg.weight_skill * out.skill
     out.total = total
     return out
-
-
-# ---------------------------------------------------------------------------- checkpoints
-def manifest_digest(directories: list[str | Path]) -> str:
-    """One hash of the data sets' manifests (what a checkpoint was trained on)."""
-    h = hashlib.sha256()
-    for d in directories:
-        h.update((Path(d) / "manifest.json").read_bytes())
-    return h.hexdigest()[:16]
-
-
-def save_checkpoint(result: TrainResult, directory: str | Path, data_digest: str,
-                    metrics: dict | None = None) -> Path:
-    """The weights (safetensors) and a JSON config; written to temporary names, then renamed,
-    the config last (a checkpoint without its config is not one)."""
-    from safetensors.torch import save_file
-
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    config = {
-        "format": CHECKPOINT_FORMAT, "architecture": result.cfg.model.to_dict(),
-        "vocabulary": list(CATEGORIES), "layout": layout(),
-        "normaliser": result.norm.to_dict(),
-        "thresholds": dict(zip(CATEGORIES, (float(t) for t in result.thresholds))),
-        "training": {**{k: v for k, v in asdict(result.cfg).items() if k != "model"},
-                     "best_epoch": result.best_epoch, "seconds": round(result.seconds, 1),
-                     "labelled_windows": int(result.labelled_train.size),
-                     "test_drivers": result.split.test_drivers},
-        "data_digest": data_digest, "metrics": metrics or {},
-    }
-    tmp = directory / f".{WEIGHTS}.{os.getpid()}.tmp"
-    save_file({k: v.contiguous() for k, v in result.net.state_dict().items()}, str(tmp))
-    os.replace(tmp, directory / WEIGHTS)
-    tmp = directory / f".{CONFIG}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(config, indent=1) + "\n", encoding="utf-8")
-    os.replace(tmp, directory / CONFIG)
-    return directory
-
-
-@dataclass
-class Checkpoint:
-    """A loaded coach: the network in eval mode, its normaliser, its decision thresholds (one
-    per category, or one for all) and config."""
-
-    net: CoachNet
-    norm: Normaliser
-    threshold: np.ndarray | float
-    config: dict
-
-
-def load_checkpoint(directory: str | Path) -> Checkpoint:
-    """A checkpoint folder; another format, vocabulary, feature layout or architecture is a
-    ``CheckpointError`` naming the file and what differs."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
-
-    directory = Path(directory)
-    config_path, weights_path = directory / CONFIG, directory / WEIGHTS
-    try:
-        config = json.loads(config_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CheckpointError(f"{config_path}: no such file (not a coach checkpoint)") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{config_path}: unreadable ({exc.__class__.__name__})") from None
-    if not isinstance(config, dict):
-        raise CheckpointError(f"{config_path}: not a checkpoint config")
-    if config.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{config_path}: format {config.get('format')!r}, this software "
-                              f"reads {CHECKPOINT_FORMAT}")
-    if config.get("vocabulary") != list(CATEGORIES):
-        raise CheckpointError(f"{config_path}: vocabulary {config.get('vocabulary')} differs "
-                              f"from this software's {list(CATEGORIES)}")
-    held = config.get("layout") or {}
-    for key, value in layout().items():
-        if held.get(key) != value:
-            raise CheckpointError(f"{config_path}: layout.{key} is {held.get(key)!r}, this "
-                                  f"software's is {value!r}")
-    try:
-        model_cfg = ModelConfig(**config.get("architecture", {})).validate()
-    except TypeError as exc:
-        raise CheckpointError(f"{config_path}: architecture: {exc}") from None
-    except ValueError as exc:
-        raise CheckpointError(f"{config_path}: architecture: {exc}") from None
-    try:
-        state = load_file(str(weights_path))
-    except FileNotFoundError:
-        raise CheckpointError(f"{weights_path}: no such file") from None
-    except (SafetensorError, OSError) as exc:
-        raise CheckpointError(f"{weights_path}: unreadable ({exc})") from None
-    net = CoachNet(model_cfg)
-    expected = net.state_dict()
-    for name, tensor in expected.items():
-        if name not in state:
-            raise CheckpointError(f"{weights_path}: no tensor {name} (another architecture)")
-        if tuple(state[name].shape) != tuple(tensor.shape):
-            raise CheckpointError(f"{weights_path}: {name} has shape {tuple(state[name].shape)},"
-                                  f" the architecture needs {tuple(tensor.shape)}")
-    extra = sorted(set(state) - set(expected))
-    if extra:
-        raise CheckpointError(f"{weights_path}: unexpected tensor {extra[0]} (another "
-                              "architecture)")
-    net.load_state_dict(state)
-    net.eval()
-    try:
-        norm = Normaliser.from_dict(config["normaliser"])
-    except (KeyError, TypeError) as exc:
-        raise CheckpointError(f"{config_path}: normaliser: missing {exc}") from None
-    held = config.get("thresholds")
-    if not isinstance(held, dict) or list(held) != list(CATEGORIES) or not all(
-            isinstance(v, (int, float)) and 0.0 < v < 1.0 for v in held.values()):
-        raise CheckpointError(f"{config_path}: thresholds {held!r} are not one per category of "
-                              f"{list(CATEGORIES)} in (0, 1)")
-    return Checkpoint(net, norm, np.array([float(v) for v in held.values()]), config)

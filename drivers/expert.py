@@ -29,10 +29,11 @@ import casadi as ca
 import numpy as np
 
 from drivers.ocp_vehicle import KN, NR, OcpVehicle, dynamics
-from drivers.raceline_csv import RacingLine
 from sim.cars import Controls
-from sim.run import Observation
+from sim.driver import Driver, Observation
+from tracks.files import atomic_output, cache_root
 from tracks.geometry import Track
+from tracks.racing_line import RacingLine
 from vehicles.params import VehicleParams
 from vehicles.powertrain import Powertrain
 
@@ -173,7 +174,7 @@ class ExpertStats:
     recoveries: int = 0
 
 
-class ExpertDriver:
+class ExpertDriver(Driver):
     """NMPC driver for one car (the first car of an observation)."""
 
     name = "expert"
@@ -476,9 +477,9 @@ def _cache_key(params: VehicleParams, vehicle: OcpVehicle, settings: ExpertSetti
 
 
 def cache_dir() -> Path:
-    """Where compiled solvers are kept: $TRACKCOACH_CACHE, else ~/.cache/trackcoach."""
-    root = os.environ.get("TRACKCOACH_CACHE") or Path.home() / ".cache" / "trackcoach"
-    return Path(root).resolve() / "expert"  # absolute: loading runs in its scratch folder
+    """Where compiled solvers are kept (``tracks.files.cache_root``; absolute, as loading runs
+    in its scratch folder)."""
+    return cache_root() / "expert"
 
 
 def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: ExpertSettings,
@@ -516,7 +517,6 @@ def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: Expe
     if settings.compiled:
         for leftover in folder.glob("*.o"):  # the library stays (the source is CasADi's to go)
             leftover.unlink(missing_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        solve.save(str(tmp))
-        os.replace(tmp, path)  # never a half-written cache entry
+        with atomic_output(path) as tmp:  # never a half-written cache entry
+            solve.save(str(tmp))
     return solve

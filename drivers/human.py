@@ -39,12 +39,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coach.instructions import CATEGORIES, Instruction, category_index
+from coach.instructions import CATEGORIES, Instruction, Student, category_index
 from drivers.expert import ExpertDriver, ExpertSettings
 from sim.cars import Controls
-from sim.run import Observation
+from sim.driver import Observation
 from tracks.corners import Corners, find_corners
 from tracks.geometry import Track
+from tracks.racing_line import RacingLine
 from vehicles.params import VehicleParams
 
 CORNERING_MPS2 = 3.0  # the line's lateral acceleration above which a station is cornering
@@ -289,7 +290,7 @@ class LapOutcome:
     instructed: np.ndarray
 
 
-class HumanDriver:
+class HumanDriver(Student):
     """A batch of human-proxy students (one per car), with their memories, hearing and learning.
 
     ``act`` drives; ``hear`` passes spoken instructions; ``outcomes`` and ``memory`` say what they
@@ -298,11 +299,11 @@ class HumanDriver:
 
     name = "human"
 
-    def __init__(self, track: Track, line, params: VehicleParams,
+    def __init__(self, track: Track, line: RacingLine, params: VehicleParams,
                  profiles: list[DriverProfile], seed: int = 0, control_dt_s: float = 0.02,
                  planner: ExpertDriver | None = None,
                  student_ids: list[int] | None = None) -> None:
-        """``line`` is the racing line (``drivers.raceline.RacingLine``); ``planner`` an
+        """``line`` is the racing line; ``planner`` an
         expert planning every ``PLAN_PERIOD_S`` whose compiled solver the students share (built,
         or loaded from the cache, when not given); ``student_ids`` each student's number in its
         population (its random streams come from ``(seed, id)``; by default its place in this

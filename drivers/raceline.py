@@ -11,6 +11,7 @@ station-by-station SX graph takes six for CasADi to differentiate.
 
 A solved line is written as the racing-line CSV of DESIGN.md and cached per track and vehicle
 parameter file: the cache key is the hash of both files' contents and of the solve settings.
+``resolve_raceline`` is the one way a session gets its line: shipped, cached or solved.
 """
 
 from __future__ import annotations
@@ -20,15 +21,17 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import casadi as ca
 import numpy as np
 
 from drivers.ocp_vehicle import KN, NU, NX, OcpVehicle, dynamics, scales
 from drivers.qss import qss_lap
-# the file format lives on its own, so that a reader of a line imports no solver
-from drivers.raceline_csv import RacelineError, RacingLine, read_raceline_csv, write_raceline_csv
+from tracks.files import cache_root
 from tracks.geometry import Track
+from tracks.racing_line import (RacelineError, RacingLine, read_meta, read_raceline_csv,
+                                shipped_path, write_raceline_csv)
 from tracks.tum_csv import tum_csv_text
 from vehicles.params import VehicleParams
 
@@ -206,13 +209,22 @@ def cache_key(track: Track, params: VehicleParams, settings: RacelineSettings) -
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def cached_raceline(track: Track, params: VehicleParams, cache_dir: Path,
-                    settings: RacelineSettings = RacelineSettings()) -> tuple[RacingLine, SolveReport | None, Path]:
-    """The racing line from ``cache_dir`` if a line for these inputs is there, else a fresh solve."""
+def resolve_raceline(track: Track, params: VehicleParams,
+                     settings: RacelineSettings = RacelineSettings(),
+                     on_solve: Callable[[str], None] | None = None) -> tuple[RacingLine, Path]:
+    """The racing line of ``track`` for ``params`` and its file, the same for every caller: the
+    line shipped in ``assets/racelines`` where it was solved from these very inputs (its key),
+    else a line solved earlier into the cache, else a fresh solve written to the cache.
+    ``on_solve(message)`` is called before a solve (one takes tens of seconds)."""
     key = cache_key(track, params, settings)
-    path = Path(cache_dir) / f"{track.name}_{params.name}_{key}.csv"
+    shipped = shipped_path(track.name, params.name)
+    if shipped.exists() and read_meta(shipped).get("key") == key:
+        return read_raceline_csv(shipped), shipped
+    path = cache_root() / "racelines" / f"{track.name}_{params.name}_{key}.csv"
     if path.exists():
-        return read_raceline_csv(path), None, path
-    line, report = solve_raceline(track, params, settings)
+        return read_raceline_csv(path), path
+    if on_solve is not None:
+        on_solve(f"solving the racing line of {track.name} for {params.name} ...")
+    line, _ = solve_raceline(track, params, settings)
     write_raceline_csv(line, path, {"track": track.name, "vehicle": params.name, "key": key})
-    return line, report, path
+    return line, path

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim.cars import Controls
-from sim.run import Observation
+from sim.driver import Driver, Observation
 from tracks.geometry import Track
 
 G_MPS2 = 9.81
@@ -25,7 +25,7 @@ def _speed_pedals(target_mps, speed_mps, gain_per_mps: float = 0.5):
 
 
 @dataclass
-class PedalSchedule:
+class PedalSchedule(Driver):
     """Straight ahead with throttle and brake as functions of time (steer held at zero).
 
     Attributes:
@@ -47,7 +47,7 @@ class PedalSchedule:
 
 
 @dataclass
-class BrakeFromSpeed:
+class BrakeFromSpeed(Driver):
     """Accelerate straight to ``entry_mps``, then brake fully with the wheel held straight.
 
     Attributes:
@@ -69,7 +69,7 @@ class BrakeFromSpeed:
 
 
 @dataclass
-class StepSteer:
+class StepSteer(Driver):
     """Hold ``speed_mps`` straight, then step the road-wheel angle to ``steer_rad`` at ``step_t_s``.
 
     Attributes:
@@ -93,7 +93,7 @@ class StepSteer:
 
 
 @dataclass
-class PathFollower:
+class PathFollower(Driver):
     """Pure pursuit of a lateral offset from the centre line at a speed from curvature.
 
     The speed target is the lesser of ``speed_mps`` and the speed that keeps lateral

@@ -11,45 +11,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Callable, Protocol, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
 from sim.cars import Cars, CarState, Controls
+from sim.driver import Driver, Observation
 from sim.laps import LapEvent, LapTimer, TrackPosition
-from sim.recording import (TOPIC_CONTROLS, TOPIC_LAP, TOPIC_SCENE, TOPIC_STATE, TOPIC_TF,
-                           LogWriter, frame_transform_columns, scene_update)
+from sim.logs.scene import frame_transform_columns, scene_update
+from sim.logs.schema import (TOPIC_CONTROLS, TOPIC_LAP, TOPIC_SCENE, TOPIC_STATE, TOPIC_TF,
+                             software_version)
+from sim.logs.writer import LogWriter
 from sim.world import World
 from tracks.tum_csv import tum_csv_text
 
 FLUSH_SAMPLES = 50
 SCENE_POINTS = 2000
 STATE_FIELDS = ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "yaw_rate", "speed")
-
-
-@dataclass
-class Observation:
-    """What a driver sees at one sample.
-
-    Attributes:
-      state: the cars' state.
-      position: the cars' track position (s, n, lap, wheels off).
-    """
-
-    state: CarState
-    position: TrackPosition
-
-
-class Driver(Protocol):
-    """What drives: ``act`` gives the controls for an observation. A driver may also have a
-    ``messages()`` method returning what it wants logged since its last call, as (car, topic,
-    time in s, message) tuples (a coach's instructions)."""
-
-    name: str
-
-    def act(self, obs: Observation) -> Controls: ...
 
 
 @dataclass
@@ -67,13 +46,6 @@ class RunResult:
     laps: list[LapEvent]
     valid: np.ndarray
     log_paths: list[Path] = field(default_factory=list)
-
-
-def software_version() -> str:
-    try:
-        return importlib_metadata.version("trackcoach")
-    except importlib_metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def _sample_columns(state: CarState, pos: TrackPosition, controls: Controls, ax, ay) -> dict:
@@ -231,8 +203,8 @@ def drive(world: World, driver: Driver, duration_s: float, *, n_cars: int = 1,
         for _ in range(int(math.ceil(duration_s / dt - 1e-9))):
             obs = Observation(state, pos)
             controls = driver.act(obs)
-            if logs and hasattr(driver, "messages"):
-                for car, topic, t_msg, payload in driver.messages():
+            for car, topic, t_msg, payload in driver.messages():
+                if logs:
                     logs.message(car, topic, t_msg, payload)
             cars.set_controls(controls)
             ax, ay, v_prev = _body_acceleration(state, v_prev, dt)

@@ -131,7 +131,7 @@ BUDGET_NMPC_P99_MS = 20.0
 def bench_expert(track_name: str = "thunderhill_west", seconds: float = 40.0) -> str:
     """Closed-loop NMPC solve times of the expert on the simulator, with its fallback count."""
     from drivers.expert import ExpertDriver
-    from drivers.raceline_csv import read_raceline_csv, shipped_path
+    from tracks.racing_line import read_raceline_csv, shipped_path
     from sim.run import drive
 
     track, params = load_track(track_name), load_vehicle()
@@ -170,9 +170,9 @@ def bench_coach(checkpoint: str | None = None) -> str:
                                 POLYLINES)
     from coach.model import CoachNet, ModelConfig, Normaliser
     from coach.online import Coach, ModelTeacher
-    from coach.train import Checkpoint, load_checkpoint
-    from drivers.raceline_csv import read_raceline_csv, shipped_path
-    from sim.run import Observation
+    from coach.checkpoint import Checkpoint, load_checkpoint
+    from tracks.racing_line import read_raceline_csv, shipped_path
+    from sim.driver import Observation
     from study.coaching import shipped_coach
 
     path = checkpoint or shipped_coach()
@@ -230,7 +230,7 @@ def bench_coach(checkpoint: str | None = None) -> str:
     n = 20_000
     hist = rng.standard_normal((n, HISTORY_STEPS, len(HISTORY_FEATURES)))
     maps = 30.0 * rng.standard_normal((n, len(POLYLINES), MAP_POINTS, len(MAP_FEATURES)))
-    from coach.evaluate import predict
+    from coach.model import predict
 
     predict(ckpt.net, ckpt.norm, hist[:4096], maps[:4096], np.ones(maps.shape[:3], bool)[:4096])
     start = time.perf_counter()
@@ -259,7 +259,7 @@ def bench_study(study: str = "paper", workers: int = 2, directory: str | None = 
     folder, timed against the budget (the default study, 15 subjects of 12 laps, on two cores)."""
     import tempfile
 
-    from sim.run import software_version
+    from sim.logs.schema import software_version
     from study.outcomes import read_trials
     from study.protocol import load_study
     from study.report import write_report

@@ -13,7 +13,7 @@ import numpy as np
 
 # only light modules here: `view` must open a log within its budget, and the track, solver and
 # simulation stacks cost seconds to import; each command imports what it uses
-from sim.recording import LogFileError
+from sim.logs.schema import LogFileError
 from vehicles.params import ParameterError, load_vehicle
 
 if TYPE_CHECKING:
@@ -206,7 +206,7 @@ def _raceline(args: argparse.Namespace) -> int:
 
 def _human(track: Track, params, world, args):
     """A human-proxy student of the named profile, taught by the named coach."""
-    from coach.train import CheckpointError
+    from coach.checkpoint import CheckpointError
     from drivers.human import HumanDriver, ProfileError, profile
     from study.coaching import CoachedDriver, teacher_for
 
@@ -228,7 +228,7 @@ def _racing_line(track: Track, params):
     """The track's racing line: the shipped one, else a cached or fresh solve; and its file."""
     from drivers.expert import cache_dir
     from drivers.raceline import RacelineSettings, cache_key, cached_raceline
-    from drivers.raceline_csv import read_meta, read_raceline_csv, shipped_path
+    from tracks.racing_line import read_meta, read_raceline_csv, shipped_path
 
     shipped = shipped_path(track.name, params.name)
     if shipped.exists() and read_meta(shipped).get("key") == cache_key(track, params,
@@ -274,7 +274,7 @@ def _dataset(args: argparse.Namespace) -> int:
 def _population(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from drivers.raceline_csv import read_raceline_csv, shipped_path
+    from tracks.racing_line import read_raceline_csv, shipped_path
     from study.instruction_effects import EffectsError
     from study.population import (PopulationConfig, PopulationError, check_folder,
                                   drive_population, reference_lap_s, write_summary)
@@ -336,7 +336,7 @@ def _conduct(cfg, out: Path, workers: int | None, ray: bool) -> int:
 
     from tqdm import tqdm
 
-    from sim.run import software_version
+    from sim.logs.schema import software_version
     from study.outcomes import read_trials
     from study.protocol import StudyError
     from study.report import write_report
@@ -392,7 +392,7 @@ def _data_dirs(paths: list[str]) -> list[str]:
 def _train(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from coach.train import manifest_digest, save_checkpoint
+    from coach.checkpoint import manifest_digest, save_checkpoint
     from study.training import load_windows, train_and_evaluate
 
     cfg = _train_config(args)
@@ -441,7 +441,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         return 0
     from coach.evaluate import evaluate
     from coach.instructions import CATEGORIES
-    from coach.train import CheckpointError, load_checkpoint
+    from coach.checkpoint import CheckpointError, load_checkpoint
     from study.training import load_windows
 
     if not args.checkpoint:
@@ -753,7 +753,7 @@ def _user_errors() -> tuple[type[Exception], ...]:
     it costs ``view`` its open time."""
     errors = [ParameterError, LogFileError, CliError]
     for module, name in (("tracks.errors", "TrackFileError"),
-                         ("drivers.raceline_csv", "RacelineError"),
+                         ("tracks.racing_line", "RacelineError"),
                          ("study.validate", "ScenarioLogError")):
         if module in sys.modules:
             errors.append(getattr(sys.modules[module], name))

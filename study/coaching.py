@@ -11,8 +11,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from coach.instructions import CATEGORIES
-from sim.recording import TOPIC_INSTRUCTION
-from sim.run import Observation
+from sim.logs.schema import TOPIC_INSTRUCTION
+from sim.driver import Observation
 
 
 class CoachedDriver:

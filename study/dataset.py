@@ -80,7 +80,7 @@ class DatasetConfig:
 
 
 def _software_version() -> str:
-    from sim.run import software_version
+    from sim.logs.schema import software_version
 
     return software_version()
 
@@ -121,8 +121,8 @@ def build_shard(cfg: DatasetConfig, index: int, directory: str | Path) -> dict:
     """Drive shard ``index``'s session, cut its windows and write the shard; returns its
     manifest entry. Deterministic per (cfg.seed, index)."""
     from drivers.human import HumanDriver, sample_population
-    from drivers.raceline_csv import read_raceline_csv, shipped_path
-    from sim.recording import read_log
+    from tracks.racing_line import read_raceline_csv, shipped_path
+    from sim.logs.reader import read_log
     from sim.run import drive
     from sim.world import build_world
     from study.coaching import CoachedDriver, teacher_for

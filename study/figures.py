@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
 
-from drivers.raceline_csv import RacingLine  # noqa: E402
+from tracks.racing_line import RacingLine  # noqa: E402
 from tracks.geometry import Track  # noqa: E402
 
 

@@ -30,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from coach.instructions import CATEGORIES
-from sim.recording import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_STATE, read_log
+from sim.logs.reader import read_log
+from sim.logs.schema import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_STATE
 
 NOW_STRETCH_M = (20.0, 150.0)  # from the instruction's station: its latency, then its reach
 NEXT_STRETCH_M = (-50.0, 100.0)  # the next lap, about the instruction's station

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.recording import TOPIC_INSTRUCTION, TOPIC_LAP, LogFileError, read_log
+from sim.logs.reader import read_log
+from sim.logs.schema import TOPIC_INSTRUCTION, TOPIC_LAP, LogFileError
 from study.protocol import PHASES, StudyConfig, StudyError
 
 OUTCOMES = ("lap_time", "out_of_bounds")

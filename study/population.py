@@ -101,7 +101,7 @@ def _drive_chunk(job, queue=None) -> list[int]:
     ``study.parallel`` job: (config, ids, folder))."""
     cfg, ids, directory = job
     from drivers.human import HumanDriver, sample_population
-    from drivers.raceline_csv import read_raceline_csv, shipped_path
+    from tracks.racing_line import read_raceline_csv, shipped_path
     from sim.run import drive
     from sim.world import build_world
     from study.coaching import CoachedDriver, teacher_for
@@ -153,7 +153,7 @@ def drive_population(cfg: PopulationConfig, directory: str | Path, workers: int 
                      progress=None) -> list[Path]:
     """Drive the population (over ``workers`` processes, the cores by default) and return its
     logs; ``progress(k)`` is called as laps complete, ``k`` at a time."""
-    from drivers.raceline_csv import shipped_path
+    from tracks.racing_line import shipped_path
     from study.parallel import run_jobs
     from tracks.catalog import load_track
     from vehicles.params import load_vehicle
@@ -206,7 +206,7 @@ class LapTable:
 def read_laps(paths: list[Path]) -> LapTable:
     """The laps the logs hold (their ``/lap`` topics), the student named by each log's
     ``driver_profile`` metadata."""
-    from sim.recording import read_log
+    from sim.logs.reader import read_log
 
     cols: dict[str, list] = {"student": [], "lap": [], "lap_time_s": [],
                              "out_of_bounds_fraction": [], "valid": []}
@@ -230,7 +230,8 @@ def read_laps(paths: list[Path]) -> LapTable:
 
 def read_instructions(paths: list[Path]) -> list[tuple[np.ndarray, np.ndarray]]:
     """Each log's spoken instructions (``/coach/instruction``): their times and categories."""
-    from sim.recording import TOPIC_INSTRUCTION, read_log
+    from sim.logs.reader import read_log
+    from sim.logs.schema import TOPIC_INSTRUCTION
 
     out = []
     for path in paths:

@@ -55,7 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.recording import LAP_PHASES
+from sim.logs.schema import LAP_PHASES
 
 CONDITIONS: tuple[str, ...] = ("none", "model", "oracle", "placebo")
 PHASES: tuple[str, ...] = LAP_PHASES  # in order; the /lap schema names them
@@ -257,7 +257,7 @@ def _checkpoint(path: Path, field: str, given) -> str:
     if not (folder / "config.json").exists():
         raise StudyError(f"{path}: {field} = {given!r}: no checkpoint there ({folder / 'config.json'} "
                          "is missing)")
-    from coach.train import CheckpointError, load_checkpoint
+    from coach.checkpoint import CheckpointError, load_checkpoint
 
     try:
         load_checkpoint(folder)
@@ -268,7 +268,7 @@ def _checkpoint(path: Path, field: str, given) -> str:
 
 def _check_world(path: Path, cfg: StudyConfig) -> None:
     """The track, vehicle and racing line the study needs exist."""
-    from drivers.raceline_csv import shipped_path
+    from tracks.racing_line import shipped_path
     from tracks.catalog import load_track
     from tracks.errors import TrackFileError
     from vehicles.params import ParameterError, load_vehicle

@@ -17,13 +17,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sim.columns import read_numeric
-from sim.recording import (INSTRUCTION_CATEGORIES as CATEGORIES, LOG_TIME_COLUMN, MCAP_MAGIC,
-                           TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_LAP, TOPIC_STATE,
-                           LogFileError, RunLog, check_head, open_log, read_log)
+from sim.logs.columns import read_numeric
+from sim.logs.reader import RunLog, check_head, open_log, read_log
+from sim.logs.schema import (INSTRUCTION_CATEGORIES as CATEGORIES, LOG_TIME_COLUMN, LogFileError, MCAP_MAGIC, TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_LAP, TOPIC_STATE)
 
 if TYPE_CHECKING:
-    from drivers.raceline_csv import RacingLine
+    from tracks.racing_line import RacingLine
     from tracks.geometry import Track
 
 # Reading a log (``read_session``) imports only numpy and the log readers, so that the viewer can
@@ -376,7 +375,7 @@ def _attached_track(path: Path, attachments: dict[str, bytes], metadata: dict[st
 
 
 def _attached_raceline(path: Path, attachments: dict[str, bytes]) -> RacingLine | None:
-    from drivers.raceline_csv import RacelineError, read_raceline_csv
+    from tracks.racing_line import RacelineError, read_raceline_csv
 
     data = attachments.get(RACELINE_ATTACHMENT)
     if data is None:

@@ -109,7 +109,7 @@ def drive_chunk(job, queue=None) -> tuple[int, ...]:
     (config, chunk, folder))."""
     cfg, chunk, directory = job
     from drivers.human import HumanDriver
-    from drivers.raceline_csv import read_raceline_csv, shipped_path
+    from tracks.racing_line import read_raceline_csv, shipped_path
     from sim.run import drive
     from sim.world import build_world
     from study.coaching import CoachedDriver, teacher_for

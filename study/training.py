@@ -85,7 +85,7 @@ def table3(directories: list[str | Path], out: str | Path, seeds: int = 5, worke
             runs.append(run)
             if progress is not None:
                 progress(run)
-    from coach.train import manifest_digest
+    from coach.checkpoint import manifest_digest
 
     record = {"data": [str(d) for d in directories], "data_digest": manifest_digest(directories),
               "seeds": seeds, "base": {k: v for k, v in dataclasses.asdict(base).items()},

@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 from drivers.scripted import BrakeFromSpeed, PathFollower, PedalSchedule, StepSteer
-from sim.recording import RunLog, read_log
+from sim.logs.reader import RunLog, read_log
 from sim.run import drive
 from sim.world import build_world
 from tracks.catalog import load_track

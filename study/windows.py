@@ -32,8 +32,10 @@ from coach.features import (FUTURE_S, HISTORY_FEATURES, HISTORY_S, MAP_FEATURES,
                             RATE_HZ, SKILL_FEATURES, history_features, line_errors, local_map,
                             to_frame)
 from coach.instructions import CATEGORIES, INDEX
-from sim.recording import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_STATE, RunLog
+from sim.logs.reader import RunLog
+from sim.logs.schema import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_STATE
 from tracks.geometry import Track
+from tracks.racing_line import RacingLine
 
 @dataclass
 class Windows:
@@ -92,7 +94,7 @@ class Windows:
         return Windows(**{k: np.concatenate([getattr(p, k) for p in parts]) for k in names})
 
 
-def cut_windows(log: RunLog, track: Track, line, stride_s: float = 1.0,
+def cut_windows(log: RunLog, track: Track, line: RacingLine, stride_s: float = 1.0,
                 driver: str | None = None) -> Windows:
     """Every window of ``log`` whose history and future lie inside the session, anchored every
     ``stride_s``; ``line`` is the session's racing line (``drivers.raceline.RacingLine``).

@@ -8,14 +8,13 @@ and edges that cross each other.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import shapely
 
 from tracks.errors import TrackFileError
+from tracks.files import atomic_write_text
 from tracks.geometry import DEFAULT_MU_OFFTRACK, DEFAULT_MU_TRACK, Track
 
 REQUIRED_COLUMNS = ("x_m", "y_m", "w_tr_right_m", "w_tr_left_m")
@@ -186,16 +185,3 @@ def tum_csv_text(track: Track, *, with_z: bool = True) -> str:
 def write_tum_csv(track: Track, path: str | Path, *, with_z: bool = True) -> None:
     """Write the track's stations; atomic, so a reader never sees half a file."""
     atomic_write_text(Path(path), tum_csv_text(track, with_z=with_z))
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp makes files private; a track file is for everyone
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

@@ -28,7 +28,7 @@ def test_an_unknown_source_is_named() -> None:
 
 def test_the_logs_know_the_same_vocabulary() -> None:
     # sim/ may not import coach/, so the recorder keeps its own copy of the names
-    from sim.recording import INSTRUCTION_CATEGORIES, INSTRUCTION_SOURCES
+    from sim.logs.schema import INSTRUCTION_CATEGORIES, INSTRUCTION_SOURCES
     from coach.instructions import SOURCES
 
     assert INSTRUCTION_CATEGORIES == CATEGORIES and INSTRUCTION_SOURCES == SOURCES

@@ -11,14 +11,15 @@ import pytest
 import torch
 from sklearn.metrics import f1_score, hamming_loss
 
-from coach.evaluate import choose_thresholds, score, weighted_random
+from coach.metrics import choose_thresholds, score, weighted_random
 from coach.features import (FUTURE_STEPS, HISTORY_FEATURES, HISTORY_STEPS, MAP_FEATURES,
                             MAP_POINTS)
 from coach.instructions import CATEGORIES
 from coach.model import CoachNet, ModelConfig, Normaliser
 from coach.online import Coach
-from coach.train import (CheckpointError, TrainConfig, load_checkpoint, min_ade, pos_weights,
-                         save_checkpoint, split_by_driver, train)
+from coach.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from coach.metrics import min_ade
+from coach.train import TrainConfig, pos_weights, split_by_driver, train
 from study.windows import Windows
 
 
@@ -235,7 +236,7 @@ def test_the_decision_rule_picks_the_most_probable_above_threshold_with_an_inter
 
 
 def _checkpoint(result):
-    from coach.train import Checkpoint
+    from coach.checkpoint import Checkpoint
 
     return Checkpoint(result.net, result.norm, 0.5, {})
 

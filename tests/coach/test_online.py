@@ -8,10 +8,11 @@ import numpy as np
 from coach.features import HISTORY_FEATURES
 from coach.model import CoachNet, ModelConfig, Normaliser
 from coach.online import Coach, ModelTeacher
-from coach.train import Checkpoint
-from drivers.raceline_csv import read_raceline_csv, shipped_path
+from coach.checkpoint import Checkpoint
+from tracks.racing_line import read_raceline_csv, shipped_path
 from drivers.scripted import PathFollower
-from sim.recording import read_log
+from sim.driver import Driver
+from sim.logs.reader import read_log
 from sim.run import drive
 from sim.world import build_world
 from study.windows import cut_windows
@@ -19,7 +20,7 @@ from tracks.catalog import load_track
 from vehicles.params import load_vehicle
 
 
-class _Watched:
+class _Watched(Driver):
     """A path follower with the coach watching it; keeps every window the coach built."""
 
     def __init__(self, follower, teacher) -> None:

@@ -9,7 +9,7 @@ import pytest
 
 from coach.instructions import CATEGORIES
 from coach.oracle import JUDGE_S, OracleSettings, OracleTeacher
-from drivers.raceline_csv import read_raceline_csv, shipped_path
+from tracks.racing_line import read_raceline_csv, shipped_path
 
 DT = 0.02
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from drivers.expert import ExpertDriver, cache_dir
-from drivers.raceline_csv import read_raceline_csv, shipped_path
+from tracks.racing_line import read_raceline_csv, shipped_path
 from sim.run import drive
 from sim.world import build_world
 from tracks.catalog import load_track
@@ -45,7 +45,7 @@ def test_drive_with_the_expert_attaches_its_line(setup, tmp_path) -> None:
     import subprocess
     import sys
 
-    from sim.recording import read_log
+    from sim.logs.reader import read_log
 
     out = tmp_path / "expert.mcap"
     run = subprocess.run([sys.executable, "-m", "study.cli", "drive", "--driver", "expert",
@@ -77,7 +77,7 @@ def test_a_car_off_the_track_is_driven_back_not_planned(setup) -> None:
     # well beyond the edge the plan cannot start; the expert steers back instead of solving
     from sim.cars import Cars
     from sim.laps import LapTimer
-    from sim.run import Observation
+    from sim.driver import Observation
 
     track, params, line = setup
     world = build_world(track, params)
@@ -100,7 +100,7 @@ def test_lost_means_turned_from_the_line_not_from_the_track(setup) -> None:
     # toward the track's, is recovered
     from sim.cars import Cars
     from sim.laps import LapTimer
-    from sim.run import Observation
+    from sim.driver import Observation
 
     track, params, line = setup
     world = build_world(track, params)
@@ -124,7 +124,7 @@ def test_a_flying_lap_is_within_three_percent_of_the_line(setup, tmp_path) -> No
     # from the line's own state (speed, gear) where it runs straight before the start line, a
     # run-up to the line and one flying lap, logged and read back
     from sim.cars import Cars
-    from sim.recording import read_log
+    from sim.logs.reader import read_log
     from vehicles.powertrain import Powertrain, PowertrainState
 
     track, params, line = setup

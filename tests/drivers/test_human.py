@@ -11,7 +11,8 @@ import pytest
 from coach.instructions import Instruction
 from drivers.human import (PROFILES, DriverProfile, HumanDriver, ProfileError, profile,
                            sample_population)
-from drivers.raceline_csv import read_raceline_csv, shipped_path
+from tracks.racing_line import read_raceline_csv, shipped_path
+from sim.driver import Driver
 from sim.run import drive
 from sim.world import build_world
 from tracks.catalog import load_track
@@ -64,7 +65,7 @@ def test_a_student_drives_the_same_alone_as_in_a_batch(setup) -> None:
     np.testing.assert_array_equal(a["x"][:, 1], b["x"][:, 0])
 
 
-class _Speaker:
+class _Speaker(Driver):
     """A student driven with instructions spoken at given times (a scripted teacher)."""
 
     def __init__(self, student: HumanDriver, script: dict[float, str]) -> None:
@@ -135,7 +136,7 @@ def test_a_coached_drive_logs_the_teachers_instructions(tmp_path) -> None:
     import sys
 
     from coach.instructions import CATEGORIES
-    from sim.recording import read_log
+    from sim.logs.reader import read_log
 
     out = tmp_path / "coached.mcap"
     run = subprocess.run([sys.executable, "-m", "study.cli", "drive", "--driver", "human",

@@ -13,7 +13,7 @@ import pytest
 from drivers.ocp_vehicle import OcpVehicle
 from drivers.qss import qss_lap
 from drivers.raceline import RacelineSettings, cache_key, solve_raceline
-from drivers.raceline_csv import (RacelineError, read_meta, read_raceline_csv, shipped_path,
+from tracks.racing_line import (RacelineError, read_meta, read_raceline_csv, shipped_path,
                                   write_raceline_csv)
 from tracks.catalog import load_track
 from tracks.geometry import Track
@@ -127,7 +127,7 @@ def test_a_public_track_solves_and_checks() -> None:
 def test_grip_scale_matches_the_simulator_skidpad(tmp_path: Path) -> None:
     # the optimiser's steady skidpad, scaled, is the simulated car's (read from its log)
     from drivers.ocp_vehicle import steady_skidpad_g
-    from sim.recording import read_log
+    from sim.logs.reader import read_log
     from study.validate import SCENARIOS, measure_skidpad
 
     params = load_vehicle()

@@ -9,14 +9,16 @@ import numpy as np
 import pytest
 from mcap.reader import SeekingReader
 
-from sim import recording as rec
-from sim.columns import read_numeric
-from sim.recording import LOG_TIME_COLUMN, LogFileError, LogWriter, read_log
+from sim.logs import schema as log_schema, writer as log_writer
+from sim.logs.columns import read_numeric
+from sim.logs.reader import read_log
+from sim.logs.schema import LOG_TIME_COLUMN, LogFileError
+from sim.logs.writer import LogWriter
 from tests.sim.test_recording import METADATA, write_session
 
-WANTED = {rec.TOPIC_STATE: ("t", "x", "y", "z", "yaw", "speed", "s", "lap", "wheels_off"),
-          rec.TOPIC_CONTROLS: ("t", "steer", "throttle", "brake", "gear"),
-          rec.TOPIC_LAP: ("lap", "lap_time", "out_of_bounds_fraction")}
+WANTED = {log_schema.TOPIC_STATE: ("t", "x", "y", "z", "yaw", "speed", "s", "lap", "wheels_off"),
+          log_schema.TOPIC_CONTROLS: ("t", "steer", "throttle", "brake", "gear"),
+          log_schema.TOPIC_LAP: ("lap", "lap_time", "out_of_bounds_fraction")}
 
 
 def _assert_same_as_read_log(path: Path) -> None:
@@ -29,7 +31,7 @@ def _assert_same_as_read_log(path: Path) -> None:
             np.testing.assert_array_equal(columns[name], expected, err_msg=f"{topic} {name}")
 
 
-@pytest.mark.parametrize("chunk_size", [rec.DEFAULT_CHUNK_SIZE_BYTES, 4096, 512])
+@pytest.mark.parametrize("chunk_size", [log_writer.DEFAULT_CHUNK_SIZE_BYTES, 4096, 512])
 def test_fields_read_through_the_index_equal_read_log(tmp_path: Path, chunk_size: int) -> None:
     path = tmp_path / "session.mcap"
     write_session(path, n_state=400, chunk_size=chunk_size)
@@ -44,10 +46,10 @@ def test_equal_log_times_keep_their_write_order_and_null_reads_nan(tmp_path: Pat
         for i in range(60):
             # three messages a tick, the middle one with a null
             for k in range(3):
-                log.write(rec.TOPIC_LAP, (i // 2) * 1000,
+                log.write(log_schema.TOPIC_LAP, (i // 2) * 1000,
                           {"lap": 3 * i + k, "lap_time": float("nan") if k == 1 else i,
                            "out_of_bounds_fraction": 0.0, "valid": True})
-    fast = read_numeric(path, {rec.TOPIC_LAP: ("lap", "lap_time")})[rec.TOPIC_LAP]
+    fast = read_numeric(path, {log_schema.TOPIC_LAP: ("lap", "lap_time")})[log_schema.TOPIC_LAP]
     np.testing.assert_array_equal(fast["lap"], np.arange(180))
     assert np.isnan(fast["lap_time"][1::3]).all() and np.isfinite(fast["lap_time"][0::3]).all()
     _assert_same_as_read_log(path)
@@ -60,7 +62,7 @@ def test_a_cut_log_falls_back_to_its_readable_prefix(tmp_path: Path) -> None:
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[:len(data) // 2])
     fast = read_numeric(cut, WANTED)
-    assert 0 < len(fast[rec.TOPIC_STATE]["t"]) < 300
+    assert 0 < len(fast[log_schema.TOPIC_STATE]["t"]) < 300
     _assert_same_as_read_log(cut)
 
 
@@ -68,7 +70,7 @@ def test_a_damaged_chunk_and_a_missing_field_are_one_line_errors(tmp_path: Path)
     path = tmp_path / "session.mcap"
     write_session(path, n_state=300, chunk_size=4096)
     with pytest.raises(LogFileError) as caught:
-        read_numeric(path, {rec.TOPIC_STATE: ("t", "no_such_field")})
+        read_numeric(path, {log_schema.TOPIC_STATE: ("t", "no_such_field")})
     assert str(caught.value).startswith(f"{path}: ") and "no_such_field" in str(caught.value)
     data = path.read_bytes()
     chunk = SeekingReader(io.BytesIO(data)).get_summary().chunk_indexes[1]

@@ -17,8 +17,10 @@ import numpy as np
 import pytest
 from mcap.reader import SeekingReader
 
-from sim import recording as rec
-from sim.recording import LogFileError, LogWriter, read_log
+from sim.logs import reader as log_reader, scene as log_scene, schema as log_schema, writer as log_writer
+from sim.logs.reader import read_log
+from sim.logs.schema import LogFileError
+from sim.logs.writer import LogWriter
 from tests.conftest import SHARED
 
 METADATA = {"track": "thunderhill_west", "vehicle": "lc500", "driver": "expert",
@@ -51,42 +53,42 @@ def track_lines(n: int = 50) -> dict[str, np.ndarray]:
             "racing_line": 98 * circle}
 
 
-def write_session(path: Path, n_state: int = 300, chunk_size: int = rec.DEFAULT_CHUNK_SIZE_BYTES
+def write_session(path: Path, n_state: int = 300, chunk_size: int = log_writer.DEFAULT_CHUNK_SIZE_BYTES
                   ) -> dict[str, list[tuple[int, dict[str, Any]]]]:
     """Writes one log with every topic; returns topic -> [(t_ns, message as JSON reads it)]."""
-    written: dict[str, list[tuple[int, dict[str, Any]]]] = {topic: [] for topic in rec.TOPICS}
+    written: dict[str, list[tuple[int, dict[str, Any]]]] = {topic: [] for topic in log_schema.TOPICS}
     t_ns, cols = state_columns(n_state)
     probs = np.random.default_rng(1).dirichlet(np.ones(5), size=n_state)
     with LogWriter(path, METADATA, ATTACHMENTS, chunk_size=chunk_size) as log:
-        scene = rec.scene_update(0, track_lines(), (4.77, 1.92, 1.35), car_origin_height_m=0.5)
-        log.write(rec.TOPIC_SCENE, 0, scene)
-        written[rec.TOPIC_SCENE].append((0, scene))
+        scene = log_scene.scene_update(0, track_lines(), (4.77, 1.92, 1.35), car_origin_height_m=0.5)
+        log.write(log_schema.TOPIC_SCENE, 0, scene)
+        written[log_schema.TOPIC_SCENE].append((0, scene))
         for i in range(n_state):
             t = int(t_ns[i])
             state = {name: cols[name][i] for name in cols}  # numpy scalars and arrays
-            log.write(rec.TOPIC_STATE, t, state)
-            written[rec.TOPIC_STATE].append((t, state))
+            log.write(log_schema.TOPIC_STATE, t, state)
+            written[log_schema.TOPIC_STATE].append((t, state))
             controls = {"t": t / 1e9, "steer": 0.01 * math.sin(i / 10), "throttle": (i % 10) / 10,
                         "brake": 0.0 if i % 3 else 0.5, "gear": int(cols["gear"][i])}
-            log.write(rec.TOPIC_CONTROLS, t, controls)
-            written[rec.TOPIC_CONTROLS].append((t, controls))
-            tf = rec.frame_transform(t, cols["x"][i], cols["y"][i], cols["z"][i],
+            log.write(log_schema.TOPIC_CONTROLS, t, controls)
+            written[log_schema.TOPIC_CONTROLS].append((t, controls))
+            tf = log_scene.frame_transform(t, cols["x"][i], cols["y"][i], cols["z"][i],
                                      (1.0, 0.0, 0.0, 0.0))
-            log.write(rec.TOPIC_TF, t, tf)
-            written[rec.TOPIC_TF].append((t, tf))
+            log.write(log_schema.TOPIC_TF, t, tf)
+            written[log_schema.TOPIC_TF].append((t, tf))
             if i % 25 == 0:
                 instruction = {"t": t / 1e9,
-                               "category": rec.INSTRUCTION_CATEGORIES[i % 5],
-                               "source": rec.INSTRUCTION_SOURCES[i % 3],
-                               "probabilities": dict(zip(rec.INSTRUCTION_CATEGORIES, probs[i]))}
-                log.write(rec.TOPIC_INSTRUCTION, t, instruction)
-                written[rec.TOPIC_INSTRUCTION].append((t, instruction))
+                               "category": log_schema.INSTRUCTION_CATEGORIES[i % 5],
+                               "source": log_schema.INSTRUCTION_SOURCES[i % 3],
+                               "probabilities": dict(zip(log_schema.INSTRUCTION_CATEGORIES, probs[i]))}
+                log.write(log_schema.TOPIC_INSTRUCTION, t, instruction)
+                written[log_schema.TOPIC_INSTRUCTION].append((t, instruction))
             if i % 100 == 99:
                 # lap_time a Python int on purpose: the schema, not the value, sets the dtype
                 lap = {"lap": i // 100, "lap_time": 2, "out_of_bounds_fraction": 0.125,
                        "valid": bool(i % 200 == 99)}
-                log.write(rec.TOPIC_LAP, t, lap)
-                written[rec.TOPIC_LAP].append((t, lap))
+                log.write(log_schema.TOPIC_LAP, t, lap)
+                written[log_schema.TOPIC_LAP].append((t, lap))
     return {topic: [(t, plain(m)) for t, m in items] for topic, items in written.items()}
 
 
@@ -95,7 +97,7 @@ def plain(message: Any) -> Any:
     return json.loads(json.dumps(message, default=lambda v: v.tolist()))
 
 
-def assert_prefix(log: rec.RunLog, written: dict[str, list[tuple[int, dict[str, Any]]]]) -> int:
+def assert_prefix(log: log_reader.RunLog, written: dict[str, list[tuple[int, dict[str, Any]]]]) -> int:
     """Every topic read is a prefix of what was written, message for message; returns the count."""
     total = 0
     for topic, items in written.items():
@@ -124,10 +126,10 @@ def test_every_topic_round_trips_with_its_dtypes(session) -> None:
     path, written = session
     log = read_log(path)
     assert not log.truncated
-    assert set(log.topics) == set(rec.TOPICS)
+    assert set(log.topics) == set(log_schema.TOPICS)
     assert assert_prefix(log, written) == sum(len(v) for v in written.values())
 
-    state = log.topics[rec.TOPIC_STATE]
+    state = log.topics[log_schema.TOPIC_STATE]
     _, cols = state_columns(300)
     for name in STATE_FLOATS:
         assert state[name].dtype == np.float64, name
@@ -140,36 +142,36 @@ def test_every_topic_round_trips_with_its_dtypes(session) -> None:
     assert state["log_time_ns"].dtype == np.int64
     np.testing.assert_array_equal(state["log_time_ns"], np.arange(300) * DT_NS)
 
-    controls = log.topics[rec.TOPIC_CONTROLS]
+    controls = log.topics[log_schema.TOPIC_CONTROLS]
     # brake holds only 0.0 and 0.5, throttle starts at 0.0: still float64 from the schema
     assert controls["brake"].dtype == controls["throttle"].dtype == np.float64
     assert controls["gear"].dtype == np.int64
 
-    instruction = log.topics[rec.TOPIC_INSTRUCTION]
+    instruction = log.topics[log_schema.TOPIC_INSTRUCTION]
     assert instruction["category"].dtype == object
     assert list(instruction["category"]) == [m["category"] for _, m in
-                                             written[rec.TOPIC_INSTRUCTION]]
-    for category in rec.INSTRUCTION_CATEGORIES:
+                                             written[log_schema.TOPIC_INSTRUCTION]]
+    for category in log_schema.INSTRUCTION_CATEGORIES:
         column = instruction[f"probabilities.{category}"]
         assert column.dtype == np.float64
         assert column.tolist() == [m["probabilities"][category] for _, m in
-                                   written[rec.TOPIC_INSTRUCTION]]
+                                   written[log_schema.TOPIC_INSTRUCTION]]
 
-    lap = log.topics[rec.TOPIC_LAP]
+    lap = log.topics[log_schema.TOPIC_LAP]
     assert lap["valid"].dtype == bool and lap["valid"].tolist() == [True, False, True]
     assert lap["lap"].dtype == np.int64 and lap["lap"].tolist() == [0, 1, 2]
     assert lap["lap_time"].dtype == np.float64 and lap["lap_time"].tolist() == [2.0] * 3
 
-    tf = log.topics[rec.TOPIC_TF]
+    tf = log.topics[log_schema.TOPIC_TF]
     assert tf["timestamp.sec"].dtype == np.int64 and tf["timestamp.nsec"].dtype == np.int64
     np.testing.assert_array_equal(tf["timestamp.sec"] * 10**9 + tf["timestamp.nsec"],
                                   tf["log_time_ns"])
     np.testing.assert_array_equal(tf["translation.x"], cols["x"])
     assert tf["rotation.w"].dtype == np.float64 and set(tf["parent_frame_id"]) == {"world"}
 
-    scene = log.messages(rec.TOPIC_SCENE)[0]
+    scene = log.messages(log_schema.TOPIC_SCENE)[0]
     assert [e["id"] for e in scene["entities"]] == ["track", "car"]
-    assert log.topics[rec.TOPIC_SCENE]["entities"].dtype == object
+    assert log.topics[log_schema.TOPIC_SCENE]["entities"].dtype == object
 
 
 @pytest.mark.parametrize("finished", [True, False])
@@ -179,13 +181,13 @@ def test_messages_are_read_in_log_time_order(tmp_path: Path, finished: bool) -> 
     with pytest.raises(KeyboardInterrupt) if not finished else _no_error():
         with LogWriter(path, METADATA, chunk_size=64) as log:
             for i, t in enumerate(times):
-                log.write(rec.TOPIC_LAP, t, {"lap": i, "lap_time": 1.0,
+                log.write(log_schema.TOPIC_LAP, t, {"lap": i, "lap_time": 1.0,
                                              "out_of_bounds_fraction": 0.0, "valid": True})
             if not finished:
                 raise KeyboardInterrupt
     log = read_log(path if finished else log.partial_path)
     assert log.truncated is not finished
-    lap = log.topics[rec.TOPIC_LAP]
+    lap = log.topics[log_schema.TOPIC_LAP]
     assert lap["log_time_ns"].tolist() == [10, 10, 20, 30, 40]
     # equal log times keep their write order
     assert lap["lap"].tolist() == [1, 3, 4, 2, 0]
@@ -195,14 +197,14 @@ def test_write_many_writes_what_write_writes(tmp_path: Path) -> None:
     t_ns, cols = state_columns(120)
     q = np.tile([0.9, 0.1, 0.2, 0.3], (120, 1))
     with LogWriter(tmp_path / "many.mcap", METADATA) as log:
-        log.write_many(rec.TOPIC_STATE, t_ns, cols)
-        log.write_many(rec.TOPIC_TF, t_ns,
-                       rec.frame_transform_columns(t_ns, cols["x"], cols["y"], cols["z"], q))
+        log.write_many(log_schema.TOPIC_STATE, t_ns, cols)
+        log.write_many(log_schema.TOPIC_TF, t_ns,
+                       log_scene.frame_transform_columns(t_ns, cols["x"], cols["y"], cols["z"], q))
     with LogWriter(tmp_path / "one.mcap", METADATA) as log:
         for i, t in enumerate(t_ns.tolist()):
-            log.write(rec.TOPIC_STATE, t, {name: cols[name][i] for name in cols})
+            log.write(log_schema.TOPIC_STATE, t, {name: cols[name][i] for name in cols})
         for i, t in enumerate(t_ns.tolist()):
-            log.write(rec.TOPIC_TF, t, rec.frame_transform(t, cols["x"][i], cols["y"][i],
+            log.write(log_schema.TOPIC_TF, t, log_scene.frame_transform(t, cols["x"][i], cols["y"][i],
                                                            cols["z"][i], q[i]))
     many, one = read_log(tmp_path / "many.mcap"), read_log(tmp_path / "one.mcap")
     assert many.raw_json == one.raw_json
@@ -213,12 +215,12 @@ def test_write_many_rejects_bad_columns(tmp_path: Path) -> None:
     t_ns, cols = state_columns(10)
     with LogWriter(tmp_path / "bad.mcap", METADATA) as log:
         with pytest.raises(ValueError, match="'x'"):
-            log.write_many(rec.TOPIC_STATE, t_ns, {**cols, "x": cols["x"][:9]})
+            log.write_many(log_schema.TOPIC_STATE, t_ns, {**cols, "x": cols["x"][:9]})
         with pytest.raises(ValueError, match="wheels_off"):
-            log.write_many(rec.TOPIC_STATE, t_ns,
+            log.write_many(log_schema.TOPIC_STATE, t_ns,
                            {k: v for k, v in cols.items() if k != "wheels_off"})
         with pytest.raises(TypeError, match="integer"):
-            log.write_many(rec.TOPIC_STATE, t_ns / 1.0, cols)
+            log.write_many(log_schema.TOPIC_STATE, t_ns / 1.0, cols)
 
 
 def test_same_input_gives_the_same_bytes(tmp_path: Path) -> None:
@@ -236,7 +238,7 @@ def test_finished_log_is_read_through_its_index(session, monkeypatch) -> None:
             used.append(self.get_summary() is not None)
             return super().iter_messages(*args, **kwargs)
 
-    monkeypatch.setattr(rec, "SeekingReader", Spy)
+    monkeypatch.setattr(log_reader, "SeekingReader", Spy)
     assert not read_log(path).truncated
     assert used == [True]
 
@@ -248,12 +250,12 @@ def test_file_is_indexed_zstd_json(session) -> None:
     assert summary is not None and summary.statistics is not None
     assert summary.chunk_indexes and {c.compression for c in summary.chunk_indexes} == {"zstd"}
     assert {c.topic: c.message_encoding for c in summary.channels.values()} == {
-        topic: "json" for topic in rec.TOPICS}
+        topic: "json" for topic in log_schema.TOPICS}
     schemas = {s.name: s for s in summary.schemas.values()}
-    assert set(schemas) == set(rec.TOPICS.values())
+    assert set(schemas) == set(log_schema.TOPICS.values())
     for name, schema in schemas.items():
         assert schema.encoding == "jsonschema"
-        assert json.loads(schema.data) == rec.SCHEMAS[name]
+        assert json.loads(schema.data) == log_schema.SCHEMAS[name]
     assert summary.statistics.message_count == sum(
         len(v) for v in read_log(path).raw_json.values())
 
@@ -271,7 +273,7 @@ def test_metadata_and_attachments_round_trip(session) -> None:
     assert log.attachment_media_types == {"track.csv": "text/csv", "raceline.csv": "text/csv"}
 
 
-@pytest.mark.parametrize("key", rec.REQUIRED_METADATA_KEYS)
+@pytest.mark.parametrize("key", log_schema.REQUIRED_METADATA_KEYS)
 def test_missing_metadata_key_is_rejected(tmp_path: Path, key: str) -> None:
     metadata = {k: v for k, v in METADATA.items() if k != key}
     with pytest.raises(ValueError, match=repr(key)):
@@ -291,12 +293,12 @@ def test_unknown_topic_and_missing_field_are_rejected(tmp_path: Path) -> None:
         with pytest.raises(ValueError, match="unknown topic"):
             log.write_many("/state", np.zeros(1, dtype=np.int64), {"t": np.zeros(1)})
         with pytest.raises(ValueError, match="valid"):
-            log.write(rec.TOPIC_LAP, 0, {"lap": 0, "lap_time": 1.0, "out_of_bounds_fraction": 0})
+            log.write(log_schema.TOPIC_LAP, 0, {"lap": 0, "lap_time": 1.0, "out_of_bounds_fraction": 0})
         with pytest.raises(TypeError, match="nanoseconds"):
-            log.write(rec.TOPIC_LAP, 0.5, {"lap": 0, "lap_time": 1.0,
+            log.write(log_schema.TOPIC_LAP, 0.5, {"lap": 0, "lap_time": 1.0,
                                            "out_of_bounds_fraction": 0, "valid": True})
     with pytest.raises(RuntimeError, match="closed"):
-        log.write(rec.TOPIC_LAP, 0, {"lap": 0, "lap_time": 1.0, "out_of_bounds_fraction": 0,
+        log.write(log_schema.TOPIC_LAP, 0, {"lap": 0, "lap_time": 1.0, "out_of_bounds_fraction": 0,
                                      "valid": True})
 
 
@@ -307,20 +309,20 @@ def test_nan_is_written_as_null_and_read_as_nan(tmp_path: Path) -> None:
     cols["y"][2] = np.inf
     cols["wheel_load_n"][3, 2] = np.nan
     with LogWriter(path, METADATA) as log:
-        log.write_many(rec.TOPIC_STATE, t_ns, cols)
-        log.write(rec.TOPIC_LAP, 0, {"lap": np.int64(0), "lap_time": float("nan"),
+        log.write_many(log_schema.TOPIC_STATE, t_ns, cols)
+        log.write(log_schema.TOPIC_LAP, 0, {"lap": np.int64(0), "lap_time": float("nan"),
                                      "out_of_bounds_fraction": np.float32(0.25),
                                      "valid": np.bool_(False)})
     log = read_log(path)
-    raw = log.raw_json[rec.TOPIC_STATE][1]
+    raw = log.raw_json[log_schema.TOPIC_STATE][1]
     assert b'"x":null' in raw and b"NaN" not in raw
-    assert b'"y":null' in log.raw_json[rec.TOPIC_STATE][2]
-    state = log.topics[rec.TOPIC_STATE]
+    assert b'"y":null' in log.raw_json[log_schema.TOPIC_STATE][2]
+    state = log.topics[log_schema.TOPIC_STATE]
     assert np.isnan(state["x"][1]) and np.isnan(state["y"][2])
     assert np.isfinite(np.delete(state["x"], 1)).all()
     assert np.isnan(state["wheel_load_n"][3, 2]) and state["wheel_load_n"].dtype == np.float64
-    lap = log.topics[rec.TOPIC_LAP]
-    assert b'"lap_time":null' in log.raw_json[rec.TOPIC_LAP][0]
+    lap = log.topics[log_schema.TOPIC_LAP]
+    assert b'"lap_time":null' in log.raw_json[log_schema.TOPIC_LAP][0]
     assert np.isnan(lap["lap_time"][0]) and lap["out_of_bounds_fraction"][0] == 0.25
     assert lap["valid"].tolist() == [False] and lap["lap"].dtype == np.int64
 
@@ -333,7 +335,7 @@ def test_nan_is_written_as_null_and_read_as_nan(tmp_path: Path) -> None:
 def test_log_is_partial_until_closed(tmp_path: Path) -> None:
     path = tmp_path / "deep" / "er" / "run.mcap"
     with LogWriter(path, METADATA) as log:
-        log.write(rec.TOPIC_LAP, 0, {"lap": 0, "lap_time": 1.0, "out_of_bounds_fraction": 0.0,
+        log.write(log_schema.TOPIC_LAP, 0, {"lap": 0, "lap_time": 1.0, "out_of_bounds_fraction": 0.0,
                                      "valid": True})
         assert log.partial_path == path.with_name("run.mcap.partial")
         assert log.partial_path.exists() and not path.exists()
@@ -346,13 +348,13 @@ def test_exception_in_with_block_leaves_only_the_partial(tmp_path: Path) -> None
     t_ns, cols = state_columns(50)
     with pytest.raises(RuntimeError, match="diverged"):
         with LogWriter(path, METADATA, ATTACHMENTS) as log:
-            log.write_many(rec.TOPIC_STATE, t_ns, cols)
+            log.write_many(log_schema.TOPIC_STATE, t_ns, cols)
             raise RuntimeError("diverged")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap.partial"]
     log = read_log(tmp_path / "run.mcap.partial")
     assert log.truncated and log.metadata == METADATA and log.attachments["track.csv"] == TRACK_CSV
     # the chunk in progress was flushed on the way out: nothing written is lost
-    np.testing.assert_array_equal(log.topics[rec.TOPIC_STATE]["x"], cols["x"])
+    np.testing.assert_array_equal(log.topics[log_schema.TOPIC_STATE]["x"], cols["x"])
 
 
 @pytest.fixture(scope="module")
@@ -396,7 +398,7 @@ def test_every_cut_offset_reads_without_raising(tmp_path: Path, chunked) -> None
 
 def test_cut_log_ending_in_magic_bytes_is_still_truncated(tmp_path: Path, chunked) -> None:
     data, written = chunked
-    cut = data[:len(data) // 2] + rec.MCAP_MAGIC
+    cut = data[:len(data) // 2] + log_schema.MCAP_MAGIC
     (tmp_path / "odd.mcap").write_bytes(cut)
     log = read_log(tmp_path / "odd.mcap")
     assert log.truncated and assert_prefix(log, written) > 0
@@ -409,24 +411,25 @@ def test_killed_writer_leaves_a_readable_partial(tmp_path: Path) -> None:
     MESSAGES = 2005
     script = f"""
 import os, signal
-from sim.recording import LogWriter, TOPIC_LAP
+from sim.logs.schema import TOPIC_LAP
+from sim.logs.writer import LogWriter
 with LogWriter({str(path)!r}, {METADATA!r}, chunk_size=2048) as log:
     for i in range({MESSAGES}):
         log.write(TOPIC_LAP, i, {{"lap": i, "lap_time": i / 8, "out_of_bounds_fraction": 0.5,
                                   "valid": True}})
     os.kill(os.getpid(), signal.SIGKILL)
 """
-    root = Path(rec.__file__).resolve().parents[1]
+    root = Path(log_writer.__file__).resolve().parents[2]
     done = subprocess.run([sys.executable, "-c", script], cwd=root, timeout=60)
     assert done.returncode == -signal.SIGKILL
     assert not path.exists()
     log = read_log(path.with_name("killed.mcap.partial"))
     assert log.truncated and log.metadata == METADATA
-    laps = log.topics[rec.TOPIC_LAP]["lap"]
+    laps = log.topics[log_schema.TOPIC_LAP]["lap"]
     # only the chunk being filled is lost (a lap message takes ~100 bytes of a 2048-byte chunk)
     assert MESSAGES - 2048 // 100 <= len(laps) < MESSAGES
     np.testing.assert_array_equal(laps, np.arange(len(laps)))
-    np.testing.assert_array_equal(log.topics[rec.TOPIC_LAP]["lap_time"], laps / 8)
+    np.testing.assert_array_equal(log.topics[log_schema.TOPIC_LAP]["lap_time"], laps / 8)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -515,20 +518,20 @@ def _check(instance: Any, schema: dict[str, Any], where: str = "$") -> None:
 def _foxglove_messages(session) -> list[tuple[str, dict[str, Any]]]:
     path, _ = session
     log = read_log(path)
-    return [(rec.TOPIC_TF, m) for m in log.messages(rec.TOPIC_TF)[:20]] + [
-        (rec.TOPIC_SCENE, m) for m in log.messages(rec.TOPIC_SCENE)]
+    return [(log_schema.TOPIC_TF, m) for m in log.messages(log_schema.TOPIC_TF)[:20]] + [
+        (log_schema.TOPIC_SCENE, m) for m in log.messages(log_schema.TOPIC_SCENE)]
 
 
 def test_every_message_meets_its_schema(session) -> None:
     path, _ = session
     log = read_log(path)
-    for topic, name in rec.TOPICS.items():
+    for topic, name in log_schema.TOPICS.items():
         for message in log.messages(topic)[:50]:
-            _check(message, rec.SCHEMAS[name], topic)
-    scene = log.messages(rec.TOPIC_SCENE)[0]
+            _check(message, log_schema.SCHEMAS[name], topic)
+    scene = log.messages(log_schema.TOPIC_SCENE)[0]
     track, car = scene["entities"]
     assert track["frame_id"] == "world" and not track["frame_locked"]
-    assert [line["type"] for line in track["lines"]] == [rec.LINE_LOOP] * 4
+    assert [line["type"] for line in track["lines"]] == [log_schema.LINE_LOOP] * 4
     assert len(track["lines"][0]["points"]) == 50
     assert car["frame_id"] == "car" and car["frame_locked"]
     assert car["cubes"][0]["size"] == {"x": 4.77, "y": 1.92, "z": 1.35}
@@ -536,38 +539,38 @@ def test_every_message_meets_its_schema(session) -> None:
 
 
 def test_the_schema_check_catches_a_bad_message() -> None:
-    scene = rec.scene_update(5, track_lines(), (4.0, 2.0, 1.4))
-    _check(scene, rec.SCENE_UPDATE_SCHEMA)
+    scene = log_scene.scene_update(5, track_lines(), (4.0, 2.0, 1.4))
+    _check(scene, log_schema.SCENE_UPDATE_SCHEMA)
     del scene["entities"][0]["lines"][0]["scale_invariant"]
     with pytest.raises(AssertionError, match="scale_invariant"):
-        _check(scene, rec.SCENE_UPDATE_SCHEMA)
-    tf = rec.frame_transform(5, 1.0, 2.0, 3.0, (1, 0, 0, 0))
+        _check(scene, log_schema.SCENE_UPDATE_SCHEMA)
+    tf = log_scene.frame_transform(5, 1.0, 2.0, 3.0, (1, 0, 0, 0))
     tf["timestamp"]["nsec"] = 10**9
     with pytest.raises(AssertionError, match="maximum"):
-        _check(tf, rec.FRAME_TRANSFORM_SCHEMA)
+        _check(tf, log_schema.FRAME_TRANSFORM_SCHEMA)
     bad = {"t": 0.0, "category": "slow_down", "source": "oracle",
-           "probabilities": dict.fromkeys(rec.INSTRUCTION_CATEGORIES, 0.2)}
+           "probabilities": dict.fromkeys(log_schema.INSTRUCTION_CATEGORIES, 0.2)}
     with pytest.raises(AssertionError, match="slow_down"):
-        _check(bad, rec.INSTRUCTION_SCHEMA)
+        _check(bad, log_schema.INSTRUCTION_SCHEMA)
 
 
 def test_foxglove_messages_validate_with_jsonschema(session) -> None:
     jsonschema = pytest.importorskip("jsonschema", reason="jsonschema is not installed in the "
                                      "venv; test_every_message_meets_its_schema checks the "
                                      "same messages against the schemas' subset")
-    for name in rec.SCHEMAS:
-        jsonschema.Draft7Validator.check_schema(rec.SCHEMAS[name])
+    for name in log_schema.SCHEMAS:
+        jsonschema.Draft7Validator.check_schema(log_schema.SCHEMAS[name])
     for topic, message in _foxglove_messages(session):
-        jsonschema.validate(message, rec.SCHEMAS[rec.TOPICS[topic]])
+        jsonschema.validate(message, log_schema.SCHEMAS[log_schema.TOPICS[topic]])
 
 
 def test_scene_update_rejects_bad_lines() -> None:
     with pytest.raises(ValueError, match="kerb"):
-        rec.scene_update(0, {"kerb": np.zeros((3, 3))}, (4.0, 2.0, 1.4))
+        log_scene.scene_update(0, {"kerb": np.zeros((3, 3))}, (4.0, 2.0, 1.4))
     with pytest.raises(ValueError, match=r"\(N, 3\)"):
-        rec.scene_update(0, {"left": np.zeros((3, 2))}, (4.0, 2.0, 1.4))
+        log_scene.scene_update(0, {"left": np.zeros((3, 2))}, (4.0, 2.0, 1.4))
     with pytest.raises(ValueError, match="non-finite"):
-        rec.scene_update(0, {"left": np.full((3, 3), np.nan)}, (4.0, 2.0, 1.4))
+        log_scene.scene_update(0, {"left": np.full((3, 3), np.nan)}, (4.0, 2.0, 1.4))
 
 
 DESIGN = SHARED / "DESIGN.md"
@@ -592,12 +595,12 @@ def _design_topic_table() -> dict[str, tuple[str, list[str], str]]:
 
 def test_schemas_match_the_design_table() -> None:
     table = _design_topic_table()
-    assert {topic: name for topic, (name, _, _) in table.items()} == rec.TOPICS
+    assert {topic: name for topic, (name, _, _) in table.items()} == log_schema.TOPICS
     for topic, (name, fields, _) in table.items():
         if name.startswith("trackcoach."):
-            assert rec.SCHEMAS[name]["required"] == fields, topic
-    instruction_cell = table[rec.TOPIC_INSTRUCTION][2]
-    for field_name, values in (("category", rec.INSTRUCTION_CATEGORIES),
-                               ("source", rec.INSTRUCTION_SOURCES)):
+            assert log_schema.SCHEMAS[name]["required"] == fields, topic
+    instruction_cell = table[log_schema.TOPIC_INSTRUCTION][2]
+    for field_name, values in (("category", log_schema.INSTRUCTION_CATEGORIES),
+                               ("source", log_schema.INSTRUCTION_SOURCES)):
         listed = re.search(rf"`{field_name}` \(([^)]*)\)", instruction_cell).group(1)
         assert tuple(re.findall(r"`([^`]+)`", listed)) == values

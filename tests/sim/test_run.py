@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from drivers.scripted import PathFollower
-from sim.recording import read_log
+from sim.driver import Driver
+from sim.logs.reader import read_log
 from sim.run import drive
 from sim.world import build_world
 from tracks.catalog import load_track
@@ -46,7 +47,7 @@ def test_same_seed_same_log(world, tmp_path: Path) -> None:
     assert a.read_bytes() == b.read_bytes()
 
 
-class _Crash:
+class _Crash(Driver):
     name = "crash"
 
     def __init__(self, world) -> None:
@@ -68,7 +69,7 @@ def test_failed_run_leaves_a_readable_partial(world, tmp_path: Path) -> None:
     assert len(log.topics["/vehicle/state"]["t"]) >= 50  # every flushed second survives
 
 
-class _Saboteur:
+class _Saboteur(Driver):
     """Drives two cars; at 1 s it blows up car 1's state (a stand-in for a numerical blow-up)."""
 
     name = "saboteur"
@@ -103,13 +104,14 @@ def test_a_diverged_car_ends_its_log_invalid_and_the_other_drives_on(world, tmp_
 KILLED_RUN = """
 import os, signal, sys
 from drivers.scripted import PathFollower
+from sim.driver import Driver
 from sim.run import drive
 from sim.world import build_world
 from tracks.catalog import load_track
 from vehicles.params import load_vehicle
 world = build_world(load_track("thunderhill_west"), load_vehicle())
 inner = PathFollower(world.track, speed_mps=15.0, lateral_g=0.5)
-class Killer:
+class Killer(Driver):
     name = "killer"
     def act(self, obs):
         if obs.state.t[0] >= 5.0:

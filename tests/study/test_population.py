@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from drivers.human import sample_population
-from sim.recording import read_log
+from sim.logs.reader import read_log
 from study.cli import main
 from study.population import LapTable, PopulationError, histogram_lines, practice_curve
 

@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.recording import (TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_LAP, TOPIC_STATE, LogWriter,
-                           read_log)
+from sim.logs.reader import read_log
+from sim.logs.schema import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_LAP, TOPIC_STATE
+from sim.logs.writer import LogWriter
 from study.cli import main
 from study.replay import ReplayError, load_session, reference_clock, time_delta
 from study.runner import log_path

@@ -11,7 +11,8 @@ import pytest
 
 from coach.instructions import CATEGORIES, Instruction
 from coach.placebo import PlaceboTeacher
-from sim.recording import TOPIC_INSTRUCTION, TOPIC_LAP, read_log
+from sim.logs.reader import read_log
+from sim.logs.schema import TOPIC_INSTRUCTION, TOPIC_LAP
 from study.cli import main
 from study.coaching import shipped_coach
 from study.outcomes import read_trials

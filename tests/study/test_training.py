@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coach.train import manifest_digest
-from sim.recording import read_log
+from coach.checkpoint import manifest_digest
+from sim.logs.reader import read_log
 from study.cli import main
 from study.dataset import DatasetConfig, _new_manifest, _write_manifest
 from study.shards import write_shard

@@ -8,9 +8,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from drivers.raceline_csv import read_raceline_csv, shipped_path
+from tracks.racing_line import read_raceline_csv, shipped_path
 from drivers.scripted import PathFollower
-from sim.recording import TOPIC_INSTRUCTION, read_log
+from sim.logs.reader import read_log
+from sim.logs.schema import TOPIC_INSTRUCTION
 from sim.run import drive
 from sim.world import build_world
 from study.shards import ShardError, list_shards, read_shard, write_shard

@@ -24,7 +24,8 @@ import numpy as np
 import zstandard
 from mcap.reader import SeekingReader
 
-from sim.recording import LOG_TIME_COLUMN, LogFileError, open_log, read_log
+from sim.logs.reader import open_log, read_log
+from sim.logs.schema import LOG_TIME_COLUMN, LogFileError
 
 _CHUNK_OPCODE = 0x06
 _MESSAGE_INDEX_OPCODE = 0x07

@@ -1,7 +1,8 @@
-"""The racing-line file of DESIGN.md: the ``RacingLine`` record, its semicolon-separated CSV columns, reading and writing.
+"""The racing line as a record and as the file of DESIGN.md: ``RacingLine``, its semicolon-separated CSV, reading and writing.
 
-Apart from ``drivers.raceline``'s solver so that a reader of a line (the viewer, the drivers)
-imports no optimiser.
+The record lives with the track, below everything that uses a line (the solver that makes one in
+``drivers.raceline``, the drivers and teachers that follow or judge one, the viewer that draws
+one), so that reading a line imports no optimiser and every layer can name its type.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tracks.tum_csv import atomic_write_text
+from tracks.files import atomic_write_text
 
 HEADER = "# s_m; x_m; y_m; psi_rad; kappa_radpm; vx_mps; ax_mps2; n_m; t_s; delta_rad; vy_mps; r_radps"
 COLUMNS = [c.strip() for c in HEADER[2:].split(";")]

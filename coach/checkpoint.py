@@ -1,0 +1,144 @@
+"""Coach checkpoints: the weights as safetensors and a JSON config, written atomically, checked on load against this software.
+
+A checkpoint folder holds ``model.safetensors`` and ``config.json`` (the architecture, the
+vocabulary, the window layout, the normaliser, the decision thresholds and what the coach was
+trained on). The config is written last: a folder without it is not a checkpoint. Loading
+refuses another format, vocabulary, layout or architecture with a ``CheckpointError`` naming the
+file and what differs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from coach.features import layout
+from coach.instructions import CATEGORIES
+from coach.model import CoachNet, ModelConfig, Normaliser
+from tracks.files import atomic_output, atomic_write_text
+
+if TYPE_CHECKING:
+    from coach.train import TrainResult
+
+CHECKPOINT_FORMAT = 1
+WEIGHTS = "model.safetensors"
+CONFIG = "config.json"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used (missing, another architecture, vocabulary or feature
+    layout); ``str()`` names the file and the mismatch."""
+
+
+def manifest_digest(directories: list[str | Path]) -> str:
+    """One hash of the data sets' manifests (what a checkpoint was trained on)."""
+    h = hashlib.sha256()
+    for d in directories:
+        h.update((Path(d) / "manifest.json").read_bytes())
+    return h.hexdigest()[:16]
+
+
+def save_checkpoint(result: TrainResult, directory: str | Path, data_digest: str,
+                    metrics: dict | None = None) -> Path:
+    """The weights (safetensors) and a JSON config, each written whole, the config last (a
+    checkpoint without its config is not one)."""
+    from safetensors.torch import save_file
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    config = {
+        "format": CHECKPOINT_FORMAT, "architecture": result.cfg.model.to_dict(),
+        "vocabulary": list(CATEGORIES), "layout": layout(),
+        "normaliser": result.norm.to_dict(),
+        "thresholds": dict(zip(CATEGORIES, (float(t) for t in result.thresholds))),
+        "training": {**{k: v for k, v in asdict(result.cfg).items() if k != "model"},
+                     "best_epoch": result.best_epoch, "seconds": round(result.seconds, 1),
+                     "labelled_windows": int(result.labelled_train.size),
+                     "test_drivers": result.split.test_drivers},
+        "data_digest": data_digest, "metrics": metrics or {},
+    }
+    with atomic_output(directory / WEIGHTS) as tmp:
+        save_file({k: v.contiguous() for k, v in result.net.state_dict().items()}, str(tmp))
+    atomic_write_text(directory / CONFIG, json.dumps(config, indent=1) + "\n")
+    return directory
+
+
+@dataclass
+class Checkpoint:
+    """A loaded coach: the network in eval mode, its normaliser, its decision thresholds (one
+    per category, or one for all) and config."""
+
+    net: CoachNet
+    norm: Normaliser
+    threshold: np.ndarray | float
+    config: dict
+
+
+def load_checkpoint(directory: str | Path) -> Checkpoint:
+    """A checkpoint folder; another format, vocabulary, feature layout or architecture is a
+    ``CheckpointError`` naming the file and what differs."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    directory = Path(directory)
+    config_path, weights_path = directory / CONFIG, directory / WEIGHTS
+    try:
+        config = json.loads(config_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CheckpointError(f"{config_path}: no such file (not a coach checkpoint)") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"{config_path}: unreadable ({exc.__class__.__name__})") from None
+    if not isinstance(config, dict):
+        raise CheckpointError(f"{config_path}: not a checkpoint config")
+    if config.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{config_path}: format {config.get('format')!r}, this software "
+                              f"reads {CHECKPOINT_FORMAT}")
+    if config.get("vocabulary") != list(CATEGORIES):
+        raise CheckpointError(f"{config_path}: vocabulary {config.get('vocabulary')} differs "
+                              f"from this software's {list(CATEGORIES)}")
+    held = config.get("layout") or {}
+    for key, value in layout().items():
+        if held.get(key) != value:
+            raise CheckpointError(f"{config_path}: layout.{key} is {held.get(key)!r}, this "
+                                  f"software's is {value!r}")
+    try:
+        model_cfg = ModelConfig(**config.get("architecture", {})).validate()
+    except TypeError as exc:
+        raise CheckpointError(f"{config_path}: architecture: {exc}") from None
+    except ValueError as exc:
+        raise CheckpointError(f"{config_path}: architecture: {exc}") from None
+    try:
+        state = load_file(str(weights_path))
+    except FileNotFoundError:
+        raise CheckpointError(f"{weights_path}: no such file") from None
+    except (SafetensorError, OSError) as exc:
+        raise CheckpointError(f"{weights_path}: unreadable ({exc})") from None
+    net = CoachNet(model_cfg)
+    expected = net.state_dict()
+    for name, tensor in expected.items():
+        if name not in state:
+            raise CheckpointError(f"{weights_path}: no tensor {name} (another architecture)")
+        if tuple(state[name].shape) != tuple(tensor.shape):
+            raise CheckpointError(f"{weights_path}: {name} has shape {tuple(state[name].shape)},"
+                                  f" the architecture needs {tuple(tensor.shape)}")
+    extra = sorted(set(state) - set(expected))
+    if extra:
+        raise CheckpointError(f"{weights_path}: unexpected tensor {extra[0]} (another "
+                              "architecture)")
+    net.load_state_dict(state)
+    net.eval()
+    try:
+        norm = Normaliser.from_dict(config["normaliser"])
+    except (KeyError, TypeError) as exc:
+        raise CheckpointError(f"{config_path}: normaliser: missing {exc}") from None
+    held = config.get("thresholds")
+    if not isinstance(held, dict) or list(held) != list(CATEGORIES) or not all(
+            isinstance(v, (int, float)) and 0.0 < v < 1.0 for v in held.values()):
+        raise CheckpointError(f"{config_path}: thresholds {held!r} are not one per category of "
+                              f"{list(CATEGORIES)} in (0, 1)")
+    return Checkpoint(net, norm, np.array([float(v) for v in held.values()]), config)

@@ -1,0 +1,60 @@
+"""Files written whole or not at all, and the folder where the project caches what it computed.
+
+Every output a reader could mistake for finished (a track, a racing line, a manifest, a shard, a
+checkpoint, a report, a compiled solver) is written under a temporary name in its own folder and
+renamed into place only once complete: a killed job leaves the old file or none, never half of a
+new one. The one exception is the MCAP log, which must stay readable while it grows; its writer
+keeps its own ``.partial`` name (``sim.logs.writer``).
+
+This module sits in the lowest layer because the track files, the lowest outputs, need it; every
+layer above writes through it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+# mkstemp makes files private; what the project writes is for everyone who can read the folder
+FILE_MODE = 0o644
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` to write to; renamed to ``path`` when the block ends
+    cleanly, removed when it raises. The folder is made if missing."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # the temporary keeps the file's suffix: some writers (matplotlib, safetensors) go by it
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        os.chmod(tmp, FILE_MODE)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` whole or not at all."""
+    with atomic_output(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` whole or not at all."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def cache_root() -> Path:
+    """Where computed artefacts (compiled solvers, solved racing lines) are kept between runs:
+    ``$TRACKCOACH_CACHE``, else ``~/.cache/trackcoach``; absolute, so a process that changes its
+    working folder still finds it."""
+    root = os.environ.get("TRACKCOACH_CACHE") or Path.home() / ".cache" / "trackcoach"
+    return Path(root).resolve()
