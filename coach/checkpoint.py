@@ -9,7 +9,6 @@ file and what differs.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -33,14 +32,6 @@ CONFIG = "config.json"
 class CheckpointError(ValueError):
     """A checkpoint that cannot be used (missing, another architecture, vocabulary or feature
     layout); ``str()`` names the file and the mismatch."""
-
-
-def manifest_digest(directories: list[str | Path]) -> str:
-    """One hash of the data sets' manifests (what a checkpoint was trained on)."""
-    h = hashlib.sha256()
-    for d in directories:
-        h.update((Path(d) / "manifest.json").read_bytes())
-    return h.hexdigest()[:16]
 
 
 def save_checkpoint(result: TrainResult, directory: str | Path, data_digest: str,

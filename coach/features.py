@@ -2,7 +2,7 @@
 
 A window is anchored at a time t0, sampled at ``RATE_HZ``: ``HISTORY_S`` of history up to and
 including t0 and ``FUTURE_S`` of future after it, everything in the car's frame at t0 (x forward,
-y left). The same functions cut windows from logs offline (``study.windows``) and build the
+y left). The same functions cut windows from logs offline (``coach.windows``) and build the
 online coach's inputs from the car as it drives (``coach.online``), so the model sees one layout.
 """
 

@@ -176,7 +176,7 @@ class OracleTeacher(Teacher):
 
     def watch(self, obs, throttle, brake) -> list[Instruction]:
         """One simulation sample (``sim.run.Observation``) of every car with the pedals applied at
-        it: the teacher interface of ``study.coaching``."""
+        it: the teacher interface of ``coach.coaching``."""
         st, pos = obs.state, obs.position
         return self.observe(float(st.t[0]), pos.s, pos.n, st.vx, st.yaw_rate, throttle, brake)
 

@@ -2,7 +2,7 @@
 
 The data are windows (``coach.features`` layout) as arrays over windows: ``history``, ``map``,
 ``map_mask``, ``future``, ``skill``, ``labels``, ``labelled`` and ``driver`` (any object with
-those attributes; ``study.windows.Windows`` is one). Drivers, never windows, are split into
+those attributes; ``coach.windows.Windows`` is one). Drivers, never windows, are split into
 training, validation and test sets, so a coach is always judged on students it has not seen.
 
 Task sets choose the heads that train: ``A`` teacher actions alone; ``AT`` with trajectory

@@ -20,7 +20,7 @@ from coach.online import Coach
 from coach.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from coach.metrics import min_ade
 from coach.train import TrainConfig, pos_weights, split_by_driver, train
-from study.windows import Windows
+from coach.windows import Windows
 
 
 def _synthetic(n: int = 1200, drivers: int = 12, seed: int = 0) -> Windows:

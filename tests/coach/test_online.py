@@ -15,7 +15,7 @@ from sim.driver import Driver
 from sim.logs.reader import read_log
 from sim.run import drive
 from sim.world import build_world
-from study.windows import cut_windows
+from coach.windows import cut_windows
 from tracks.catalog import load_track
 from vehicles.params import load_vehicle
 

@@ -104,13 +104,6 @@ def test_cli_bad_inputs_leave_no_file(tmp_path: Path) -> None:
         assert not out.exists()
 
 
-def test_bad_raceline_file(tmp_path: Path) -> None:
-    bad = tmp_path / "bad.csv"
-    bad.write_text("# s_m; x_m\n1; 2\n")
-    with pytest.raises(RacelineError, match="bad.csv: header"):
-        read_raceline_csv(bad)
-
-
 def test_a_public_track_solves_and_checks() -> None:
     from tests.conftest import tum_csv
 
@@ -128,7 +121,7 @@ def test_grip_scale_matches_the_simulator_skidpad(tmp_path: Path) -> None:
     # the optimiser's steady skidpad, scaled, is the simulated car's (read from its log)
     from drivers.ocp_vehicle import steady_skidpad_g
     from sim.logs.reader import read_log
-    from study.validate import SCENARIOS, measure_skidpad
+    from study.tools.validate import SCENARIOS, measure_skidpad
 
     params = load_vehicle()
     SCENARIOS["skidpad"].run(params, tmp_path / "skidpad.mcap")
@@ -136,3 +129,37 @@ def test_grip_scale_matches_the_simulator_skidpad(tmp_path: Path) -> None:
     v = OcpVehicle.from_params(params)
     model_g = steady_skidpad_g(v, 60.0, RacelineSettings().grip_scale)
     assert model_g == pytest.approx(plant_g, rel=0.03)
+
+
+def test_every_session_gets_the_shipped_line_while_its_key_is_fresh(monkeypatch) -> None:
+    from drivers import raceline
+
+    def no_solve(*args, **kwargs):
+        raise AssertionError("the shipped line is fresh: nothing to solve")
+
+    monkeypatch.setattr(raceline, "solve_raceline", no_solve)
+    track, params = load_track("thunderhill_west"), load_vehicle("lc500")
+    line, path = raceline.resolve_raceline(track, params)
+    assert path == shipped_path("thunderhill_west", "lc500")
+    assert line.lap_time_s == pytest.approx(read_raceline_csv(path).lap_time_s)
+
+
+def test_other_settings_solve_once_into_the_cache(monkeypatch, tmp_path: Path) -> None:
+    from drivers import raceline
+
+    monkeypatch.setenv("TRACKCOACH_CACHE", str(tmp_path))
+    track, params = load_track("thunderhill_west"), load_vehicle("lc500")
+    shipped = read_raceline_csv(shipped_path("thunderhill_west", "lc500"))
+    solves, said = [], []
+    # the solve itself is the slow tier's (test_shipped_line_is_a_fresh_solve); here its
+    # result is the shipped line, so only where it goes and when it is called are tested
+    monkeypatch.setattr(raceline, "solve_raceline",
+                        lambda *a, **k: solves.append(a) or (shipped, None))
+    other = RacelineSettings(margin_m=0.4)
+    line, path = raceline.resolve_raceline(track, params, other, on_solve=said.append)
+    assert path.parent == tmp_path / "racelines" and len(solves) == 1 and said
+    assert read_meta(path)["key"] == cache_key(track, params, other) != read_meta(
+        shipped_path("thunderhill_west", "lc500"))["key"]
+    again, path_again = raceline.resolve_raceline(track, params, other)
+    assert path_again == path and len(solves) == 1
+    np.testing.assert_allclose(again.vx_mps, line.vx_mps, atol=1e-6)

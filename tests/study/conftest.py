@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from study.cli import main
-from study.coaching import shipped_coach
-from study.protocol import load_study
+from coach.coaching import shipped_coach
+from study.experiment.protocol import load_study
 
 GROUPS = """
 [[groups]]

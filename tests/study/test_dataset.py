@@ -10,8 +10,9 @@ import json
 import numpy as np
 import pytest
 
-from study.dataset import DatasetConfig, DatasetError, generate, load_dataset, read_manifest
-from study.shards import list_shards, read_shard
+from coach.datasets import DatasetError, load_dataset, read_manifest
+from study.experiment.dataset import DatasetConfig, generate
+from coach.datasets import list_shards, read_shard
 
 
 CFG = DatasetConfig(shards=2, students=1, laps=1, stride_s=4.0, seed=5, coach="oracle")

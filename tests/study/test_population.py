@@ -13,7 +13,8 @@ import pytest
 from drivers.human import sample_population
 from sim.logs.reader import read_log
 from study.cli import main
-from study.population import LapTable, PopulationError, histogram_lines, practice_curve
+from study.analysis.population_summary import LapTable, histogram_lines, practice_curve
+from study.experiment.population import PopulationError
 
 
 @pytest.fixture(scope="module")

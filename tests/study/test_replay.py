@@ -11,9 +11,9 @@ from sim.logs.reader import read_log
 from sim.logs.schema import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_LAP, TOPIC_STATE
 from sim.logs.writer import LogWriter
 from study.cli import main
-from study.replay import ReplayError, load_session, reference_clock, time_delta
-from study.runner import log_path
-from study.protocol import subjects
+from study.review.replay import ReplayError, load_session, reference_clock, time_delta
+from study.experiment.runner import log_path
+from study.experiment.protocol import subjects
 from tests.sim.test_recording import METADATA
 
 

@@ -14,11 +14,11 @@ from coach.placebo import PlaceboTeacher
 from sim.logs.reader import read_log
 from sim.logs.schema import TOPIC_INSTRUCTION, TOPIC_LAP
 from study.cli import main
-from study.coaching import shipped_coach
-from study.outcomes import read_trials
-from study.protocol import StudyError, bundled_studies, load_study, subjects
-from study.runner import PhaseGate, chunks, log_path, pending
-from study.statistics import compare, hedges_g, mixed_effects, subjects_for_power
+from coach.coaching import PhaseGate, shipped_coach
+from study.analysis.outcomes import read_trials
+from study.experiment.protocol import StudyError, bundled_studies, load_study, subjects
+from study.experiment.runner import chunks, log_path, pending
+from study.analysis.statistics import compare, hedges_g, mixed_effects, subjects_for_power
 
 from tests.study.conftest import TINY, _file
 

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coach.checkpoint import manifest_digest
+from coach.datasets import manifest_digest, new_manifest, write_manifest
 from sim.logs.reader import read_log
 from study.cli import main
-from study.dataset import DatasetConfig, _new_manifest, _write_manifest
-from study.shards import write_shard
-from study.windows import Windows
+from study.experiment.dataset import DatasetConfig
+from coach.datasets import write_shard
+from coach.windows import Windows
 from tests.coach.test_model import _synthetic
 
 
@@ -25,14 +25,15 @@ def dataset(tmp_path_factory) -> Path:
     directory = tmp_path_factory.mktemp("data")
     data = _synthetic(600, drivers=10)
     n = data.count
-    manifest = _new_manifest(DatasetConfig(shards=2, coach="oracle"))
+    cfg = DatasetConfig(shards=2, coach="oracle")
+    manifest = new_manifest(dataclasses.asdict(cfg), cfg.digest())
     for k, part in enumerate((slice(0, n // 2), slice(n // 2, n))):
         w = Windows(**{f.name: getattr(data, f.name)[part] for f in dataclasses.fields(Windows)})
         write_shard(w, directory, k)
         manifest["shards"][str(k)] = {"windows": w.count, "seed": [0, k], "drivers": [],
                                       "labelled": int(w.labelled.sum())}
     manifest["windows"] = n
-    _write_manifest(directory, manifest)
+    write_manifest(directory, manifest)
     return directory
 
 
@@ -113,7 +114,7 @@ def test_drive_with_the_model_coach_logs_its_instructions(checkpoint, tmp_path) 
 
 
 def test_bench_coach_measures_a_checkpoint(checkpoint) -> None:
-    from study.bench import bench_coach
+    from study.tools.bench import bench_coach
 
     out, _ = checkpoint
     report = bench_coach(str(out))

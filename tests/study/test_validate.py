@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from sim.logs.reader import read_log
-from study.validate import (SCENARIOS, measure_accel, measure_braking, measure_lap,
+from study.tools.validate import (SCENARIOS, measure_accel, measure_braking, measure_lap,
                             measure_rest, measure_skidpad, measure_step_steer, measure_top_speed)
 from vehicles.params import load_vehicle
 

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from study.cli import build_parser
-from study.protocol import subjects
-from study.runner import log_path
-from study.viewer import Viewer, ViewerConfig
+from study.experiment.protocol import subjects
+from study.experiment.runner import log_path
+from study.review.viewer import Viewer, ViewerConfig
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 # software WebGL: the CI machine has no GPU and no display

@@ -14,10 +14,10 @@ from sim.logs.reader import read_log
 from sim.logs.schema import TOPIC_INSTRUCTION
 from sim.run import drive
 from sim.world import build_world
-from study.shards import ShardError, list_shards, read_shard, write_shard
+from coach.datasets import ShardError, list_shards, read_shard, write_shard
 from coach.features import (FUTURE_S, HISTORY_FEATURES, HISTORY_S, MAP_AHEAD_M, MAP_BEHIND_M,
                             MAP_POINTS, RATE_HZ)
-from study.windows import cut_windows
+from coach.windows import cut_windows
 from tracks.catalog import load_track
 from vehicles.params import load_vehicle
 

@@ -18,17 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+from coach.datasets import load_windows, manifest_digest
+from tracks.files import atomic_write_text
+
 TABLE3_TASKS = ("A", "AT", "AST")
 TABLE3_SIZES = (("100%", 1.0, None), ("50%", 0.5, None), ("20%", 0.2, None),
                 ("20 examples", 1.0, 20))
-
-
-def load_windows(directories: list[str | Path]):
-    """The windows of one or more data sets (a teaching set and non-interactive sets)."""
-    from study.dataset import load_dataset
-    from study.windows import Windows
-
-    return Windows.concatenate([load_dataset(d) for d in directories])
 
 
 def train_and_evaluate(data, cfg, progress=None):
@@ -85,17 +80,12 @@ def table3(directories: list[str | Path], out: str | Path, seeds: int = 5, worke
             runs.append(run)
             if progress is not None:
                 progress(run)
-    from coach.checkpoint import manifest_digest
-
     record = {"data": [str(d) for d in directories], "data_digest": manifest_digest(directories),
               "seeds": seeds, "base": {k: v for k, v in dataclasses.asdict(base).items()},
               "runs": runs}
-    json_path = out / "table3.json"
-    tmp = json_path.with_name(".table3.json.tmp")
-    tmp.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
-    os.replace(tmp, json_path)
-    md_path = out / "table3.md"
-    md_path.write_text(table3_markdown(record), encoding="utf-8")
+    json_path, md_path = out / "table3.json", out / "table3.md"
+    atomic_write_text(json_path, json.dumps(record, indent=1) + "\n")
+    atomic_write_text(md_path, table3_markdown(record))
     return md_path, json_path
 
 

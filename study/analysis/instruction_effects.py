@@ -18,7 +18,7 @@ The moves are medians (a lap with an off in either session moves the offset by m
 was said), with the share of instructions after which the move went one way. Instructions on a
 session's first lap (no lap before) are not counted.
 
-It reads both runs' MCAP logs (``study.population``'s folders) and nothing else.
+It reads both runs' MCAP logs (``study.experiment.population``'s folders) and nothing else.
 """
 
 from __future__ import annotations
@@ -106,7 +106,7 @@ def _progress(st, length_m: float) -> np.ndarray:
 
 def check_against(coached: dict, uncoached_dir: str | Path) -> dict:
     """The uncoached run's configuration, if it is ``coached``'s population (a
-    ``study.population.PopulationConfig`` as a dict) without a coach; an ``EffectsError``
+    ``study.experiment.population.PopulationConfig`` as a dict) without a coach; an ``EffectsError``
     naming the file otherwise."""
     path = Path(uncoached_dir) / "population.json"
     try:

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from study.outcomes import LABELS, OUTCOMES, Trials
-from study.protocol import PHASES, StudyConfig
-from study.statistics import POWER_CAP, Comparison, compare, mean_interval
+from study.analysis.outcomes import LABELS, OUTCOMES, Trials
+from study.experiment.protocol import PHASES, StudyConfig
+from study.analysis.statistics import POWER_CAP, Comparison, compare, mean_interval
 
 FIGURES = {"lap_time": "lap_time.png", "out_of_bounds": "out_of_bounds.png"}
 PHASE_COLOURS = {"practice": "0.93", "training": "#dbe9f6", "retention": "0.93"}

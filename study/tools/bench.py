@@ -131,11 +131,11 @@ BUDGET_NMPC_P99_MS = 20.0
 def bench_expert(track_name: str = "thunderhill_west", seconds: float = 40.0) -> str:
     """Closed-loop NMPC solve times of the expert on the simulator, with its fallback count."""
     from drivers.expert import ExpertDriver
-    from tracks.racing_line import read_raceline_csv, shipped_path
+    from drivers.raceline import resolve_raceline
     from sim.run import drive
 
     track, params = load_track(track_name), load_vehicle()
-    line = read_raceline_csv(shipped_path(track.name, params.name))
+    line, _ = resolve_raceline(track, params)
     start = time.perf_counter()
     expert = ExpertDriver(track, line, params)
     build_s = time.perf_counter() - start
@@ -168,12 +168,14 @@ def bench_coach(checkpoint: str | None = None) -> str:
 
     from coach.features import (HISTORY_FEATURES, HISTORY_STEPS, MAP_FEATURES, MAP_POINTS,
                                 POLYLINES)
-    from coach.model import CoachNet, ModelConfig, Normaliser
-    from coach.online import Coach, ModelTeacher
     from coach.checkpoint import Checkpoint, load_checkpoint
-    from tracks.racing_line import read_raceline_csv, shipped_path
+    from coach.coaching import shipped_coach
+    from coach.model import CoachNet, ModelConfig, Normaliser, predict
+    from coach.online import Coach, ModelTeacher
+    from drivers.raceline import resolve_raceline
+    from drivers.scripted import PathFollower
     from sim.driver import Observation
-    from study.coaching import shipped_coach
+    from sim.laps import LapTimer
 
     path = checkpoint or shipped_coach()
     if path is not None:
@@ -198,10 +200,7 @@ def bench_coach(checkpoint: str | None = None) -> str:
     ms = np.array(ms)
     # the whole online step: state buffer, window, local map and network for one car
     track, params = load_track("thunderhill_west"), load_vehicle()
-    line = read_raceline_csv(shipped_path(track.name, params.name))
-    from drivers.scripted import PathFollower
-    from sim.laps import LapTimer
-
+    line, _ = resolve_raceline(track, params)
     cars = Cars(build_world(track, params), 1)
     cars.reset(speed_mps=30.0)
     timer = LapTimer(track, 1)
@@ -230,8 +229,6 @@ def bench_coach(checkpoint: str | None = None) -> str:
     n = 20_000
     hist = rng.standard_normal((n, HISTORY_STEPS, len(HISTORY_FEATURES)))
     maps = 30.0 * rng.standard_normal((n, len(POLYLINES), MAP_POINTS, len(MAP_FEATURES)))
-    from coach.model import predict
-
     predict(ckpt.net, ckpt.norm, hist[:4096], maps[:4096], np.ones(maps.shape[:3], bool)[:4096])
     start = time.perf_counter()
     predict(ckpt.net, ckpt.norm, hist, maps, np.ones(maps.shape[:3], bool))
@@ -260,10 +257,10 @@ def bench_study(study: str = "paper", workers: int = 2, directory: str | None = 
     import tempfile
 
     from sim.logs.schema import software_version
-    from study.outcomes import read_trials
-    from study.protocol import load_study
-    from study.report import write_report
-    from study.runner import run_study
+    from study.analysis.outcomes import read_trials
+    from study.analysis.report import write_report
+    from study.experiment.protocol import load_study
+    from study.experiment.runner import run_study
 
     cfg = load_study(study)
     with tempfile.TemporaryDirectory(prefix="trackcoach-bench-study-") as tmp:
@@ -296,7 +293,7 @@ def bench_view(log: str, repeats: int = 3) -> str:
     import subprocess
     import sys
 
-    from study.replay import check_logs, load_session
+    from study.review.replay import check_logs, load_session
 
     path = check_logs([log])[0]
     session = load_session(path)

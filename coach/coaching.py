@@ -1,30 +1,41 @@
-"""A coached session: students driving while a teacher watches them and speaks, its instructions logged.
+"""Coaching in the loop: students driving while a teacher watches them and speaks, the teacher a coach's name stands for, and a teacher heard only in the coached laps.
 
 ``CoachedDriver`` is what the simulation loop drives with: every sample the students act, the
 teacher sees the sample (the cars' state and the pedals just applied) and what it says is passed
 to the students; what was said goes to each car's log on ``/coach/instruction``. With no teacher
-it is the students alone.
+it is the students alone. ``teacher_for`` turns a coach's name (``none``, ``oracle``,
+``model:PATH``, ``placebo:PATH``) into its ``Teacher``; ``PhaseGate`` keeps a teacher quiet
+outside a study's coached laps.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from coach.instructions import CATEGORIES
+from coach.instructions import CATEGORIES, Instruction, Student, Teacher
+from sim.driver import Driver, LogMessage, Observation
 from sim.logs.schema import TOPIC_INSTRUCTION
-from sim.driver import Observation
+
+if TYPE_CHECKING:
+    from sim.cars import Controls
+    from tracks.geometry import Track
+    from tracks.racing_line import RacingLine
 
 
-class CoachedDriver:
-    """Students (``drivers.human.HumanDriver``) with a teacher (``coach.oracle.OracleTeacher``,
-    ``coach.online.ModelTeacher`` or None: anything with ``watch(obs, throttle, brake)``)."""
+class CoachError(ValueError):
+    """A coach's name that stands for no teacher; ``str()`` names it."""
 
-    def __init__(self, students, teacher=None) -> None:
+
+class CoachedDriver(Driver):
+    """Students (a ``Student``, one per car) with a ``Teacher`` (or None: the students alone)."""
+
+    def __init__(self, students: Student, teacher: Teacher | None = None) -> None:
         self.students, self.teacher = students, teacher
         self.name = students.name
         self._said: list = []
 
-    def act(self, obs: Observation):
+    def act(self, obs: Observation) -> Controls:
         controls = self.students.act(obs)
         if self.teacher is not None:
             # the teacher sees the sample as the log holds it (state and the pedals applied with
@@ -36,7 +47,7 @@ class CoachedDriver:
                 self._said.extend(spoken)
         return controls
 
-    def messages(self):
+    def messages(self) -> list[LogMessage]:
         """The instructions spoken since the last call, as log messages."""
         out = [(ins.car, TOPIC_INSTRUCTION, ins.t_s, {
             "t": ins.t_s, "category": ins.category, "source": ins.source,
@@ -55,11 +66,12 @@ def shipped_coach() -> Path | None:
     return path if (path / "config.json").exists() else None
 
 
-def teacher_for(spec: str, track, line, n_cars: int, gamma: float = 0.0, seed=0):
+def teacher_for(spec: str, track: Track, line: RacingLine, n_cars: int, gamma: float = 0.0,
+                seed=0) -> Teacher | None:
     """The teacher a coach name stands for: ``none`` (None), ``oracle``, ``model:PATH`` (a
     checkpoint; ``model`` alone: the shipped one) or ``placebo:PATH`` (yoked to that model's
-    timing, categories drawn with ``seed``). An unknown name or a bad checkpoint is a
-    ``ValueError`` naming it."""
+    timing, categories drawn with ``seed``). An unknown name is a ``CoachError`` naming it, a
+    bad checkpoint a ``CheckpointError``."""
     from coach.oracle import OracleSettings, OracleTeacher
 
     if spec == "none":
@@ -72,7 +84,7 @@ def teacher_for(spec: str, track, line, n_cars: int, gamma: float = 0.0, seed=0)
 
             path = spec[len(kind) + 1:] if spec.startswith(kind + ":") else shipped_coach()
             if not path:
-                raise ValueError(f"coach {kind}: no checkpoint given and none shipped "
+                raise CoachError(f"coach {kind}: no checkpoint given and none shipped "
                                  f"({kind}:PATH)")
             teacher = ModelTeacher(Coach(path, n_cars), track, line)
             if kind == "placebo":
@@ -80,4 +92,18 @@ def teacher_for(spec: str, track, line, n_cars: int, gamma: float = 0.0, seed=0)
 
                 teacher = PlaceboTeacher(teacher, seed)
             return teacher
-    raise ValueError(f"unknown coach {spec!r}; known: none, oracle, model:PATH, placebo:PATH")
+    raise CoachError(f"unknown coach {spec!r}; known: none, oracle, model:PATH, placebo:PATH")
+
+
+class PhaseGate(Teacher):
+    """A teacher heard only in the coached laps [``first_lap``, ``end_lap``): it watches every
+    sample (its history stays whole), and what it says to a car outside that car's coached laps
+    is dropped."""
+
+    def __init__(self, teacher: Teacher, first_lap: int, end_lap: int) -> None:
+        self.teacher, self.first, self.end = teacher, first_lap, end_lap
+
+    def watch(self, obs: Observation, throttle, brake) -> list[Instruction]:
+        said = self.teacher.watch(obs, throttle, brake)
+        lap = obs.position.lap
+        return [ins for ins in said if self.first <= int(lap[ins.car]) < self.end]

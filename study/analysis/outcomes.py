@@ -18,7 +18,7 @@ import numpy as np
 
 from sim.logs.reader import read_log
 from sim.logs.schema import TOPIC_INSTRUCTION, TOPIC_LAP, LogFileError
-from study.protocol import PHASES, StudyConfig, StudyError
+from study.experiment.protocol import PHASES, StudyConfig, StudyError
 
 OUTCOMES = ("lap_time", "out_of_bounds")
 LABELS = {"lap_time": "normalised lap time (own practice mean = 1)",

@@ -1,182 +1,27 @@
-"""Sampled student populations: their sessions driven and logged, their laps read back and summarised.
-
-A population run samples ``students`` proxies (``drivers.human.sample_population``) with a seed,
-drives them on one track for ``laps`` laps from a standing start, taught by the oracle or by
-nobody, and logs each student's session as its own MCAP file (``logs/student_NNN.mcap``, its
-``trackcoach.run`` metadata naming the student and its profile). The students are split over
-worker processes; each student's random streams come from (seed, its number), so the split does
-not change what anyone drives.
+"""A population run's summary, read back from its logs: every lap, the flying laps against a reference, the practice curve, a histogram and what the teacher said.
 
 The summary reads the logs' ``/lap`` topics back: every lap's time and share out of bounds; the
 flying laps (lap 1 on) against a reference lap (the expert's best flying lap from its log, else
 the racing line's); a practice curve (an exponential fitted to lap times normalised per student
 by the student's own mean, so fast and slow students weigh alike) with the lap-to-lap noise about
-it; and a histogram of the flying laps.
+it; a histogram of the flying laps; the teacher's rate and choices. Its files (``laps.csv``,
+``population.md``, ``laps.png``) are written whole.
 """
 
 from __future__ import annotations
 
 import csv
-import json
+import io
 import math
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-LOGS = "logs"
-CONFIG = "population.json"
+from study.experiment.population import PopulationConfig, PopulationError, log_path
+from tracks.files import atomic_output, atomic_write_text
+
 HISTOGRAM_BIN_PCT = 2.0  # width of a histogram bin, percent over the reference lap
-
-
-class PopulationError(ValueError):
-    """A population configuration or folder that cannot be used; ``str()`` names it."""
-
-
-@dataclass(frozen=True)
-class PopulationConfig:
-    """A population run.
-
-    Attributes:
-      track: bundled track name or track file.
-      vehicle: bundled vehicle name or parameter file.
-      students: how many students are sampled.
-      laps: laps each drives, the first from a standing start.
-      seed: the population's seed (who the students are, and their noise).
-      coach: ``none`` or ``oracle``.
-      gamma: the oracle's weight of habit against the moment.
-      skill_low, skill_high: the range of skills sampled (0 novice, 1 intermediate).
-    """
-
-    track: str = "thunderhill_west"
-    vehicle: str = "lc500"
-    students: int = 8
-    laps: int = 13
-    seed: int = 0
-    coach: str = "none"
-    gamma: float = 0.0
-    skill_low: float = 0.0
-    skill_high: float = 1.0
-
-    def validate(self) -> PopulationConfig:
-        checks = {"students": 1 <= self.students <= 256, "laps": 2 <= self.laps <= 50,
-                  "coach": self.coach in ("none", "oracle"), "gamma": 0.0 <= self.gamma <= 1.0,
-                  "skill_low": 0.0 <= self.skill_low <= self.skill_high,
-                  "skill_high": self.skill_low <= self.skill_high <= 1.0}
-        for name, ok in checks.items():
-            if not ok:
-                raise PopulationError(f"population: {name} = {getattr(self, name)!r} is out of "
-                                      "range")
-        return self
-
-
-def log_path(directory: str | Path, student: int) -> Path:
-    return Path(directory) / LOGS / f"student_{student:03d}.mcap"
-
-
-class Counting:
-    """A driver that reports each completed lap (for a progress bar) and passes its messages on."""
-
-    def __init__(self, driver, on_lap) -> None:
-        self.driver, self.on_lap = driver, on_lap
-        self.name = driver.name
-        self._lap = None
-
-    def act(self, obs):
-        lap = obs.position.lap
-        if self._lap is not None and self.on_lap is not None:
-            done = int(np.sum(np.maximum(lap - self._lap, 0)))
-            if done:
-                self.on_lap(done)
-        self._lap = lap.copy()
-        return self.driver.act(obs)
-
-    def messages(self):
-        return self.driver.messages()
-
-
-def _drive_chunk(job, queue=None) -> list[int]:
-    """Drive students ``ids`` of the population together and log each one's session (a
-    ``study.parallel`` job: (config, ids, folder))."""
-    cfg, ids, directory = job
-    from drivers.human import HumanDriver, sample_population
-    from tracks.racing_line import read_raceline_csv, shipped_path
-    from sim.run import drive
-    from sim.world import build_world
-    from study.coaching import CoachedDriver, teacher_for
-    from tracks.catalog import load_track
-    from vehicles.params import load_vehicle
-
-    track, params = load_track(cfg.track), load_vehicle(cfg.vehicle)
-    line_path = shipped_path(track.name, params.name)
-    line = read_raceline_csv(line_path)
-    everyone = sample_population(cfg.students, cfg.seed, (cfg.skill_low, cfg.skill_high))
-    profiles = [everyone[i] for i in ids]
-    world = build_world(track, params)
-    students = HumanDriver(track, line, params, profiles, seed=cfg.seed,
-                           control_dt_s=world.config.control_dt_s, student_ids=ids)
-    teacher = teacher_for(cfg.coach, track, line, len(ids), gamma=cfg.gamma)
-    on_lap = (lambda k: queue.put(k)) if queue is not None else None
-    driver = Counting(CoachedDriver(students, teacher), on_lap)
-    logs = [log_path(directory, i) for i in ids]
-    drive(world, driver, cfg.laps * 240.0, n_cars=len(ids), log_paths=logs, laps=cfg.laps,
-          seed=cfg.seed, metadata={"coach": cfg.coach, "population_seed": str(cfg.seed)},
-          car_metadata=[{"student": str(i), "driver_profile": p.name,
-                         "profile": json.dumps(asdict(p), sort_keys=True)}
-                        for i, p in zip(ids, profiles)],
-          attachments={"raceline.csv": ("text/csv", line_path.read_bytes())})
-    return ids
-
-
-def check_folder(cfg: PopulationConfig, directory: str | Path) -> tuple[list[Path], bool]:
-    """The run's logs in ``directory`` and whether they are all there already; a folder that
-    holds another run is a ``PopulationError`` naming it."""
-    directory = Path(directory)
-    config_path = directory / CONFIG
-    if config_path.exists():
-        try:
-            held = json.loads(config_path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise PopulationError(f"{config_path}: unreadable ({exc.__class__.__name__})") from None
-        if held != asdict(cfg):
-            raise PopulationError(f"{config_path}: holds another population run ({held}); use "
-                                  "another folder")
-    elif (directory / LOGS).exists() and any((directory / LOGS).iterdir()):
-        raise PopulationError(f"{directory / LOGS}: holds logs of an unknown run; use another "
-                              "folder")
-    logs = [log_path(directory, i) for i in range(cfg.students)]
-    return logs, config_path.exists() and all(p.exists() for p in logs)
-
-
-def drive_population(cfg: PopulationConfig, directory: str | Path, workers: int | None = None,
-                     progress=None) -> list[Path]:
-    """Drive the population (over ``workers`` processes, the cores by default) and return its
-    logs; ``progress(k)`` is called as laps complete, ``k`` at a time."""
-    from tracks.racing_line import shipped_path
-    from study.parallel import run_jobs
-    from tracks.catalog import load_track
-    from vehicles.params import load_vehicle
-
-    cfg.validate()
-    track, params = load_track(cfg.track), load_vehicle(cfg.vehicle)
-    if not shipped_path(track.name, params.name).exists():
-        raise PopulationError(f"{cfg.track}: no shipped racing line for {params.name} "
-                              "(solve one with trackcoach raceline)")
-    directory = Path(directory)
-    logs, driven = check_folder(cfg, directory)
-    if driven:
-        return logs  # driven already: its finished logs are kept, not driven again
-    config_path = directory / CONFIG
-    (directory / LOGS).mkdir(parents=True, exist_ok=True)
-    config_path.write_text(json.dumps(asdict(cfg), indent=1, sort_keys=True) + "\n",
-                           encoding="utf-8")
-    workers = max(1, min(workers or os.cpu_count() or 1, cfg.students))
-    chunks = [list(range(cfg.students))[k::workers] for k in range(workers)]
-    for _ in run_jobs(_drive_chunk, [(cfg, c, str(directory)) for c in chunks], workers,
-                      progress=progress):
-        pass
-    return logs
 
 
 @dataclass
@@ -398,7 +243,7 @@ def write_summary(cfg: PopulationConfig, directory: str | Path, logs: list[Path]
     """``laps.csv``, ``population.md`` and ``laps.png`` (histogram and practice curve) in
     ``directory``, from the run's ``logs``; returns the Markdown's path and the curve. With
     ``against`` (the uncoached run of the same population), the summary also says what the
-    instructions changed (``study.instruction_effects``)."""
+    instructions changed (``study.analysis.instruction_effects``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -406,14 +251,15 @@ def write_summary(cfg: PopulationConfig, directory: str | Path, logs: list[Path]
 
     directory = Path(directory)
     table = read_laps(logs)
-    with open(directory / "laps.csv", "w", newline="", encoding="utf-8") as f:
-        w = csv.writer(f)
-        w.writerow(["student", "lap", "lap_time_s", "over_reference_pct",
-                    "out_of_bounds_fraction", "valid"])
-        for row in zip(table.student, table.lap, table.lap_time_s, table.out_of_bounds_fraction,
-                       table.valid):
-            w.writerow([row[0], row[1], f"{row[2]:.3f}", f"{100 * (row[2] / reference_s - 1):.2f}",
-                        f"{row[3]:.4f}", row[4]])
+    text = io.StringIO(newline="")
+    w = csv.writer(text)
+    w.writerow(["student", "lap", "lap_time_s", "over_reference_pct", "out_of_bounds_fraction",
+                "valid"])
+    for row in zip(table.student, table.lap, table.lap_time_s, table.out_of_bounds_fraction,
+                   table.valid):
+        w.writerow([row[0], row[1], f"{row[2]:.3f}", f"{100 * (row[2] / reference_s - 1):.2f}",
+                    f"{row[3]:.4f}", row[4]])
+    atomic_write_text(directory / "laps.csv", text.getvalue())
     try:
         curve = practice_curve(table)
     except PopulationError:
@@ -470,7 +316,7 @@ def write_summary(cfg: PopulationConfig, directory: str | Path, logs: list[Path]
                      f"{int(np.sum(table.out_of_bounds_fraction[own][table.lap[own] >= 1] > 0))} |")
     lines += ["", "Lap 0 in brackets (standing start); * an invalid lap.", ""]
     if against is not None:
-        from study.instruction_effects import compare, effect_lines
+        from study.analysis.instruction_effects import compare, effect_lines
         from tracks.catalog import load_track
 
         effects = compare(asdict(cfg), directory, against, load_track(cfg.track).length_m)
@@ -478,7 +324,7 @@ def write_summary(cfg: PopulationConfig, directory: str | Path, logs: list[Path]
         lines += lap_difference_lines(table, read_laps(
             [log_path(against, i) for i in range(cfg.students)]))
     md = directory / "population.md"
-    md.write_text("\n".join(lines), encoding="utf-8")
+    atomic_write_text(md, "\n".join(lines))
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
     ax1.hist(over, bins=np.arange(math.floor(over.min()), math.ceil(over.max()) + 1, 1.0),
@@ -492,6 +338,7 @@ def write_summary(cfg: PopulationConfig, directory: str | Path, logs: list[Path]
     ax2.set_xlabel("lap")
     ax2.set_ylabel("lap time, s")
     ax2.legend()
-    fig.savefig(directory / "laps.png", dpi=120)
+    with atomic_output(directory / "laps.png") as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
     return md, curve

@@ -26,7 +26,8 @@ import mujoco
 import numpy as np
 import viser
 
-from study.replay import (GRAVITY_MPS2, Lap, ReplayError, Session, describe, load_session,
+from study.review.config import ViewerConfig
+from study.review.replay import (GRAVITY_MPS2, Lap, ReplayError, Session, describe, load_session,
                           metadata_json, quaternion_zyx, reference_clock, time_delta)
 from tracks.heightfield import HeightfieldConfig, build_heightfield
 from vehicles.mjcf import CORNERS, add_vehicle
@@ -44,31 +45,6 @@ TERRAIN_RGB = (96, 138, 70)
 GHOST_RGB = (150, 190, 255)
 LINE_RGB = (255, 0, 200)
 KMH_PER_MPS = 3.6
-
-
-@dataclass(frozen=True)
-class ViewerConfig:
-    """How the viewer serves and draws.
-
-    Attributes:
-      host: address to listen on (loopback unless told otherwise).
-      port: port to listen on (viser takes the next free one if it is busy).
-      frame_rate_hz: replay updates per second while playing.
-      chart_rate_hz: telemetry cursor updates per second while playing (each resends a chart).
-      trail_s: seconds of driving the trail shows behind the car.
-      telemetry_ds_m: station spacing of the telemetry charts.
-      terrain_cell_m: grid spacing of the drawn terrain (the simulated one is finer).
-      caption_s: how long an instruction's caption stays up after it was spoken.
-    """
-
-    host: str = "127.0.0.1"
-    port: int = 8080
-    frame_rate_hz: float = 25.0
-    chart_rate_hz: float = 4.0
-    trail_s: float = 20.0
-    telemetry_ds_m: float = 2.0
-    terrain_cell_m: float = 4.0
-    caption_s: float = 3.0
 
 
 @dataclass(frozen=True)

@@ -245,7 +245,7 @@ def parse_study(raw: dict, path: Path, text: str = "") -> StudyConfig:
 
 def _checkpoint(path: Path, field: str, given) -> str:
     """The checkpoint folder a group names (relative to the study file), else the shipped one."""
-    from study.coaching import shipped_coach
+    from coach.coaching import shipped_coach
 
     if given is None:
         shipped = shipped_coach()
@@ -267,23 +267,20 @@ def _checkpoint(path: Path, field: str, given) -> str:
 
 
 def _check_world(path: Path, cfg: StudyConfig) -> None:
-    """The track, vehicle and racing line the study needs exist."""
-    from tracks.racing_line import shipped_path
+    """The track and vehicle the study needs exist (its racing line is resolved, shipped,
+    cached or solved, when it runs)."""
     from tracks.catalog import load_track
     from tracks.errors import TrackFileError
     from vehicles.params import ParameterError, load_vehicle
 
     try:
-        track = load_track(cfg.track)
+        load_track(cfg.track)
     except (TrackFileError, OSError, ValueError) as exc:
         raise StudyError(f"{path}: track = {cfg.track!r}: {exc}") from None
     try:
-        params = load_vehicle(cfg.vehicle)
+        load_vehicle(cfg.vehicle)
     except (ParameterError, OSError, ValueError) as exc:
         raise StudyError(f"{path}: vehicle = {cfg.vehicle!r}: {exc}") from None
-    if not shipped_path(track.name, params.name).exists():
-        raise StudyError(f"{path}: track = {cfg.track!r}: no racing line for {params.name} "
-                         "(solve one with trackcoach raceline)")
 
 
 def bundled_studies() -> dict[str, Path]:

@@ -1,0 +1,79 @@
+"""``trackcoach evaluate``: a checkpoint scored again on its held-out drivers beside the weighted-random baseline, or the paper's Table 3."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from study.cli.options import CliError
+from study.cli.train import data_dirs, train_config, training_options
+
+
+def configure(name: str, parser: argparse.ArgumentParser) -> None:
+    parser.description = ("Hamming loss and weighted F1 of a checkpoint on its held-out drivers "
+                          "beside the weighted-random baseline; with --table3, the paper's "
+                          "Table 3 (tasks A, AT, AST by labelled-data size, over seeds).")
+    training_options(parser)
+    parser.add_argument("--checkpoint", help="checkpoint folder to judge")
+    parser.add_argument("--table3", action="store_true",
+                        help="train and judge every cell of Table 3")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds per Table 3 cell")
+    parser.add_argument("--workers", type=int, default=None, help="processes for Table 3")
+    parser.add_argument("--out", help="Table 3 folder, or a JSON file for one checkpoint's "
+                                      "scores")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    dirs = data_dirs(args.data)
+    if args.table3:
+        return _table3(args, dirs)
+    from coach.checkpoint import CheckpointError, load_checkpoint
+    from coach.datasets import load_windows
+    from coach.evaluate import evaluate
+    from coach.instructions import CATEGORIES
+    from tracks.files import atomic_write_text
+
+    if not args.checkpoint:
+        raise CliError("evaluate needs --checkpoint DIR (or --table3)")
+    try:
+        ckpt = load_checkpoint(args.checkpoint)
+    except CheckpointError as exc:
+        raise CliError(str(exc)) from None
+    data = load_windows(dirs)
+    held_out = ckpt.config["training"]["test_drivers"]
+    idx = np.flatnonzero(np.isin(data.driver, held_out))
+    if idx.size == 0:
+        raise CliError(f"{args.checkpoint}: none of its held-out drivers is in {', '.join(dirs)}")
+    train_idx = np.flatnonzero(~np.isin(data.driver, held_out) & data.labelled)
+    prevalence = data.labels[train_idx].mean(axis=0)
+    ev = evaluate(ckpt.net, ckpt.norm, ckpt.threshold, data, idx, prevalence)
+    print(f"held out   {len(ev.drivers)} drivers, {ev.coach.windows} labelled windows")
+    print(f"coach      weighted F1 {ev.coach.weighted_f1:.3f}, Hamming loss "
+          f"{ev.coach.hamming_loss:.3f}; per class " + ", ".join(
+              f"{c} {f:.2f}" for c, f in zip(CATEGORIES, ev.coach.per_class_f1)))
+    print(f"baseline   weighted random: weighted F1 {ev.baseline.weighted_f1:.3f}, Hamming loss "
+          f"{ev.baseline.hamming_loss:.3f}")
+    print(f"auxiliary  trajectory min ADE {ev.min_ade_m:.2f} m; skill RMSE " +
+          ", ".join(f"{v:.3f}" for v in ev.skill_rmse))
+    if args.out:
+        atomic_write_text(args.out, json.dumps(ev.to_dict(), indent=1) + "\n")
+    return 0
+
+
+def _table3(args: argparse.Namespace, dirs: list[str]) -> int:
+    from tqdm import tqdm
+
+    from study.experiment.training import TABLE3_SIZES, TABLE3_TASKS, table3
+
+    if not args.out:
+        raise CliError("--table3 needs --out (the folder for table3.md and table3.json)")
+    total = len(TABLE3_TASKS) * len(TABLE3_SIZES) * args.seeds
+    with tqdm(total=total, desc="Table 3", unit="run") as bar:
+        md, js = table3(dirs, args.out, seeds=args.seeds, workers=args.workers,
+                        base=train_config(args), progress=lambda run: bar.update(1))
+    print(md.read_text(encoding="utf-8"))
+    print(f"written    {md}, {js}")
+    return 0

@@ -1,0 +1,93 @@
+"""``trackcoach study`` and ``trackcoach demo``: a between-subjects coaching study driven (resuming), its logs read and its report written."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from study.cli.options import CliError
+
+
+def configure(name: str, parser: argparse.ArgumentParser) -> None:
+    if name == "demo":
+        parser.description = ("A small study on Thunderhill West with the LC500, the shipped "
+                              "racing line and the shipped coach checkpoint (3 subjects coached "
+                              "by the model against 3 uncoached, 8 laps each), its report, and "
+                              "the command to review its logs.")
+        parser.add_argument("--out", default="out/demo",
+                            help="the study's folder (default out/demo)")
+    else:
+        from study.experiment.protocol import bundled_studies
+
+        parser.description = ("Sample the study file's subjects, drive each group's sessions "
+                              "(practice, training with the group's coach, retention) over the "
+                              "cores, one MCAP log per subject in OUT/logs, then write "
+                              "OUT/report/report.md and report.html. A killed study resumes.")
+        parser.add_argument("--config", required=True,
+                            help="the study file (TOML), or a bundled study: " +
+                            ", ".join(bundled_studies()))
+        parser.add_argument("--out", required=True, help="the study's folder")
+        parser.add_argument("--ray", action="store_true", help="drive the batches as tasks on "
+                            "a local Ray instance (the extra ray)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="worker processes (default: cores)")
+    parser.set_defaults(func=_demo if name == "demo" else _study)
+
+
+def _study(args: argparse.Namespace) -> int:
+    from study.experiment.protocol import StudyError, load_study
+
+    try:
+        cfg = load_study(args.config)
+    except StudyError as exc:
+        raise CliError(str(exc)) from None
+    return conduct(cfg, Path(args.out), args.workers, args.ray)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from coach.coaching import shipped_coach
+    from study.experiment.protocol import StudyError, bundled_studies, load_study
+
+    if shipped_coach() is None:
+        raise CliError("demo: no coach checkpoint shipped in assets/coach (reinstall trackcoach)")
+    try:
+        cfg = load_study(bundled_studies()["demo"])
+    except StudyError as exc:
+        raise CliError(str(exc)) from None
+    return conduct(cfg, Path(args.out), args.workers, False)
+
+
+def conduct(cfg, out: Path, workers: int | None, ray: bool) -> int:
+    """Drive a study into ``out`` (resuming), read its logs, write its report and say where."""
+    from tqdm import tqdm
+
+    from sim.logs.schema import software_version
+    from study.analysis.outcomes import read_trials
+    from study.analysis.report import write_report
+    from study.experiment.protocol import StudyError
+    from study.experiment.runner import prepare, run_study
+
+    try:
+        prepare(cfg, out)  # another study's folder is refused before anything is driven
+        started = time.perf_counter()
+        with tqdm(total=cfg.subjects * cfg.laps, desc=f"study {cfg.name}", unit="lap") as bar:
+            logs = run_study(cfg, out, workers=workers, backend="ray" if ray else "process",
+                             progress=bar.update,
+                             on_solve=lambda m: print(m, file=sys.stderr, flush=True))
+            bar.update(max(0, bar.total - bar.n))  # a session's last lap ends the drive
+        wall_s = time.perf_counter() - started
+        trials = read_trials(cfg, logs)
+        md, results = write_report(cfg, trials, out / "report", software_version(), wall_s)
+    except StudyError as exc:
+        raise CliError(str(exc)) from None
+    print(f"study      {cfg.name}: {cfg.subjects} subjects, {cfg.laps} laps each, "
+          f"{wall_s:.0f} s")
+    for (group, outcome, phase), c in results.items():
+        print(f"{group:>10s} {phase:9s} {outcome:14s} "
+              f"{c.difference:+.4f} [{c.ci_low:+.4f}, {c.ci_high:+.4f}] vs {cfg.control}, "
+              f"g {c.hedges_g:+.2f}, p {c.permutation_p:.3f}")
+    print(f"report     {md} and {md.with_suffix('.html')}")
+    print(f"review     trackcoach view {out / 'logs'}/*.mcap")
+    return 0

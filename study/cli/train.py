@@ -1,0 +1,88 @@
+"""``trackcoach train``: a coach trained on data sets (multi-task imitation learning), judged on held-out drivers and written as a checkpoint."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from study.cli.options import CliError, add_options, config_from
+
+
+def training_options(parser: argparse.ArgumentParser) -> None:
+    """The data sets and the training's options (``coach.train.TrainConfig``, the encoder of
+    ``coach.model.ModelConfig``), shared with ``trackcoach evaluate``."""
+    from coach.model import ModelConfig
+    from coach.train import TrainConfig
+
+    parser.add_argument("--data", nargs="+", required=True, help="data-set folders (a teaching "
+                        "set, and non-interactive sets for the auxiliary tasks)")
+    add_options(parser, TrainConfig, ["tasks", "labelled_fraction", "labelled_count", "seed",
+                                      "epochs", "threads"])
+    add_options(parser, ModelConfig, ["encoder"])
+
+
+def train_config(args: argparse.Namespace):
+    """The training configuration the options give, checked."""
+    from coach.model import ModelConfig
+    from coach.train import TrainConfig
+
+    try:
+        return config_from(TrainConfig, args, model=config_from(ModelConfig, args)).validate()
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
+def data_dirs(paths: list[str]) -> list[str]:
+    """The data-set folders, each checked to be one this software can read."""
+    from coach.datasets import DatasetError, read_manifest
+
+    for d in paths:
+        try:
+            read_manifest(d)
+        except DatasetError as exc:
+            raise CliError(str(exc)) from None
+    return paths
+
+
+def configure(name: str, parser: argparse.ArgumentParser) -> None:
+    parser.description = ("Train the coach on data sets, judge it on held-out drivers and "
+                          "write a checkpoint (safetensors weights and a JSON config).")
+    training_options(parser)
+    parser.add_argument("--out", required=True, help="checkpoint folder")
+    parser.add_argument("--force", action="store_true", help="replace a checkpoint already there")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from coach.checkpoint import CONFIG, save_checkpoint
+    from coach.datasets import load_windows, manifest_digest
+    from study.experiment.training import train_and_evaluate
+
+    cfg = train_config(args)
+    dirs = data_dirs(args.data)
+    out = Path(args.out)
+    if (out / CONFIG).exists() and not args.force:
+        raise CliError(f"{out}: holds a checkpoint already (--force replaces it)")
+    data = load_windows(dirs)
+    with tqdm(total=cfg.epochs, desc=f"training {cfg.tasks}", unit="epoch") as bar:
+        def progress(epoch, record):
+            bar.update(1)
+            bar.set_postfix({k[4:]: f"{v:.3f}" for k, v in record.items()
+                             if k.startswith("val_")})
+        try:
+            result, evaluation = train_and_evaluate(data, cfg, progress)
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
+    save_checkpoint(result, out, manifest_digest(dirs), metrics=evaluation.to_dict())
+    c, b = evaluation.coach, evaluation.baseline
+    print(f"trained    {cfg.tasks} on {result.split.train.size} windows "
+          f"({result.labelled_train.size} labelled) of {data.count}, best epoch "
+          f"{result.best_epoch}, {result.seconds:.0f} s")
+    print(f"held out   {len(evaluation.drivers)} drivers, {c.windows} labelled windows: "
+          f"weighted F1 {c.weighted_f1:.3f}, Hamming loss {c.hamming_loss:.3f} (weighted random "
+          f"{b.weighted_f1:.3f}, {b.hamming_loss:.3f}); trajectory min ADE "
+          f"{evaluation.min_ade_m:.2f} m")
+    print(f"checkpoint {out}")
+    return 0

@@ -1,0 +1,137 @@
+"""The study runner: every subject's session driven and logged under ``DIR/logs/``, in parallel over the cores, resumable.
+
+The subjects of one group are driven together as a batch of cars (a chunk, at most
+``MAX_BATCH`` cars: a batch shares one simulation, one compiled solver and, coached, one network
+call per tick), the chunks spread over worker processes or Ray tasks
+(``study.experiment.parallel``), each a ``study.experiment.session.Session``. Each subject's
+random streams come from (the study's seed, its number), so how the subjects are chunked does
+not change what anyone drives. Each subject's session is one MCAP log,
+``logs/subject_NNN.mcap``, its ``trackcoach.run`` metadata naming the subject, its group, its
+condition and its profile, each ``/lap`` message the lap's phase. A chunk's logs appear only
+when it has finished (until then they are ``.partial``), so a killed study, run again on the same
+folder, drives the chunks whose logs are missing and keeps the rest. The folder holds the study
+file as read (``study.toml``) and its digest (``study.json``); a folder of another study is
+refused.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from study.experiment.folders import Claim, claim_folder
+from study.experiment.protocol import COACHED_PHASE, StudyConfig, StudyError, subjects
+from study.experiment.session import Session, drive_session, profile_metadata, resolve_line
+from tracks.files import atomic_write_text
+
+LOGS = "logs"
+STUDY_COPY = "study.toml"
+STATE = "study.json"
+MAX_BATCH = 8  # cars driven together in one process
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Subjects of one group driven together."""
+
+    group: str
+    condition: str
+    ids: tuple[int, ...]
+
+
+def log_path(directory: str | Path, subject: int) -> Path:
+    return Path(directory) / LOGS / f"subject_{subject:03d}.mcap"
+
+
+def chunks(cfg: StudyConfig, workers: int) -> list[Chunk]:
+    """The study's batches: each group split into at most ``MAX_BATCH`` cars a chunk, and into
+    its share of the workers (a group of half the subjects gets half the cores); largest first."""
+    people = subjects(cfg)
+    out = []
+    for g in cfg.groups:
+        ids = [s.id for s in people if s.group == g.name]
+        share = max(1, round(workers * g.subjects / cfg.subjects))
+        parts = min(len(ids), max(math.ceil(len(ids) / MAX_BATCH), share))
+        out += [Chunk(g.name, g.condition, tuple(ids[k::parts])) for k in range(parts)]
+    return sorted(out, key=lambda c: -len(c.ids))
+
+
+def pending(cfg: StudyConfig, directory: str | Path, workers: int) -> list[Chunk]:
+    """The chunks with a log still missing."""
+    return [c for c in chunks(cfg, workers)
+            if not all(log_path(directory, i).exists() for i in c.ids)]
+
+
+STUDY_CLAIM = Claim(record=STATE, key="digest", outputs=f"{LOGS}/*", what="study")
+
+
+def prepare(cfg: StudyConfig, directory: str | Path) -> None:
+    """Make ``directory`` this study's folder, or check that it is; another study's folder, or
+    one with logs of an unknown run, is a ``StudyError`` naming it."""
+    directory = Path(directory)
+    record = {"name": cfg.name, "digest": cfg.digest(), "config": asdict(cfg) | {"source": None}}
+    claim_folder(directory, STUDY_CLAIM, record, StudyError)
+    (directory / LOGS).mkdir(parents=True, exist_ok=True)
+    if not (directory / STUDY_COPY).exists():
+        atomic_write_text(directory / STUDY_COPY, cfg.source)
+
+
+def _spec(condition: str, checkpoint: str) -> str:
+    return f"{condition}:{checkpoint}" if condition in ("model", "placebo") else condition
+
+
+def session_of(cfg: StudyConfig, chunk: Chunk, directory: str | Path, line: str) -> Session:
+    """The session of one chunk of the study: its subjects driven together through every
+    phase, the group's coach heard in the coached phase only, each subject's log named by its
+    number."""
+    people = {s.id: s for s in subjects(cfg)}
+    group = cfg.group(chunk.group)
+    meta = {"coach": group.condition, "study": cfg.name, "study_digest": cfg.digest(),
+            "study_seed": str(cfg.seed), "coached_phase": COACHED_PHASE}
+    if group.checkpoint:
+        meta["checkpoint"] = group.checkpoint
+    return Session(
+        track=cfg.track, vehicle=cfg.vehicle, line=line, driver="human",
+        profiles=tuple(people[i].profile for i in chunk.ids), student_ids=chunk.ids,
+        coach=_spec(group.condition, group.checkpoint), gamma=group.gamma,
+        teacher_seed=(cfg.seed, 23, *chunk.ids), coached_laps=cfg.coached_laps(),
+        laps=cfg.laps, seed=cfg.seed, lap_phases=tuple(cfg.phase_of_lap()),
+        logs=tuple(str(log_path(directory, i)) for i in chunk.ids), metadata=meta,
+        car_metadata=tuple({"subject": str(i), "group": chunk.group,
+                            "condition": chunk.condition, **profile_metadata(people[i].profile)}
+                           for i in chunk.ids),
+        # a worker a core: the network's second thread would take the other worker's core
+        torch_threads=1)
+
+
+def drive_chunk(job, queue=None) -> tuple[int, ...]:
+    """Drive one chunk of the study and log each subject's session (a job of
+    ``study.experiment.parallel``: (session, chunk))."""
+    session, chunk = job
+    drive_session(session, on_lap=None if queue is None else queue.put)
+    return chunk.ids
+
+
+def run_study(cfg: StudyConfig, directory: str | Path, workers: int | None = None,
+              backend: str = "process", progress=None, on_solve=None) -> list[Path]:
+    """Drive every subject whose log is missing (over ``workers`` cores, all by default) and
+    return all the study's logs; ``progress(k)`` is called as laps complete, ``on_solve`` if
+    the racing line must be solved first."""
+    from study.experiment.parallel import run_jobs
+
+    directory = Path(directory)
+    prepare(cfg, directory)
+    workers = max(1, workers or os.cpu_count() or 1)
+    missing = pending(cfg, directory, workers)
+    if progress is not None:
+        done = sum(len(c.ids) for c in chunks(cfg, workers)) - sum(len(c.ids) for c in missing)
+        progress(done * cfg.laps)
+    line = str(resolve_line(cfg.track, cfg.vehicle, on_solve)) if missing else ""
+    jobs = [(session_of(cfg, c, directory, line), c) for c in missing]
+    for ids in run_jobs(drive_chunk, jobs, workers, backend, progress):
+        if progress is not None and backend == "ray":
+            progress(len(ids) * cfg.laps)
+    return [log_path(directory, s.id) for s in subjects(cfg)]
+
