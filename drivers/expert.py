@@ -28,6 +28,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from drivers import ocp_vehicle
 from drivers.ocp_vehicle import KN, NR, OcpVehicle, dynamics
 from sim.cars import Controls
 from sim.driver import Driver, Observation
@@ -470,9 +471,12 @@ def _wrap(ds: float, length: float) -> float:
 
 def _cache_key(params: VehicleParams, vehicle: OcpVehicle, settings: ExpertSettings,
                margin_m: float) -> str:
-    # the model's constants (its fits too) and the formulation's version: a cached solver
-    # built from older code must not load
+    # the model's constants (its fits too), the formulation's version and its source (this
+    # module and the vehicle model's): a cached solver built from other code must not load,
+    # even where a change forgot to bump FORMULATION
     blob = repr((params, vehicle, settings, margin_m, FORMULATION, ca.__version__)).encode()
+    for module in (__file__, ocp_vehicle.__file__):
+        blob += Path(module).read_bytes()
     return hashlib.sha256(blob).hexdigest()[:16]
 
 

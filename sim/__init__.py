@@ -1,1 +1,1 @@
-"""Layer 1: the MuJoCo world, stepping cars, observations, lap timing, MCAP logs."""
+"""Layer 1: the MuJoCo world, stepping cars, the driver contract and its observations, lap timing, the session loop, MCAP logs."""

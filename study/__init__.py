@@ -1,1 +1,1 @@
-"""Layer 3: data sets, the study runner, reports, the viewer and the command line."""
+"""Layer 3, by job: experiments (sessions, data sets, populations, studies), their analysis, the review of runs, the harness's tools and the command line."""

@@ -27,12 +27,16 @@ def survey_dir() -> Path:
 
 
 @pytest.fixture(scope="session", autouse=True)
-def compiled_cache(tmp_path_factory):
-    """One cache of compiled solvers for the whole session (and the commands it runs), never
-    the user's own."""
+def compiled_cache(request, tmp_path_factory):
+    """One cache of compiled solvers for every run of the tests and the commands they run, in
+    pytest's cache folder (``.pytest_cache/d/trackcoach``; a temporary one where pytest's cache
+    is off), never the user's own: each solver compiles once, not once a run. A solver's key
+    holds its formulation's source, so a changed one compiles afresh."""
     import os
 
-    path = tmp_path_factory.mktemp("trackcoach_cache")
+    cache = getattr(request.config, "cache", None)
+    path = cache.mkdir("trackcoach") if cache is not None else \
+        tmp_path_factory.mktemp("trackcoach_cache")
     old = os.environ.get("TRACKCOACH_CACHE")
     os.environ["TRACKCOACH_CACHE"] = str(path)
     yield path

@@ -198,16 +198,18 @@ def _coached_students(session: Session, track: Track, line, params: VehicleParam
     from coach.coaching import CoachedDriver, PhaseGate, teacher_for
     from drivers.human import HumanDriver
 
-    students = HumanDriver(track, line, params, list(session.profiles), seed=session.seed,
-                           control_dt_s=control_dt_s,
-                           student_ids=list(session.student_ids) or None)
     if session.torch_threads is not None and session.coach.split(":")[0] in ("model",
                                                                              "placebo"):
         import torch
 
         torch.set_num_threads(session.torch_threads)
+    # the teacher first: a coach that cannot teach is named before the students' planner is
+    # built (or compiled)
     teacher = teacher_for(session.coach, track, line, session.cars, gamma=session.gamma,
                           seed=session.teacher_seed)
+    students = HumanDriver(track, line, params, list(session.profiles), seed=session.seed,
+                           control_dt_s=control_dt_s,
+                           student_ids=list(session.student_ids) or None)
     if teacher is not None and session.coached_laps is not None:
         teacher = PhaseGate(teacher, *session.coached_laps)
     return CoachedDriver(students, teacher)

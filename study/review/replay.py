@@ -253,7 +253,7 @@ class SessionData:
 
     Attributes:
       path: the log.
-      numeric: topic -> field -> array of the states and controls (``sim.columns``).
+      numeric: topic -> field -> array of the states and controls (``sim.logs.columns``).
       log: the log's metadata, attachments, laps and instructions.
     """
 

@@ -127,6 +127,7 @@ def test_turn_is_about_the_path_not_the_yaw_rate_of_a_slower_car(line) -> None:
     assert np.median(late_scores) > 1.0
 
 
+@pytest.mark.slow
 def test_it_speaks_about_every_four_seconds_and_never_twice_within_one_and_a_half(line) -> None:
     rng = np.random.default_rng(3)
     # a wandering student: offset and speed errors that drift on a few seconds' scale
@@ -143,6 +144,7 @@ def test_it_speaks_about_every_four_seconds_and_never_twice_within_one_and_a_hal
     assert all(abs(sum(i.probabilities) - 1.0) < 1e-9 for i in teacher.spoken)
 
 
+@pytest.mark.slow
 def test_gamma_moves_it_from_the_moment_to_the_habit(line) -> None:
     # mostly 1.5 m left of the line, but right of it for 3 s in every 12
     def offset(s, t):

@@ -15,6 +15,8 @@ from sim.world import build_world
 from tracks.catalog import load_track
 from vehicles.params import load_vehicle
 
+pytestmark = pytest.mark.slow  # the expert NMPC's own solver: compiled, then driven for whole laps
+
 
 @pytest.fixture(scope="module")
 def setup():

@@ -50,6 +50,7 @@ def test_the_population_is_seeded_and_spans_novice_to_intermediate() -> None:
     assert ceilings.max() < 0.99
 
 
+@pytest.mark.slow
 def test_a_student_drives_the_same_alone_as_in_a_batch(setup) -> None:
     track, params, line = setup
     profiles = sample_population(2, seed=6)
@@ -90,6 +91,7 @@ def _run(setup, seconds, script=None, seed=0, **change):
     return drive(world, driver, seconds).samples, student
 
 
+@pytest.mark.slow
 def test_the_same_student_and_seed_drive_the_same(setup) -> None:
     a, _ = _run(setup, 8.0, seed=3)
     b, _ = _run(setup, 8.0, seed=3)
@@ -98,6 +100,7 @@ def test_the_same_student_and_seed_drive_the_same(setup) -> None:
     assert not np.array_equal(a["steer_cmd"], c["steer_cmd"])
 
 
+@pytest.mark.slow
 def test_stay_left_moves_its_line_left_and_brake_makes_it_brake_earlier(setup) -> None:
     track, params, line = setup
     quiet, _ = _run(setup, 30.0)
@@ -131,6 +134,7 @@ def test_the_practice_curve_closes_the_gap_to_the_ceiling(setup) -> None:
     assert student.outcomes[0].off_samples[0] == 10
 
 
+@pytest.mark.slow
 def test_a_coached_drive_logs_the_teachers_instructions(tmp_path) -> None:
     import subprocess
     import sys

@@ -14,7 +14,7 @@ from drivers.ocp_vehicle import OcpVehicle
 from drivers.qss import qss_lap
 from drivers.raceline import RacelineSettings, cache_key, solve_raceline
 from tracks.racing_line import (RacelineError, read_meta, read_raceline_csv, shipped_path,
-                                  write_raceline_csv)
+                                write_raceline_csv)
 from tracks.catalog import load_track
 from tracks.geometry import Track
 from vehicles.params import load_vehicle
@@ -27,6 +27,7 @@ def fresh():
     return track, params, line, report
 
 
+@pytest.mark.slow
 def test_shipped_line_is_a_fresh_solve(fresh) -> None:
     track, params, line, _ = fresh
     path = shipped_path("thunderhill_west", "lc500")
@@ -37,6 +38,7 @@ def test_shipped_line_is_a_fresh_solve(fresh) -> None:
     np.testing.assert_allclose(shipped.vx_mps, line.vx_mps, atol=0.05)
 
 
+@pytest.mark.slow
 def test_line_stays_inside_its_bounds(fresh) -> None:
     track, params, line, report = fresh
     wl, wr = track.widths(line.s_m)
@@ -48,6 +50,7 @@ def test_line_stays_inside_its_bounds(fresh) -> None:
     assert np.any(line.n_m > wl - half - 0.3) and np.any(line.n_m < -(wr - half) + 0.3)
 
 
+@pytest.mark.slow
 def test_cross_check_within_3_percent(fresh) -> None:
     _, _, line, report = fresh
     assert abs(report.qss_lap_time_s / line.lap_time_s - 1.0) < 0.03
@@ -59,6 +62,7 @@ def test_cross_check_within_3_percent(fresh) -> None:
     assert line.lap_time_s < centre.lap_time_s
 
 
+@pytest.mark.slow
 def test_line_respects_the_car(fresh) -> None:
     _, params, line, _ = fresh
     assert line.vx_mps.max() <= params.gearbox.top_speed_limit_kph / 3.6
@@ -75,6 +79,7 @@ def test_line_respects_the_car(fresh) -> None:
     assert np.abs(alpha_rear).max() > 0.9 * limit  # and uses it: a racing line is at the limit
 
 
+@pytest.mark.slow
 def test_csv_round_trip(fresh, tmp_path: Path) -> None:
     *_, line, _ = fresh
     path = tmp_path / "line.csv"
@@ -104,6 +109,7 @@ def test_cli_bad_inputs_leave_no_file(tmp_path: Path) -> None:
         assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_public_track_solves_and_checks() -> None:
     from tests.conftest import tum_csv
 

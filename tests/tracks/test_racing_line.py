@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tracks.racing_line import (COLUMNS, RacelineError, read_meta, read_raceline_csv,
-                                shipped_path, write_raceline_csv)
+from tracks.racing_line import (COLUMNS, RacelineError, read_meta, read_raceline_csv, shipped_path,
+                                write_raceline_csv)
 
 
 def test_the_shipped_line_round_trips(tmp_path: Path) -> None:

@@ -1,24 +1,19 @@
-"""The study: its file checked before anything runs, subjects and batches, the placebo and the phase gate, the statistics, and a small study end to end read back from its logs."""
+"""The study: its file checked before anything runs, subjects and batches, and a small study end to end read back from its logs."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from coach.instructions import CATEGORIES, Instruction
-from coach.placebo import PlaceboTeacher
 from sim.logs.reader import read_log
 from sim.logs.schema import TOPIC_INSTRUCTION, TOPIC_LAP
 from study.cli import main
-from coach.coaching import PhaseGate, shipped_coach
+from coach.coaching import shipped_coach
 from study.analysis.outcomes import read_trials
 from study.experiment.protocol import StudyError, bundled_studies, load_study, subjects
 from study.experiment.runner import chunks, log_path, pending
-from study.analysis.statistics import compare, hedges_g, mixed_effects, subjects_for_power
 
 from tests.study.conftest import TINY, _file
 
@@ -70,56 +65,6 @@ def test_the_default_study_is_the_papers_and_subjects_are_assigned_at_random() -
     batches = chunks(cfg, 2)
     assert sorted((c.group, len(c.ids)) for c in batches) == [("model", 7), ("none", 8)]
     assert sorted(i for c in batches for i in c.ids) == list(range(15))
-
-
-def test_the_placebo_speaks_when_the_model_would_and_says_anything() -> None:
-    class Yoke:
-        def __init__(self):
-            self.k = 0
-
-        def watch(self, obs, throttle, brake):
-            self.k += 1
-            return [Instruction(0.1 * self.k, self.k % 3, "brake", "model", (0.9,) * 5)]
-
-    placebo = PlaceboTeacher(Yoke(), seed=0)
-    said = [placebo.watch(None, None, None)[0] for _ in range(2000)]
-    assert [i.t_s for i in said] == pytest.approx([0.1 * k for k in range(1, 2001)])
-    assert [i.car for i in said] == [k % 3 for k in range(1, 2001)]
-    assert {i.source for i in said} == {"placebo"}
-    counts = np.array([sum(i.category == c for i in said) for c in CATEGORIES])
-    assert np.all(np.abs(counts - 400) < 4 * math.sqrt(400 * 0.8))  # uniform, whatever the model said
-
-
-def test_the_coach_is_heard_only_in_the_coached_laps() -> None:
-    class Everyone:
-        def watch(self, obs, throttle, brake):
-            return [Instruction(1.0, car, "turn", "oracle") for car in range(4)]
-
-    gate = PhaseGate(Everyone(), 2, 5)
-    obs = SimpleNamespace(position=SimpleNamespace(lap=np.array([0, 2, 4, 5])))
-    assert [i.car for i in gate.watch(obs, None, None)] == [1, 2]
-
-
-def test_statistics_against_known_values() -> None:
-    # the textbook sample sizes of a two-sided t-test at 80% power: d 0.5 -> 64, 0.8 -> 26
-    assert subjects_for_power(0.5) == 64 and subjects_for_power(0.8) == 26
-    assert subjects_for_power(1e-6) == math.inf and math.isnan(subjects_for_power(math.nan))
-    a, b = np.array([1.0, 2.0, 3.0, 4.0]), np.array([2.0, 3.0, 4.0, 5.0, 6.0])
-    d = (a.mean() - b.mean()) / math.sqrt((3 * a.var(ddof=1) + 4 * b.var(ddof=1)) / 7)
-    assert hedges_g(a, b) == pytest.approx(d * (1 - 3 / (4 * 9 - 9)))
-    rng = np.random.default_rng(3)
-    big = compare(rng.normal(1.0, 0.1, 8), rng.normal(0.0, 0.1, 8), np.zeros((8, 1)),
-                  np.zeros((8, 1)))
-    assert big.ci_low > 0.8 and big.ci_high < 1.2 and big.permutation_p < 0.001
-    # the same population in both arms: over many studies the interval holds zero ~95% of times
-    held = [compare(rng.normal(0, 1, 8), rng.normal(0, 1, 7), np.zeros((8, 1)),
-                    np.zeros((7, 1)), seed=k).ci_includes_zero for k in range(60)]
-    assert 0.8 <= np.mean(held) <= 1.0
-    # the mixed-effects model sees a group effect of laps with a subject's own offset in them
-    offsets = rng.normal(0, 0.05, 16)
-    trials = offsets[:, None] + rng.normal(0, 0.01, (16, 6)) + np.repeat([0.2, 0.0], 8)[:, None]
-    effect, p = mixed_effects(trials, np.repeat([1.0, 0.0], 8))
-    assert effect == pytest.approx(0.2, abs=0.06) and p < 0.01
 
 
 def test_each_subject_is_logged_with_its_group_and_the_phase_of_each_lap(tiny) -> None:

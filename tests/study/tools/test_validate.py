@@ -12,8 +12,11 @@ import pytest
 
 from sim.logs.reader import read_log
 from study.tools.validate import (SCENARIOS, measure_accel, measure_braking, measure_lap,
-                            measure_rest, measure_skidpad, measure_step_steer, measure_top_speed)
+                                  measure_rest, measure_skidpad, measure_step_steer,
+                                  measure_top_speed)
 from vehicles.params import load_vehicle
+
+pytestmark = pytest.mark.slow  # every scenario driven on the full model (20 s)
 
 G = 9.81
 

@@ -14,7 +14,7 @@ from study.cli import main
 from study.review.replay import ReplayError, load_session, reference_clock, time_delta
 from study.experiment.runner import log_path
 from study.experiment.protocol import subjects
-from tests.sim.test_recording import METADATA
+from tests.sim.logs.test_recording import METADATA
 
 
 @pytest.fixture(scope="module")

@@ -39,6 +39,7 @@ def test_the_manifest_says_what_the_shards_hold(built) -> None:
     assert set(np.unique(windows.driver)) == drivers
 
 
+@pytest.mark.slow
 def test_a_killed_job_resumes_and_a_shard_is_the_same_every_time(built) -> None:
     directory, manifest = built
     kept = directory / "shard-00000.npz"
@@ -89,6 +90,7 @@ def test_bad_settings_are_named() -> None:
         DatasetConfig(coach="oracle", expert_laps=2).validate()
 
 
+@pytest.mark.slow
 def test_a_non_interactive_set_holds_the_experts_laps_once(tmp_path) -> None:
     cfg = DatasetConfig(shards=2, students=1, laps=1, stride_s=4.0, seed=3, expert_laps=1)
     manifest = generate(cfg, tmp_path, workers=2)
@@ -104,6 +106,7 @@ def test_a_non_interactive_set_holds_the_experts_laps_once(tmp_path) -> None:
     assert np.median(line_distance[expert]) < np.median(line_distance[~expert])
 
 
+@pytest.mark.slow
 def test_shards_built_on_a_local_ray_instance_are_the_process_pools(built, tmp_path) -> None:
     pytest.importorskip("ray")
     directory, manifest = built

@@ -14,7 +14,7 @@ from sim.logs.columns import read_numeric
 from sim.logs.reader import read_log
 from sim.logs.schema import LOG_TIME_COLUMN, LogFileError
 from sim.logs.writer import LogWriter
-from tests.sim.test_recording import METADATA, write_session
+from tests.sim.logs.test_recording import METADATA, write_session
 
 WANTED = {log_schema.TOPIC_STATE: ("t", "x", "y", "z", "yaw", "speed", "s", "lap", "wheels_off"),
           log_schema.TOPIC_CONTROLS: ("t", "steer", "throttle", "brake", "gear"),

@@ -72,6 +72,7 @@ def test_unknown_track_and_bad_toml(tmp_path: Path) -> None:
     assert out.returncode == 2 and "mu_track" in out.stderr and len(out.stderr.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_drive_writes_a_log_and_validate_rechecks_it(tmp_path: Path) -> None:
     log = tmp_path / "rest.mcap"
     out = run("drive", "--driver", "rest", "--duration", "3", "--out", str(log))
@@ -124,6 +125,7 @@ def test_missing_log_gives_one_line(tmp_path: Path) -> None:
     assert out.returncode == 2 and "accel.mcap" in out.stderr
 
 
+@pytest.mark.slow
 def test_truncated_or_foreign_logs_are_refused_in_one_line(tmp_path: Path) -> None:
     src = tmp_path / "src"
     out = run("drive", "--scenario", "rest", "--out", str(src / "rest.mcap"))

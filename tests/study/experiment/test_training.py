@@ -85,6 +85,7 @@ def test_a_bad_checkpoint_or_data_folder_is_one_line(dataset, tmp_path, capsys) 
     assert "tasks" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_table3_runs_every_cell_and_writes_markdown_and_json(dataset, tmp_path) -> None:
     out = tmp_path / "t3"
     assert main(["evaluate", "--table3", "--data", str(dataset), "--seeds", "2", "--epochs", "2",
@@ -98,6 +99,7 @@ def test_table3_runs_every_cell_and_writes_markdown_and_json(dataset, tmp_path) 
     assert "+-" in md and "weighted random" in md
 
 
+@pytest.mark.slow
 def test_drive_with_the_model_coach_logs_its_instructions(checkpoint, tmp_path) -> None:
     out, _ = checkpoint
     log = tmp_path / "coached.mcap"
@@ -113,6 +115,7 @@ def test_drive_with_the_model_coach_logs_its_instructions(checkpoint, tmp_path) 
                  "--duration", "1", "--out", str(tmp_path / "x.mcap")]) == 2
 
 
+@pytest.mark.slow
 def test_bench_coach_measures_a_checkpoint(checkpoint) -> None:
     from study.tools.bench import bench_coach
 

@@ -25,6 +25,7 @@ def run(tmp_path_factory):
     return out, rc
 
 
+@pytest.mark.slow
 def test_each_student_is_logged_with_its_profile_and_the_summary_reads_the_logs(run) -> None:
     out, rc = run
     assert rc == 0
@@ -75,6 +76,7 @@ def three_laps(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_coached_against_uncoached_the_instructions_move_the_student_their_way(
         three_laps) -> None:
     """The same students and seed, coached by the oracle: the summary, read from both runs'

@@ -97,6 +97,7 @@ def _until(page, test, timeout_s: float = 40.0) -> np.ndarray:
         time.sleep(0.5)
 
 
+@pytest.mark.slow
 def test_the_page_shows_the_track_and_the_car_and_the_timeline_moves(viewer, tmp_path) -> None:
     try:
         from playwright.sync_api import sync_playwright

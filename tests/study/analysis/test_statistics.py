@@ -1,0 +1,32 @@
+"""A study's statistics against textbook values: power, Hedges' g, bootstrap intervals, the mixed-effects model."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from study.analysis.statistics import compare, hedges_g, mixed_effects, subjects_for_power
+
+
+def test_statistics_against_known_values() -> None:
+    # the textbook sample sizes of a two-sided t-test at 80% power: d 0.5 -> 64, 0.8 -> 26
+    assert subjects_for_power(0.5) == 64 and subjects_for_power(0.8) == 26
+    assert subjects_for_power(1e-6) == math.inf and math.isnan(subjects_for_power(math.nan))
+    a, b = np.array([1.0, 2.0, 3.0, 4.0]), np.array([2.0, 3.0, 4.0, 5.0, 6.0])
+    d = (a.mean() - b.mean()) / math.sqrt((3 * a.var(ddof=1) + 4 * b.var(ddof=1)) / 7)
+    assert hedges_g(a, b) == pytest.approx(d * (1 - 3 / (4 * 9 - 9)))
+    rng = np.random.default_rng(3)
+    big = compare(rng.normal(1.0, 0.1, 8), rng.normal(0.0, 0.1, 8), np.zeros((8, 1)),
+                  np.zeros((8, 1)))
+    assert big.ci_low > 0.8 and big.ci_high < 1.2 and big.permutation_p < 0.001
+    # the same population in both arms: over many studies the interval holds zero ~95% of times
+    held = [compare(rng.normal(0, 1, 8), rng.normal(0, 1, 7), np.zeros((8, 1)),
+                    np.zeros((7, 1)), seed=k).ci_includes_zero for k in range(60)]
+    assert 0.8 <= np.mean(held) <= 1.0
+    # the mixed-effects model sees a group effect of laps with a subject's own offset in them
+    offsets = rng.normal(0, 0.05, 16)
+    trials = offsets[:, None] + rng.normal(0, 0.01, (16, 6)) + np.repeat([0.2, 0.0], 8)[:, None]
+    effect, p = mixed_effects(trials, np.repeat([1.0, 0.0], 8))
+    assert effect == pytest.approx(0.2, abs=0.06) and p < 0.01
