@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from coach.features import layout
+from coach.features import layout, layout_difference
 from coach.instructions import CATEGORIES
 from coach.model import CoachNet, ModelConfig, Normaliser
 from tracks.files import atomic_output, atomic_write_text
@@ -92,11 +92,9 @@ def load_checkpoint(directory: str | Path) -> Checkpoint:
     if config.get("vocabulary") != list(CATEGORIES):
         raise CheckpointError(f"{config_path}: vocabulary {config.get('vocabulary')} differs "
                               f"from this software's {list(CATEGORIES)}")
-    held = config.get("layout") or {}
-    for key, value in layout().items():
-        if held.get(key) != value:
-            raise CheckpointError(f"{config_path}: layout.{key} is {held.get(key)!r}, this "
-                                  f"software's is {value!r}")
+    differs = layout_difference(config.get("layout") or {})
+    if differs:
+        raise CheckpointError(f"{config_path}: layout.{differs}")
     try:
         model_cfg = ModelConfig(**config.get("architecture", {})).validate()
     except TypeError as exc:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coach.features import layout
+from coach.features import layout, layout_difference
 from coach.windows import Windows
 from sim.logs.schema import software_version
 from tracks.files import atomic_output, atomic_write_text
@@ -97,11 +97,9 @@ def read_manifest(directory: str | Path) -> dict:
         raise DatasetError(f"{path}: no manifest (not a data set)") from None
     except (OSError, json.JSONDecodeError) as exc:
         raise DatasetError(f"{path}: unreadable manifest ({exc.__class__.__name__})") from None
-    held = manifest.get("schema") if isinstance(manifest, dict) else None
-    for key, value in layout().items():
-        if not isinstance(held, dict) or held.get(key) != value:
-            got = held.get(key) if isinstance(held, dict) else None
-            raise DatasetError(f"{path}: schema.{key} is {got!r}, this software's is {value!r}")
+    differs = layout_difference(manifest.get("schema") if isinstance(manifest, dict) else None)
+    if differs:
+        raise DatasetError(f"{path}: schema.{differs}")
     return manifest
 
 

@@ -46,6 +46,16 @@ def layout() -> dict:
             "skill_features": list(SKILL_FEATURES)}
 
 
+def layout_difference(held) -> str | None:
+    """Where a stored layout (a data set's or a checkpoint's) differs from this software's:
+    ``"KEY is X, this software's is Y"`` for the first field that does, else None."""
+    for key, value in layout().items():
+        got = held.get(key) if isinstance(held, dict) else None
+        if got != value:
+            return f"{key} is {got!r}, this software's is {value!r}"
+    return None
+
+
 def to_frame(x, y, x0, y0, yaw0) -> np.ndarray:
     """World points to the car's frame at (x0, y0, yaw0); broadcasting over leading axes."""
     dx, dy = x - x0, y - y0

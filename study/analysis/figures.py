@@ -11,8 +11,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
 
-from tracks.racing_line import RacingLine  # noqa: E402
+from tracks.files import atomic_output  # noqa: E402
 from tracks.geometry import Track  # noqa: E402
+from tracks.racing_line import RacingLine  # noqa: E402
 
 
 def plan_view(track: Track, path: str | Path, *, dpi: int = 150) -> Path:
@@ -52,11 +53,11 @@ def plan_view(track: Track, path: str | Path, *, dpi: int = 150) -> Path:
 
 
 def _save(fig, path: Path, dpi: int) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    tmp.replace(path)  # never a half-written PNG under the final name
+    try:
+        with atomic_output(path) as tmp:  # never a half-written PNG under the final name
+            fig.savefig(tmp, dpi=dpi)
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from study.analysis.outcomes import LABELS, OUTCOMES, Trials
-from study.experiment.protocol import PHASES, StudyConfig
 from study.analysis.statistics import POWER_CAP, Comparison, compare, mean_interval
+from study.experiment.protocol import PHASES, StudyConfig
+from tracks.files import atomic_output, atomic_write_text
 
 FIGURES = {"lap_time": "lap_time.png", "out_of_bounds": "out_of_bounds.png"}
 PHASE_COLOURS = {"practice": "0.93", "training": "#dbe9f6", "retention": "0.93"}
@@ -77,7 +78,8 @@ def figure(cfg: StudyConfig, trials: Trials, outcome: str, path: Path) -> None:
     ax.set_ylabel(LABELS[outcome])
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
-    fig.savefig(path, dpi=130)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=130)
     plt.close(fig)
 
 
@@ -225,7 +227,6 @@ def write_report(cfg: StudyConfig, trials: Trials, directory: str | Path, versio
     results = comparisons(cfg, trials)
     content = blocks(cfg, trials, results, version, wall_s)
     md = directory / "report.md"
-    md.write_text(to_markdown(content), encoding="utf-8")
-    (directory / "report.html").write_text(to_html(content, f"Study {cfg.name}"),
-                                           encoding="utf-8")
+    atomic_write_text(md, to_markdown(content))
+    atomic_write_text(directory / "report.html", to_html(content, f"Study {cfg.name}"))
     return md, results

@@ -25,6 +25,7 @@ def built(tmp_path_factory):
     return directory, manifest
 
 
+@pytest.mark.slow
 def test_the_manifest_says_what_the_shards_hold(built) -> None:
     directory, manifest = built
     assert read_manifest(directory) == manifest
@@ -56,6 +57,7 @@ def test_a_killed_job_resumes_and_a_shard_is_the_same_every_time(built) -> None:
     assert again["windows"] == manifest["windows"]
 
 
+@pytest.mark.slow
 def test_another_data_sets_folder_is_refused_and_left_alone(built) -> None:
     directory, _ = built
     text = (directory / "manifest.json").read_text()
@@ -66,6 +68,7 @@ def test_another_data_sets_folder_is_refused_and_left_alone(built) -> None:
     json.loads(text)
 
 
+@pytest.mark.slow
 def test_a_set_cut_in_another_window_layout_is_named(built, tmp_path) -> None:
     """A data set from a layout the coach no longer reads (the map's point features, here)
     is refused on loading, naming the manifest and the field."""
@@ -116,3 +119,13 @@ def test_shards_built_on_a_local_ray_instance_are_the_process_pools(built, tmp_p
     a, b = read_shard(tmp_path / "shard-00000.npz"), read_shard(directory / "shard-00000.npz")
     for f in dataclasses.fields(a):
         np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name))
+
+
+def test_another_data_set_is_refused_before_anything_is_driven(tmp_path) -> None:
+    from coach.datasets import new_manifest, write_manifest
+
+    other = dataclasses.replace(CFG, seed=6)
+    write_manifest(tmp_path, new_manifest(dataclasses.asdict(other), other.digest()))
+    with pytest.raises(DatasetError, match="holds another data set"):
+        generate(CFG, tmp_path, workers=1)
+    assert list_shards(tmp_path) == []

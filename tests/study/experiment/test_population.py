@@ -51,6 +51,7 @@ def test_each_student_is_logged_with_its_profile_and_the_summary_reads_the_logs(
     assert (out / "laps.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_a_finished_run_is_kept_and_another_runs_folder_refused(run, capsys) -> None:
     out, _ = run
     before = {p.name: p.stat().st_mtime_ns for p in (out / "logs").iterdir()}
@@ -100,11 +101,15 @@ def test_coached_against_uncoached_the_instructions_move_the_student_their_way(
 @pytest.mark.parametrize("seed, coach, message", [("6", "none", "seed is 5"),
                                                   ("5", "oracle", "coach is 'oracle'")])
 def test_a_run_to_compare_with_that_is_not_the_same_uncoached_population_is_named(
-        run, tmp_path, capsys, seed, coach, message) -> None:
-    out, _ = run
+        tmp_path, capsys, seed, coach, message) -> None:
+    from dataclasses import asdict
+
+    from study.experiment.population import PopulationConfig
+
     against = tmp_path / "against"
     against.mkdir()
-    config = json.loads((out / "population.json").read_text())
+    # what the uncoached run of two students, two laps, seed 5 holds
+    config = asdict(PopulationConfig(students=2, laps=2, seed=5))
     (against / "population.json").write_text(json.dumps({**config, "coach": coach}))
     assert main(["population", "--students", "2", "--laps", "2", "--seed", seed,
                  "--coach", "oracle", "--against", str(against),
@@ -144,3 +149,16 @@ def test_the_practice_curve_fits_a_known_curve() -> None:
     with pytest.raises(PopulationError, match="too few"):
         practice_curve(LapTable(*(a[:3] for a in (table.student, table.lap, t, t * 0,
                                                    table.valid))))
+
+
+def test_a_folder_is_claimed_before_anything_is_driven(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from study.experiment.population import PopulationConfig, prepare
+
+    cfg = PopulationConfig(students=2, laps=2, seed=5)
+    assert prepare(cfg, tmp_path) is False  # claimed, nothing driven yet
+    assert json.loads((tmp_path / "population.json").read_text())["seed"] == 5
+    assert prepare(cfg, tmp_path) is False  # the same run: resumed
+    with pytest.raises(PopulationError, match="holds another population run"):
+        prepare(replace(cfg, seed=6), tmp_path)

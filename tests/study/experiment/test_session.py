@@ -49,3 +49,34 @@ def test_a_driven_session_logs_what_it_was(tmp_path: Path) -> None:
     assert '"compliance"' in meta["profile"]
     assert TOPIC_LAP not in read_log(log).topics  # a second at rest completes no lap
     assert LAP_ALLOWANCE_S == 240.0
+
+
+def test_a_study_chunk_is_one_session_through_every_phase(tmp_path: Path) -> None:
+    from study.experiment.protocol import load_study
+    from study.experiment.runner import chunks, log_path, session_of
+
+    cfg = load_study("paper")
+    chunk = next(c for c in chunks(cfg, 2) if c.condition == "model")
+    session = session_of(cfg, chunk, tmp_path, "line.csv").validate()
+    assert session.laps == cfg.laps and session.duration_s is None  # the lap allowance
+    assert session.lap_phases == tuple(cfg.phase_of_lap())
+    assert session.coached_laps == cfg.coached_laps() == (2, 10)
+    assert session.coach == f"model:{cfg.group('model').checkpoint}"
+    assert session.student_ids == chunk.ids and session.torch_threads == 1
+    assert session.logs == tuple(str(log_path(tmp_path, i)) for i in chunk.ids)
+    assert [m["subject"] for m in session.car_metadata] == [str(i) for i in chunk.ids]
+    assert {m["group"] for m in session.car_metadata} == {"model"}
+    assert session.metadata["coach"] == "model" and session.metadata["study_digest"] == \
+        cfg.digest()
+
+
+def test_a_population_split_drives_the_same_students(tmp_path: Path) -> None:
+    from study.experiment.population import PopulationConfig, session_of
+
+    cfg = PopulationConfig(students=4, laps=3, seed=2, coach="oracle")
+    whole = session_of(cfg, [0, 1, 2, 3], tmp_path, "line.csv").validate()
+    part = session_of(cfg, [1, 3], tmp_path, "line.csv").validate()
+    assert part.profiles == (whole.profiles[1], whole.profiles[3])
+    assert part.student_ids == (1, 3) and part.seed == whole.seed == 2
+    assert part.coach == "oracle" and part.coached_laps is None
+    assert [m["student"] for m in part.car_metadata] == ["1", "3"]

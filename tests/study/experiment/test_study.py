@@ -67,6 +67,7 @@ def test_the_default_study_is_the_papers_and_subjects_are_assigned_at_random() -
     assert sorted(i for c in batches for i in c.ids) == list(range(15))
 
 
+@pytest.mark.slow
 def test_each_subject_is_logged_with_its_group_and_the_phase_of_each_lap(tiny) -> None:
     cfg, out = tiny
     for s in subjects(cfg):
@@ -88,6 +89,7 @@ def test_each_subject_is_logged_with_its_group_and_the_phase_of_each_lap(tiny) -
         assert np.all((said["t"] > ends_s[0]) & (said["t"] <= ends_s[1]))
 
 
+@pytest.mark.slow
 def test_the_report_is_complete_and_a_finished_study_is_kept(tiny, capsys) -> None:
     cfg, out = tiny
     report = out / "report"
@@ -120,6 +122,7 @@ def test_the_report_is_complete_and_a_finished_study_is_kept(tiny, capsys) -> No
         moved.rename(log_path(out, 1))
 
 
+@pytest.mark.slow
 def test_another_studys_folder_is_refused(tiny, tmp_path: Path, capsys) -> None:
     cfg, out = tiny
     other = _file(tmp_path, TINY.replace("seed = 4", "seed = 5"))

@@ -29,6 +29,7 @@ def coached(logs):
     return load_session(logs[0]), read_log(logs[0])
 
 
+@pytest.mark.slow
 def test_laps_are_the_logs_laps_and_their_clocks_end_at_the_lap_time(coached) -> None:
     session, log = coached
     laps = log.topics[TOPIC_LAP]
@@ -46,6 +47,7 @@ def test_laps_are_the_logs_laps_and_their_clocks_end_at_the_lap_time(coached) ->
         assert after.start_t_s == pytest.approx(before.start_t_s + before.lap_time_s, abs=0.021)
 
 
+@pytest.mark.slow
 def test_telemetry_by_distance_follows_the_states_and_ends_at_the_lap_time(coached) -> None:
     session, log = coached
     lap = session.lap(1)
@@ -66,6 +68,7 @@ def test_telemetry_by_distance_follows_the_states_and_ends_at_the_lap_time(coach
             controls["throttle"][near].max() + 1e-9
 
 
+@pytest.mark.slow
 def test_the_time_delta_to_the_plan_ends_at_the_difference_of_lap_times(coached) -> None:
     session, _ = coached
     line = session.raceline
@@ -78,6 +81,7 @@ def test_the_time_delta_to_the_plan_ends_at_the_difference_of_lap_times(coached)
     assert np.all(np.abs(time_delta(tel, tel.s_m, tel.t_s)) == 0.0)
 
 
+@pytest.mark.slow
 def test_a_ghost_is_placed_at_the_same_distance_along_the_lap(logs, coached) -> None:
     session, _ = coached
     ghost = load_session(logs[1])
@@ -91,6 +95,7 @@ def test_a_ghost_is_placed_at_the_same_distance_along_the_lap(logs, coached) -> 
         assert 0.0 < clock < lap.lap_time_s
 
 
+@pytest.mark.slow
 def test_instructions_are_placed_where_and_when_they_were_spoken(coached) -> None:
     session, log = coached
     said = log.topics[TOPIC_INSTRUCTION]

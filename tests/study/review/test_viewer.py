@@ -43,7 +43,15 @@ def viewer(tiny):
     served.stop()
 
 
-def test_it_listens_on_loopback_by_default_and_serves_no_log_or_file(viewer) -> None:
+@pytest.fixture(scope="module")
+def short_viewer(short_logs):
+    served = Viewer(short_logs, ViewerConfig(port=_free_port()))
+    yield served
+    served.stop()
+
+
+def test_it_listens_on_loopback_by_default_and_serves_no_log_or_file(short_viewer) -> None:
+    viewer = short_viewer
     assert ViewerConfig().host == "127.0.0.1"
     assert build_parser().parse_args(["view", "x.mcap"]).host == "127.0.0.1"
     port = viewer.server.get_port()

@@ -1,0 +1,20 @@
+"""The benchmarks: the machine line every figure is quoted with, and the viewer's open time measured in a fresh process."""
+
+from __future__ import annotations
+
+import re
+
+from study.tools.bench import BUDGET_VIEW_OPEN_S, bench_view, machine
+
+
+def test_the_machine_line_names_the_cores_and_the_speed() -> None:
+    line = machine()
+    assert line.startswith("machine ") and "cores" in line
+    assert re.search(r"empty Python loop of 10\^6 in \d+ ms", line)
+
+
+def test_bench_view_times_the_command_to_its_address(short_logs) -> None:
+    report = bench_view(str(short_logs[0]), repeats=1)
+    seconds = float(re.search(r"open\s+([\d.]+) s", report).group(1))
+    assert 0.0 < seconds < 60.0
+    assert f"budget {BUDGET_VIEW_OPEN_S:.0f} s" in report
