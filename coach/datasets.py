@@ -33,6 +33,10 @@ class ShardError(ValueError):
     """A shard that cannot be read; ``str()`` names the file and what is wrong."""
 
 
+# a complete shard's name (a temporary being written starts with a dot: not a shard)
+SHARD_GLOB = "shard-[0-9][0-9][0-9][0-9][0-9].npz"
+
+
 def shard_path(directory: str | Path, index: int) -> Path:
     return Path(directory) / f"shard-{index:05d}.npz"
 
@@ -74,7 +78,7 @@ def read_shard(path: str | Path) -> Windows:
 
 def list_shards(directory: str | Path) -> list[Path]:
     """The complete shards of ``directory`` in index order (temporaries are not shards)."""
-    return sorted(Path(directory).glob("shard-[0-9][0-9][0-9][0-9][0-9].npz"))
+    return sorted(Path(directory).glob(SHARD_GLOB))
 
 
 class DatasetError(ValueError):

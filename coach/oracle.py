@@ -175,8 +175,8 @@ class OracleTeacher(Teacher):
         return out
 
     def watch(self, obs, throttle, brake) -> list[Instruction]:
-        """One simulation sample (``sim.run.Observation``) of every car with the pedals applied at
-        it: the teacher interface of ``coach.coaching``."""
+        """One simulation sample of every car with the pedals applied at it (the ``Teacher``
+        contract)."""
         st, pos = obs.state, obs.position
         return self.observe(float(st.t[0]), pos.s, pos.n, st.vx, st.yaw_rate, throttle, brake)
 

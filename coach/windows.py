@@ -97,7 +97,7 @@ class Windows:
 def cut_windows(log: RunLog, track: Track, line: RacingLine, stride_s: float = 1.0,
                 driver: str | None = None) -> Windows:
     """Every window of ``log`` whose history and future lie inside the session, anchored every
-    ``stride_s``; ``line`` is the session's racing line (``drivers.raceline.RacingLine``).
+    ``stride_s``; ``line`` is the session's racing line.
     Samples after a run diverged are not used."""
     state = log.topics.get(TOPIC_STATE)
     controls = log.topics.get(TOPIC_CONTROLS)

@@ -16,7 +16,6 @@ from tracks.geometry import DEFAULT_MU_OFFTRACK, DEFAULT_MU_TRACK, Track
 from tracks.files import atomic_write_text
 from tracks.tum_csv import DEFAULT_SMOOTHING_WAVELENGTH_M, read_tum_csv, write_tum_csv
 
-DEFAULT_TRACK = "thunderhill_west"
 
 
 def bundled_dir() -> Path:

@@ -18,8 +18,16 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-# mkstemp makes files private; what the project writes is for everyone who can read the folder
-FILE_MODE = 0o644
+
+def _file_mode() -> int:
+    """The mode ``open`` would give a new file (mkstemp makes files private; an output is for
+    whoever the user's umask lets read it)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+FILE_MODE = _file_mode()
 
 
 @contextlib.contextmanager

@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from vehicles import DEFAULT_VEHICLE
+
 STATUSES = ("published", "estimated")
 
 
@@ -394,7 +396,7 @@ def list_vehicles() -> list[str]:
     return sorted(p.stem for p in bundled_vehicles_dir().glob("*.toml"))
 
 
-def load_vehicle(name_or_path: str | Path = "lc500") -> VehicleParams:
+def load_vehicle(name_or_path: str | Path = DEFAULT_VEHICLE) -> VehicleParams:
     """A bundled vehicle by name (``lc500``) or a parameter file by path."""
     text = str(name_or_path)
     if text in list_vehicles():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from study.cli.options import CliError, add_options, config_from
 from study.experiment.dataset import DatasetConfig
@@ -35,7 +36,8 @@ def run(args: argparse.Namespace) -> int:
         with tqdm(total=cfg.shards, desc="shards", unit="shard") as bar:
             manifest = generate(cfg, args.out, workers=args.workers,
                                 progress=lambda index, entry: bar.update(1),
-                                backend="ray" if args.ray else "process")
+                                backend="ray" if args.ray else "process",
+                                on_solve=lambda m: bar.write(m, file=sys.stderr))
     except DatasetError as exc:
         raise CliError(str(exc)) from None
     print(f"data set   {args.out}: {manifest['windows']} windows in {len(manifest['shards'])} "

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from study.cli.options import CliError, add_options, config_from
-from study.experiment.session import DRIVERS, Session
+from study.experiment.session import DRIVERS, LAP_ALLOWANCE_S, Session
 
 DEFAULT_DURATION_S = 300.0  # a session without a lap count
 
@@ -23,8 +23,8 @@ def configure(name: str, parser: argparse.ArgumentParser) -> None:
                 defaults={"driver": "path_follower"},
                 help={"driver": f"who drives: {', '.join(DRIVERS)}",
                       "laps": "stop after this many laps",
-                      "duration_s": f"longest run, s (default: 240 s a lap with --laps, else "
-                                    f"{DEFAULT_DURATION_S:g} s)",
+                      "duration_s": f"longest run, s (default: {LAP_ALLOWANCE_S:g} s a lap "
+                                    f"with --laps, else {DEFAULT_DURATION_S:g} s)",
                       "coach": "who teaches the human proxy: none, oracle, model:CHECKPOINT or "
                                "placebo:CHECKPOINT (random categories when the model would "
                                "speak)"})

@@ -35,7 +35,8 @@ def user_errors() -> tuple[type[Exception], ...]:
     errors = [ParameterError, LogFileError, CliError]
     for module, name in (("tracks.errors", "TrackFileError"),
                          ("tracks.racing_line", "RacelineError"),
-                         ("study.tools.validate", "ScenarioLogError")):
+                         ("study.tools.validate", "ScenarioLogError"),
+                         ("study.experiment.session", "SessionError")):
         if module in sys.modules:
             errors.append(getattr(sys.modules[module], name))
     return tuple(errors)

@@ -44,11 +44,13 @@ def run(args: argparse.Namespace) -> int:
         if args.against:
             check_against(asdict(cfg), args.against)
         prepare(cfg, args.out)  # another run's folder is refused before the progress bar
+        line_path = resolve_line(cfg.track, cfg.vehicle,
+                                 on_solve=lambda m: print(m, file=sys.stderr, flush=True))
         with tqdm(total=cfg.students * cfg.laps, desc="laps", unit="lap") as bar:
             logs = drive_population(cfg, args.out, workers=args.workers, progress=bar.update,
-                                    on_solve=lambda m: print(m, file=sys.stderr, flush=True))
+                                    line=line_path)
             bar.update(bar.total - bar.n)  # a session's last lap ends the drive, uncounted
-        line = read_raceline_csv(resolve_line(cfg.track, cfg.vehicle))
+        line = read_raceline_csv(line_path)
         reference_s, reference = reference_lap_s(args.expert_log, line.lap_time_s)
         md, curve = write_summary(cfg, args.out, logs, reference_s, reference, args.against)
     except (PopulationError, EffectsError) as exc:

@@ -15,7 +15,7 @@ if TYPE_CHECKING:
 
 
 def configure(name: str, parser: argparse.ArgumentParser) -> None:
-    from tracks.catalog import DEFAULT_TRACK
+    from tracks import DEFAULT_TRACK
 
     parser.description = "List, show and build race tracks."
     sub = parser.add_subparsers(dest="track_command", required=True, metavar="ACTION")
@@ -51,7 +51,8 @@ def _summary(track: Track) -> list[str]:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from tracks.catalog import DEFAULT_TRACK, list_tracks, load_track
+    from tracks import DEFAULT_TRACK
+    from tracks.catalog import list_tracks, load_track
 
     for name in list_tracks():
         track = load_track(name)

@@ -23,14 +23,15 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from coach.datasets import (MANIFEST, DatasetError, new_manifest, read_manifest, shard_path,
-                            write_manifest, write_shard)
+from coach.datasets import (MANIFEST, SHARD_GLOB, DatasetError, new_manifest, read_manifest,
+                            shard_path, write_manifest, write_shard)
 from coach.windows import Windows, cut_windows
 from study.experiment.folders import Claim, claim_folder
-from study.experiment.session import Session, drive_session, resolve_line
+from study.experiment.session import Session, check_world, drive_session, resolve_line
+from tracks import DEFAULT_TRACK
+from vehicles import DEFAULT_VEHICLE
 
-DATASET_CLAIM = Claim(record=MANIFEST, key="config_digest", outputs="shard-*.npz",
-                      what="data set")
+DATASET_CLAIM = Claim(record=MANIFEST, key="config_digest", outputs=SHARD_GLOB, what="data set")
 
 
 @dataclass(frozen=True)
@@ -50,8 +51,8 @@ class DatasetConfig:
       expert_laps: laps of the expert in shard 0 of a non-interactive set (0: none).
     """
 
-    track: str = "thunderhill_west"
-    vehicle: str = "lc500"
+    track: str = DEFAULT_TRACK
+    vehicle: str = DEFAULT_VEHICLE
     shards: int = 10
     students: int = 4
     laps: int = 3
@@ -122,14 +123,16 @@ def _build(args, queue=None) -> tuple[int, dict]:
 
 
 def generate(cfg: DatasetConfig, directory: str | Path, workers: int | None = None,
-             progress=None, backend: str = "process") -> dict:
+             progress=None, backend: str = "process", on_solve=None) -> dict:
     """Build every shard of ``cfg`` missing from ``directory`` (``workers`` processes, the
-    cores by default; ``backend`` ``process`` or ``ray``) and return the manifest."""
+    cores by default; ``backend`` ``process`` or ``ray``) and return the manifest;
+    ``on_solve`` is told if the racing line must be solved first."""
     from study.experiment.parallel import BACKENDS, BackendError, run_jobs
 
     if backend not in BACKENDS:
         raise DatasetError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
     cfg.validate()
+    check_world(cfg.track, cfg.vehicle)  # a bad track or vehicle claims no folder
     directory = Path(directory)
     manifest, _ = claim_folder(directory, DATASET_CLAIM,
                                new_manifest(dataclasses.asdict(cfg), cfg.digest()),
@@ -137,7 +140,7 @@ def generate(cfg: DatasetConfig, directory: str | Path, workers: int | None = No
     done = {int(k) for k in manifest["shards"] if shard_path(directory, int(k)).exists()}
     todo = [k for k in range(cfg.shards) if k not in done]
     workers = workers or os.cpu_count() or 1
-    line = str(resolve_line(cfg.track, cfg.vehicle)) if todo else ""
+    line = str(resolve_line(cfg.track, cfg.vehicle, on_solve)) if todo else ""
     jobs = [(cfg, k, directory, line) for k in todo]
     try:
         for index, entry in run_jobs(_build, jobs, workers, backend):

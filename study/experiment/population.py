@@ -15,7 +15,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from study.experiment.folders import Claim, claim_folder
-from study.experiment.session import Session, drive_session, profile_metadata, resolve_line
+from study.experiment.session import (Session, check_world, drive_session, profile_metadata,
+                                      resolve_line)
+from tracks import DEFAULT_TRACK
+from vehicles import DEFAULT_VEHICLE
 
 LOGS = "logs"
 CONFIG = "population.json"
@@ -40,8 +43,8 @@ class PopulationConfig:
       skill_low, skill_high: the range of skills sampled (0 novice, 1 intermediate).
     """
 
-    track: str = "thunderhill_west"
-    vehicle: str = "lc500"
+    track: str = DEFAULT_TRACK
+    vehicle: str = DEFAULT_VEHICLE
     students: int = 8
     laps: int = 13
     seed: int = 0
@@ -95,21 +98,23 @@ def prepare(cfg: PopulationConfig, directory: str | Path) -> bool:
     """Make ``directory`` this run's folder, or check that it is (a folder of another run is a
     ``PopulationError`` naming it); whether the run was driven there already."""
     cfg.validate()
+    check_world(cfg.track, cfg.vehicle)  # a bad track or vehicle claims no folder
     _, claimed = claim_folder(directory, POPULATION_CLAIM, asdict(cfg), PopulationError)
     return not claimed and all(log_path(directory, i).exists() for i in range(cfg.students))
 
 
 def drive_population(cfg: PopulationConfig, directory: str | Path, workers: int | None = None,
-                     progress=None, on_solve=None) -> list[Path]:
+                     progress=None, on_solve=None, line: str | Path = "") -> list[Path]:
     """Drive the population (over ``workers`` processes, the cores by default) into
     ``directory`` and return its logs; ``progress(k)`` is called as laps complete, ``k`` at a
-    time. A folder of another run is a ``PopulationError``; a run driven there already is kept."""
+    time; ``line`` the racing line's file (resolved here when not given). A folder of another
+    run is a ``PopulationError``; a run driven there already is kept."""
     from study.experiment.parallel import run_jobs
 
     logs = [log_path(directory, i) for i in range(cfg.students)]
     if prepare(cfg, directory):
         return logs  # driven already: its finished logs are kept, not driven again
-    line = str(resolve_line(cfg.track, cfg.vehicle, on_solve))
+    line = str(line or resolve_line(cfg.track, cfg.vehicle, on_solve))
     workers = max(1, min(workers or os.cpu_count() or 1, cfg.students))
     jobs = [session_of(cfg, list(range(cfg.students))[k::workers], directory, line)
             for k in range(workers)]

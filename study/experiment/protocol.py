@@ -56,6 +56,8 @@ from pathlib import Path
 import numpy as np
 
 from sim.logs.schema import LAP_PHASES
+from tracks import DEFAULT_TRACK
+from vehicles import DEFAULT_VEHICLE
 
 CONDITIONS: tuple[str, ...] = ("none", "model", "oracle", "placebo")
 PHASES: tuple[str, ...] = LAP_PHASES  # in order; the /lap schema names them
@@ -235,8 +237,8 @@ def parse_study(raw: dict, path: Path, text: str = "") -> StudyConfig:
     cfg = StudyConfig(
         name=_typed(path, "name", raw.get("name", path.stem), str),
         seed=_typed(path, "seed", raw.get("seed", 0), int, 0, 2 ** 31 - 1),
-        track=_typed(path, "track", raw.get("track", "thunderhill_west"), str),
-        vehicle=_typed(path, "vehicle", raw.get("vehicle", "lc500"), str),
+        track=_typed(path, "track", raw.get("track", DEFAULT_TRACK), str),
+        vehicle=_typed(path, "vehicle", raw.get("vehicle", DEFAULT_VEHICLE), str),
         practice=laps["practice"], training=laps["training"], retention=laps["retention"],
         skill_low=lo, skill_high=hi, groups=tuple(groups), control=control, source=text)
     _check_world(path, cfg)

@@ -31,6 +31,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sim.driver import Driver, LogMessage, Observation
+from tracks import DEFAULT_TRACK
+from vehicles import DEFAULT_VEHICLE
 
 if TYPE_CHECKING:
     from drivers.human import DriverProfile
@@ -79,8 +81,8 @@ class Session:
         process takes one, so that workers do not share a core.
     """
 
-    track: str = "thunderhill_west"
-    vehicle: str = "lc500"
+    track: str = DEFAULT_TRACK
+    vehicle: str = DEFAULT_VEHICLE
     line: str = ""
     driver: str = "human"
     profiles: tuple[DriverProfile, ...] = ()
@@ -98,6 +100,8 @@ class Session:
     car_metadata: tuple[dict[str, str], ...] = ()
     speed_mps: float = 25.0
     torch_threads: int | None = None
+
+    __hash__ = None  # it holds dicts: a description to drive, never a key
 
     @property
     def cars(self) -> int:
@@ -122,14 +126,20 @@ class Session:
                                    f"{self.driver!r} session of {self.cars} car(s)")
         return self
 
-    def with_line(self, line: str | Path) -> Session:
-        return dataclasses.replace(self, line=str(line))
-
-
 def profile_metadata(profile: DriverProfile) -> dict[str, str]:
     """A student's profile as log metadata: its name and every field (JSON)."""
     return {"driver_profile": profile.name,
             "profile": json.dumps(dataclasses.asdict(profile), sort_keys=True)}
+
+
+def check_world(track: str, vehicle: str) -> None:
+    """The track and vehicle load (a ``TrackFileError`` or ``ParameterError`` naming the file
+    otherwise): checked before a run claims its folder."""
+    from tracks.catalog import load_track
+    from vehicles.params import load_vehicle
+
+    load_track(track)
+    load_vehicle(vehicle)
 
 
 def resolve_line(track: str, vehicle: str,

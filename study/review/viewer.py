@@ -29,6 +29,7 @@ from study.review.meshes import (car_parts, polyline_segments, road_mesh, speed_
                                  terrain_mesh)
 from study.review.replay import (GRAVITY_MPS2, Lap, ReplayError, Session, describe, load_session,
                                  metadata_json, quaternion_zyx, reference_clock, time_delta)
+from vehicles import DEFAULT_VEHICLE
 from vehicles.params import ParameterError, VehicleParams, load_vehicle
 
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x", "8x")
@@ -47,10 +48,10 @@ KMH_PER_MPS = 3.6
 
 def _vehicle(session: Session) -> VehicleParams:
     try:
-        return load_vehicle(session.metadata.get("vehicle", "lc500"))
+        return load_vehicle(session.metadata.get("vehicle", DEFAULT_VEHICLE))
     except ParameterError:
         # a log of a vehicle file that is not at hand: draw the bundled coupe
-        return load_vehicle("lc500")
+        return load_vehicle(DEFAULT_VEHICLE)
 
 
 def _span(series: tuple[np.ndarray, ...]) -> tuple[float, float]:

@@ -12,6 +12,7 @@ import numpy as np
 
 from sim.cars import Cars, Controls
 from sim.world import build_world
+from tracks import DEFAULT_TRACK
 from tracks.catalog import load_track
 from vehicles.params import load_vehicle
 
@@ -49,7 +50,7 @@ def _rolling(cars: Cars) -> None:
 
 def bench_sim(seconds: float = 5.0, batch: int = 64) -> str:
     """Bare MuJoCo step against the full vehicle step; real-time factors for 1 and N cars."""
-    world = build_world(load_track("thunderhill_west"), load_vehicle())
+    world = build_world(load_track(DEFAULT_TRACK), load_vehicle())
     dt = world.model.opt.timestep
     steps = max(int(seconds / dt), 100)
 
@@ -104,7 +105,7 @@ def bench_sim(seconds: float = 5.0, batch: int = 64) -> str:
 BUDGET_RACELINE_S = 30.0
 
 
-def bench_raceline(track_name: str = "thunderhill_west", ds_m: float = 2.5) -> str:
+def bench_raceline(track_name: str = DEFAULT_TRACK, ds_m: float = 2.5) -> str:
     """Cold-start minimum-time solve of a track: model building and IPOPT, against the budget."""
     from drivers.raceline import RacelineSettings, solve_raceline
 
@@ -128,7 +129,7 @@ BUDGET_NMPC_MEDIAN_MS = 5.0
 BUDGET_NMPC_P99_MS = 20.0
 
 
-def bench_expert(track_name: str = "thunderhill_west", seconds: float = 40.0) -> str:
+def bench_expert(track_name: str = DEFAULT_TRACK, seconds: float = 40.0) -> str:
     """Closed-loop NMPC solve times of the expert on the simulator, with its fallback count."""
     from drivers.expert import ExpertDriver
     from drivers.raceline import resolve_raceline
@@ -199,7 +200,7 @@ def bench_coach(checkpoint: str | None = None) -> str:
         ms.append(1e3 * (time.perf_counter() - start))
     ms = np.array(ms)
     # the whole online step: state buffer, window, local map and network for one car
-    track, params = load_track("thunderhill_west"), load_vehicle()
+    track, params = load_track(DEFAULT_TRACK), load_vehicle()
     line, _ = resolve_raceline(track, params)
     cars = Cars(build_world(track, params), 1)
     cars.reset(speed_mps=30.0)

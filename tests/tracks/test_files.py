@@ -10,12 +10,15 @@ import pytest
 from tracks.files import atomic_output, atomic_write_text, cache_root
 
 
-def test_a_write_replaces_the_file_whole_and_readable_by_all(tmp_path: Path) -> None:
+def test_a_write_replaces_the_file_whole_with_the_mode_open_would_give(tmp_path: Path) -> None:
     path = tmp_path / "deep" / "folder" / "table.md"
     atomic_write_text(path, "old\n")
     atomic_write_text(path, "new\n")
     assert path.read_text() == "new\n"
-    assert stat.S_IMODE(path.stat().st_mode) == 0o644
+    plain = tmp_path / "plain.md"
+    plain.write_text("x")
+    assert stat.S_IMODE(path.stat().st_mode) == stat.S_IMODE(plain.stat().st_mode)
+    plain.unlink()
     assert sorted(p.name for p in path.parent.iterdir()) == ["table.md"]
 
 

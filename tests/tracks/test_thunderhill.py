@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tracks.catalog import DEFAULT_TRACK, list_tracks, load_track
+from tracks import DEFAULT_TRACK
+from tracks.catalog import list_tracks, load_track
 from tracks.errors import TrackFileError
 from tracks.thunderhill import build_thunderhill_west, geodetic_to_enu
 
