@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from study.cli.options import CliError, add_options, config_from
-from study.experiment.session import DRIVERS, LAP_ALLOWANCE_S, Session
+from study.experiment.session import (DRIVERS, LAP_ALLOWANCE_S, Session, drive_session,
+                                      profile_metadata)
 
 DEFAULT_DURATION_S = 300.0  # a session without a lap count
 
@@ -66,15 +68,14 @@ def run(args: argparse.Namespace) -> int:
             student = profile(args.profile)
         except ProfileError as exc:
             raise CliError(str(exc)) from None
-        from study.experiment.session import profile_metadata
-
         extra = {"profiles": (student,), "car_metadata": (profile_metadata(student),)}
     elif args.coach != "none":
         raise CliError(f"--coach {args.coach}: only a human proxy hears a coach")
     session = config_from(Session, args, logs=(str(out),), **extra)
     if session.duration_s is None and session.laps is None:
         session = dataclasses.replace(session, duration_s=DEFAULT_DURATION_S)
-    driven = _drive(session)
+    # a coach or checkpoint that cannot teach is the user's mistake (study.cli.options)
+    driven = drive_session(session, on_solve=lambda m: print(m, file=sys.stderr, flush=True))
     result = driven.result
     if args.driver == "expert":
         stats = driven.driver.stats
@@ -88,20 +89,3 @@ def run(args: argparse.Namespace) -> int:
     t_end = float(result.samples["t"][-1, 0])
     print(f"drove {t_end:.1f} s, {'valid' if result.valid[0] else 'DIVERGED'}; log {out}")
     return 0 if result.valid[0] else 1
-
-
-def _drive(session: Session):
-    """Drive the session; a coach or checkpoint that cannot teach is the user's mistake."""
-    import sys
-
-    from coach.checkpoint import CheckpointError
-    from coach.coaching import CoachError
-    from study.experiment.session import drive_session
-
-    def announce(message: str) -> None:
-        print(message, file=sys.stderr, flush=True)
-
-    try:
-        return drive_session(session, on_solve=announce)
-    except (CoachError, CheckpointError) as exc:
-        raise CliError(str(exc)) from None

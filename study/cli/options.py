@@ -36,7 +36,9 @@ def user_errors() -> tuple[type[Exception], ...]:
     for module, name in (("tracks.errors", "TrackFileError"),
                          ("tracks.racing_line", "RacelineError"),
                          ("study.tools.validate", "ScenarioLogError"),
-                         ("study.experiment.session", "SessionError")):
+                         ("study.experiment.session", "SessionError"),
+                         ("coach.coaching", "CoachError"),
+                         ("coach.checkpoint", "CheckpointError")):
         if module in sys.modules:
             errors.append(getattr(sys.modules[module], name))
     return tuple(errors)

@@ -35,10 +35,12 @@ from tracks import DEFAULT_TRACK
 from vehicles import DEFAULT_VEHICLE
 
 if TYPE_CHECKING:
+    from coach.instructions import Teacher
     from drivers.human import DriverProfile
     from sim.cars import Controls
     from sim.run import RunResult
     from tracks.geometry import Track
+    from tracks.racing_line import RacingLine
     from vehicles.params import VehicleParams
 
 LAP_ALLOWANCE_S = 240.0  # simulated time allowed per lap before a session is cut
@@ -167,24 +169,33 @@ def drive_session(session: Session, on_lap: Callable[[int], None] | None = None,
                   on_solve: Callable[[str], None] | None = None) -> Driven:
     """Build ``session``'s world, drivers and teacher and drive it; ``on_lap(k)`` is called as
     ``k`` more laps complete (a progress bar), ``on_solve`` if its line must be solved."""
-    from sim.run import drive
-    from sim.world import build_world
     from tracks.catalog import load_track
     from tracks.racing_line import read_raceline_csv
     from vehicles.params import load_vehicle
 
     session.validate()
     track, params = load_track(session.track), load_vehicle(session.vehicle)
-    world = build_world(track, params)
     attachments = {}
     if session.driver in ("human", "expert"):
         path = Path(session.line) if session.line else resolve_line(session.track,
                                                                     session.vehicle, on_solve)
         line = read_raceline_csv(path)
         attachments["raceline.csv"] = ("text/csv", path.read_bytes())
+    # the teacher before anything heavy: a coach that cannot teach is named before the world
+    # and the students' planner are built (or compiled)
+    teacher = _teacher(session, track, line) if session.driver == "human" else None
+    from sim.run import drive
+    from sim.world import build_world
+
+    world = build_world(track, params)
     if session.driver == "human":
-        driver: Driver = _coached_students(session, track, line, params,
-                                           world.config.control_dt_s)
+        from coach.coaching import CoachedDriver
+        from drivers.human import HumanDriver
+
+        students = HumanDriver(track, line, params, list(session.profiles), seed=session.seed,
+                               control_dt_s=world.config.control_dt_s,
+                               student_ids=list(session.student_ids) or None)
+        driver: Driver = CoachedDriver(students, teacher)
     elif session.driver == "expert":
         from drivers.expert import ExpertDriver
 
@@ -202,27 +213,21 @@ def drive_session(session: Session, on_lap: Callable[[int], None] | None = None,
     return Driven(result, driver)
 
 
-def _coached_students(session: Session, track: Track, line, params: VehicleParams,
-                      control_dt_s: float) -> Driver:
-    """The session's students with the teacher its coach names (gated to its coached laps)."""
-    from coach.coaching import CoachedDriver, PhaseGate, teacher_for
-    from drivers.human import HumanDriver
+def _teacher(session: Session, track: Track, line: RacingLine) -> Teacher | None:
+    """The teacher the session's coach names, heard in its coached laps only where it has
+    them."""
+    from coach.coaching import PhaseGate, teacher_for
 
     if session.torch_threads is not None and session.coach.split(":")[0] in ("model",
                                                                              "placebo"):
         import torch
 
         torch.set_num_threads(session.torch_threads)
-    # the teacher first: a coach that cannot teach is named before the students' planner is
-    # built (or compiled)
     teacher = teacher_for(session.coach, track, line, session.cars, gamma=session.gamma,
                           seed=session.teacher_seed)
-    students = HumanDriver(track, line, params, list(session.profiles), seed=session.seed,
-                           control_dt_s=control_dt_s,
-                           student_ids=list(session.student_ids) or None)
     if teacher is not None and session.coached_laps is not None:
         teacher = PhaseGate(teacher, *session.coached_laps)
-    return CoachedDriver(students, teacher)
+    return teacher
 
 
 def _scripted(name: str, track: Track, params: VehicleParams, speed_mps: float) -> Driver:

@@ -52,6 +52,7 @@ def test_a_student_right_of_the_line_is_told_to_stay_left(line) -> None:
     assert said.count("stay_left") > 0.8 * len(said) and "stay_right" not in said
 
 
+@pytest.mark.slow
 def test_a_student_too_fast_into_one_corner_is_told_to_brake_there(line) -> None:
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
     teacher = OracleTeacher(line, length, 1)
@@ -73,6 +74,7 @@ def test_a_student_too_fast_into_one_corner_is_told_to_brake_there(line) -> None
         assert into <= np.mod(apex_s - brake_s, length) or into >= length - 60.0
 
 
+@pytest.mark.slow
 def test_a_student_slow_out_of_the_corners_is_told_to_accelerate(line) -> None:
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
     teacher = OracleTeacher(line, length, 1)

@@ -158,7 +158,8 @@ def test_a_coached_drive_logs_the_teachers_instructions(tmp_path) -> None:
 
 @pytest.mark.parametrize("flag, value, message", [
     ("--profile", "pro", "unknown driver profile"), ("--coach", "shouty", "unknown coach"),
-    ("--coach", "model:nowhere", "not a coach checkpoint")])
+    pytest.param("--coach", "model:nowhere", "not a coach checkpoint",
+                 marks=pytest.mark.slow)])  # torch imported to look: the slow tier's
 def test_a_bad_profile_or_coach_is_named_and_writes_nothing(tmp_path, flag, value, message) -> None:
     import subprocess
     import sys

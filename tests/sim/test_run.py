@@ -121,6 +121,7 @@ drive(world, Killer(), 20.0, log_paths=[sys.argv[1]])
 """
 
 
+@pytest.mark.slow
 def test_a_killed_run_keeps_all_but_its_last_second(tmp_path: Path) -> None:
     import subprocess
     import sys

@@ -45,7 +45,7 @@ def tiny(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def short_logs(tmp_path_factory) -> list[Path]:
-    """Two students' first 20 s from a standing start, taught by the oracle: logs as a study
+    """Two students' first 10 s from a standing start, taught by the oracle: logs as a study
     writes them, short enough for the quick tier."""
     from drivers.human import profile
     from study.experiment.session import Session, drive_session, profile_metadata
@@ -53,6 +53,6 @@ def short_logs(tmp_path_factory) -> list[Path]:
     out = tmp_path_factory.mktemp("short")
     students = (profile("novice"), profile("intermediate"))
     logs = tuple(str(out / f"student_{k:03d}.mcap") for k in range(len(students)))
-    drive_session(Session(profiles=students, coach="oracle", duration_s=20.0, seed=2,
+    drive_session(Session(profiles=students, coach="oracle", duration_s=10.0, seed=2,
                           logs=logs, car_metadata=tuple(map(profile_metadata, students))))
     return [Path(p) for p in logs]
