@@ -19,7 +19,7 @@ import numpy as np
 from coach.features import layout, layout_difference
 from coach.instructions import CATEGORIES
 from coach.model import CoachNet, ModelConfig, Normaliser
-from tracks.files import atomic_output, atomic_write_text
+from tracks.files import atomic_output, atomic_write_text, read_json
 
 if TYPE_CHECKING:
     from coach.train import TrainResult
@@ -78,12 +78,7 @@ def load_checkpoint(directory: str | Path) -> Checkpoint:
 
     directory = Path(directory)
     config_path, weights_path = directory / CONFIG, directory / WEIGHTS
-    try:
-        config = json.loads(config_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CheckpointError(f"{config_path}: no such file (not a coach checkpoint)") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{config_path}: unreadable ({exc.__class__.__name__})") from None
+    config = read_json(config_path, CheckpointError, "no such file (not a coach checkpoint)")
     if not isinstance(config, dict):
         raise CheckpointError(f"{config_path}: not a checkpoint config")
     if config.get("format") != CHECKPOINT_FORMAT:

@@ -22,7 +22,7 @@ import numpy as np
 from coach.features import layout, layout_difference
 from coach.windows import Windows
 from sim.logs.schema import software_version
-from tracks.files import atomic_output, atomic_write_text
+from tracks.files import atomic_output, atomic_write_text, read_json
 
 MANIFEST = "manifest.json"
 DATASET_FORMAT = 1
@@ -95,12 +95,7 @@ def read_manifest(directory: str | Path) -> dict:
     """A data set's manifest; a missing or unreadable one, or one cut in another window layout
     than this software's (the coach could not read it), is a ``DatasetError`` naming it."""
     path = Path(directory) / MANIFEST
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: no manifest (not a data set)") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise DatasetError(f"{path}: unreadable manifest ({exc.__class__.__name__})") from None
+    manifest = read_json(path, DatasetError, "no manifest (not a data set)")
     differs = layout_difference(manifest.get("schema") if isinstance(manifest, dict) else None)
     if differs:
         raise DatasetError(f"{path}: schema.{differs}")

@@ -1,4 +1,4 @@
-"""Files written whole or not at all, and the folder where the project caches what it computed.
+"""Files written whole or not at all, JSON records read back with errors naming the file, and the folder where the project caches what it computed.
 
 Every output a reader could mistake for finished (a track, a racing line, a manifest, a shard, a
 checkpoint, a report, a compiled solver) is written under a temporary name in its own folder and
@@ -13,6 +13,7 @@ layer above writes through it.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 from collections.abc import Iterator
@@ -58,6 +59,18 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` whole or not at all."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def read_json(path: str | Path, error: type[Exception], missing: str = "no such file"):
+    """The JSON document at ``path``; ``error`` with one line naming the file if it is missing
+    (``missing`` says what that means) or unreadable."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise error(f"{path}: {missing}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise error(f"{path}: unreadable ({exc.__class__.__name__})") from None
 
 
 def cache_root() -> Path:

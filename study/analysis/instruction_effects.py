@@ -23,7 +23,6 @@ It reads both runs' MCAP logs (``study.experiment.population``'s folders) and no
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +31,7 @@ import numpy as np
 from coach.instructions import CATEGORIES
 from sim.logs.reader import read_log
 from sim.logs.schema import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_STATE
+from tracks.files import read_json
 
 NOW_STRETCH_M = (20.0, 150.0)  # from the instruction's station: its latency, then its reach
 NEXT_STRETCH_M = (-50.0, 100.0)  # the next lap, about the instruction's station
@@ -109,10 +109,7 @@ def check_against(coached: dict, uncoached_dir: str | Path) -> dict:
     ``study.experiment.population.PopulationConfig`` as a dict) without a coach; an ``EffectsError``
     naming the file otherwise."""
     path = Path(uncoached_dir) / "population.json"
-    try:
-        held = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise EffectsError(f"{path}: unreadable ({exc.__class__.__name__})") from None
+    held = read_json(path, EffectsError, "no such file (not a population run's folder)")
     if not isinstance(held, dict):
         raise EffectsError(f"{path}: not a population run's configuration")
     if held.get("coach") != "none":

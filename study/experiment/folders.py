@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from tracks.files import atomic_write_text
+from tracks.files import atomic_write_text, read_json
 
 
 @dataclass(frozen=True)
@@ -34,13 +34,9 @@ class Claim:
     what: str
 
 
-def _read_json(path: Path) -> dict:
-    return json.loads(path.read_text(encoding="utf-8"))
-
-
 def claim_folder(directory: str | Path, claim: Claim, record: dict,
                  error: type[Exception] = ValueError,
-                 read: Callable[[Path], dict] = _read_json) -> tuple[dict, bool]:
+                 read: Callable[[Path], dict] | None = None) -> tuple[dict, bool]:
     """Make ``directory`` this run's folder, or check that it is: returns the record it holds
     and whether it was claimed just now (the record written). A folder of another run, an
     unreadable record or outputs without a record raise ``error`` naming the file; ``read``
@@ -48,10 +44,7 @@ def claim_folder(directory: str | Path, claim: Claim, record: dict,
     directory = Path(directory)
     path = directory / claim.record
     if path.exists():
-        try:
-            held = read(path)
-        except (OSError, json.JSONDecodeError) as exc:
-            raise error(f"{path}: unreadable ({exc.__class__.__name__})") from None
+        held = read(path) if read is not None else read_json(path, error)
         mine = held.get(claim.key) == record.get(claim.key) if claim.key else held == record
         if not mine:
             name = f"{claim.key} {held.get(claim.key)}" if claim.key else held

@@ -1,5 +1,5 @@
 """Fixtures of the study tests: a tiny study driven once through the command, whose logs the
-study's and the viewer's tests both read."""
+study's and the viewer's slow tests read, and 10 s of two students for the quick tier's."""
 
 from __future__ import annotations
 

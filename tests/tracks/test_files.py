@@ -41,3 +41,16 @@ def test_the_cache_is_the_environments_and_absolute(tmp_path: Path, monkeypatch)
     monkeypatch.delenv("TRACKCOACH_CACHE")
     monkeypatch.setenv("HOME", str(tmp_path))
     assert cache_root() == tmp_path / ".cache" / "trackcoach"
+
+
+def test_a_json_record_that_is_missing_or_damaged_is_named(tmp_path: Path) -> None:
+    from tracks.files import read_json
+
+    path = tmp_path / "manifest.json"
+    with pytest.raises(KeyError, match="manifest.json: no manifest"):
+        read_json(path, KeyError, "no manifest")
+    path.write_text('{"a": ')
+    with pytest.raises(ValueError, match=r"manifest.json: unreadable \(JSONDecodeError\)"):
+        read_json(path, ValueError)
+    path.write_text('{"a": 1}')
+    assert read_json(path, ValueError) == {"a": 1}
