@@ -3,8 +3,8 @@
 ``CoachedDriver`` is what the simulation loop drives with: every sample the students act, the
 teacher sees the sample (the cars' state and the pedals just applied) and what it says is passed
 to the students; what was said goes to each car's log on ``/coach/instruction``. With no teacher
-it is the students alone. ``teacher_for`` turns a coach's name (``none``, ``oracle``,
-``model:PATH``, ``placebo:PATH``) into its ``Teacher``; ``PhaseGate`` keeps a teacher quiet
+it is the students alone. ``teacher_for`` turns a coach's name (``none``, ``oracle``, ``mirror``,
+``random``, ``model:PATH``, ``placebo:PATH``) into its ``Teacher``; ``PhaseGate`` keeps a teacher quiet
 outside a study's coached laps.
 """
 
@@ -67,17 +67,33 @@ def shipped_coach() -> Path | None:
 
 
 def teacher_for(spec: str, track: Track, line: RacingLine, n_cars: int, gamma: float = 0.0,
-                seed=0) -> Teacher | None:
-    """The teacher a coach name stands for: ``none`` (None), ``oracle``, ``model:PATH`` (a
+                seed=0, accuracy: float = 1.0, car_ids=None) -> Teacher | None:
+    """The teacher a coach name stands for: ``none`` (None), ``oracle`` (at ``accuracy``: each
+    category kept with that probability, else another drawn), ``mirror`` (the oracle's errors
+    reversed), ``random`` (a placebo at random moments at the oracle's rate), ``model:PATH`` (a
     checkpoint; ``model`` alone: the shipped one) or ``placebo:PATH`` (yoked to that model's
-    timing, categories drawn with ``seed``). An unknown name is a ``CoachError`` naming it, a
-    bad checkpoint a ``CheckpointError``."""
+    timing). ``seed`` and ``car_ids`` (the cars' numbers in their population) key the random
+    draws. An unknown name or an accuracy outside [0, 1] is a ``CoachError`` naming it, a bad
+    checkpoint a ``CheckpointError``."""
+    from coach.controls import AccurateOracle, MirrorTeacher, RandomPlacebo
     from coach.oracle import OracleSettings, OracleTeacher
 
+    if not 0.0 <= accuracy <= 1.0:
+        raise CoachError(f"coach {spec}: accuracy = {accuracy!r} is outside [0, 1]")
+    if accuracy < 1.0 and spec != "oracle":
+        raise CoachError(f"coach {spec}: only the oracle speaks at an accuracy "
+                         f"(accuracy = {accuracy!r})")
+    settings = OracleSettings(gamma=gamma)
     if spec == "none":
         return None
     if spec == "oracle":
-        return OracleTeacher(line, track.length_m, n_cars, OracleSettings(gamma=gamma))
+        if accuracy < 1.0:
+            return AccurateOracle(line, track.length_m, n_cars, accuracy, seed, car_ids, settings)
+        return OracleTeacher(line, track.length_m, n_cars, settings)
+    if spec == "mirror":
+        return MirrorTeacher(line, track.length_m, n_cars, settings)
+    if spec == "random":
+        return RandomPlacebo(n_cars, seed, car_ids, settings)
     for kind in ("model", "placebo"):
         if spec == kind or spec.startswith(kind + ":"):
             from coach.online import Coach, ModelTeacher
@@ -92,7 +108,10 @@ def teacher_for(spec: str, track: Track, line: RacingLine, n_cars: int, gamma: f
 
                 teacher = PlaceboTeacher(teacher, seed)
             return teacher
-    raise CoachError(f"unknown coach {spec!r}; known: none, oracle, model:PATH, placebo:PATH")
+    raise CoachError(f"unknown coach {spec!r}; known: {', '.join(TEACHERS)}")
+
+
+TEACHERS = ("none", "oracle", "mirror", "random", "model:PATH", "placebo:PATH")
 
 
 class PhaseGate(Teacher):

@@ -98,6 +98,8 @@ class OracleTeacher(Teacher):
     """The rule-based instructor for a batch of students (one per car)."""
 
     source = "oracle"
+    # the sign of every error it judges: the mirror (``coach.controls``) judges them reversed
+    error_sign = 1.0
 
     def __init__(self, line: RacingLine, track_length_m: float, n_cars: int,
                  settings: OracleSettings = OracleSettings()) -> None:
@@ -135,11 +137,14 @@ class OracleTeacher(Teacher):
         latest sample's place on the lap."""
         s_all, n_all, v_all, r_all, throttle, brake = (stretch[:, i] for i in range(6))
         speed_all = np.maximum(v_all, 1.0)
-        e_n = (n_all - self._at(self._n_line, s_all)).mean(axis=0)  # positive: left of it
-        e_v = (speed_all - self._at(self._v_line, s_all)).mean(axis=0)  # positive: faster
+        sign = self.error_sign
+        # positive: left of it
+        e_n = sign * (n_all - self._at(self._n_line, s_all)).mean(axis=0)
+        e_v = sign * (speed_all - self._at(self._v_line, s_all)).mean(axis=0)  # positive: faster
         kappa_line_all = self._at(self._kappa_line, s_all)
         kappa_all = r_all / speed_all
-        short = np.maximum(np.abs(kappa_line_all) - kappa_all * np.sign(kappa_line_all),
+        # turning less than the line (reversed: more)
+        short = np.maximum(sign * (np.abs(kappa_line_all) - kappa_all * np.sign(kappa_line_all)),
                            0.0).mean(axis=0)
         # how far off the line: a car that turns in late is still where the line was, off it
         # (one on the line's path that turns less only lags it, and turning in earlier would
@@ -156,7 +161,10 @@ class OracleTeacher(Teacher):
         approach = to_next_brake <= speed * APPROACH_S
         past_apex = to_apex < 0.0
         # off the brake all through a stretch where the line brakes hard all through it
-        idle = ((self._at(self._ax_line, s_all) < LINE_BRAKES_MPS2) & (brake < 0.05)).all(axis=0)
+        # (reversed: on the brake all through a stretch where the line does not brake hard)
+        line_brakes = self._at(self._ax_line, s_all) < LINE_BRAKES_MPS2
+        off_brake = brake < 0.05
+        idle = ((line_brakes & off_brake) if sign > 0 else (~line_brakes & ~off_brake)).all(axis=0)
         out = np.zeros((len(CATEGORIES), s.size))
         out[INDEX["brake"]] = (braking_zone | approach) * (
             np.maximum(e_v, 0.0) / SPEED_ERROR_MPS

@@ -47,7 +47,7 @@ TOPICS: dict[str, str] = {
 # /coach/instruction enum); coach.instructions re-exports it for the coach and the drivers.
 # The order is the order of every multi-label vector (data-set labels, model outputs).
 INSTRUCTION_CATEGORIES = ("brake", "accelerate", "stay_left", "stay_right", "turn")
-INSTRUCTION_SOURCES = ("oracle", "model", "placebo")
+INSTRUCTION_SOURCES = ("oracle", "model", "placebo", "mirror", "random")
 # a study's phases, in the order a subject drives them
 LAP_PHASES: tuple[str, ...] = ("practice", "training", "retention")
 

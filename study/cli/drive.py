@@ -21,15 +21,17 @@ def configure(name: str, parser: argparse.ArgumentParser) -> None:
                           "student, coached or not) on a track and write its MCAP log; or drive "
                           "a validation scenario on its own ground and measure it.")
     add_options(parser, Session, ["track", "vehicle", "driver", ("--speed", "speed_mps"),
-                                  ("--duration", "duration_s"), "laps", "seed", "coach"],
+                                  ("--duration", "duration_s"), "laps", "seed", "coach",
+                                  "accuracy"],
                 defaults={"driver": "path_follower"},
                 help={"driver": f"who drives: {', '.join(DRIVERS)}",
                       "laps": "stop after this many laps",
                       "duration_s": f"longest run, s (default: {LAP_ALLOWANCE_S:g} s a lap "
                                     f"with --laps, else {DEFAULT_DURATION_S:g} s)",
-                      "coach": "who teaches the human proxy: none, oracle, model:CHECKPOINT or "
-                               "placebo:CHECKPOINT (random categories when the model would "
-                               "speak)"})
+                      "coach": "who teaches the human proxy: none, oracle, mirror (the "
+                               "oracle's errors reversed), random (random categories at random "
+                               "moments), model:CHECKPOINT or placebo:CHECKPOINT (random "
+                               "categories when the model would speak)"})
     parser.add_argument("--scenario", help="drive a validation scenario instead (accel, "
                         "top_speed, skidpad, braking, step_steer, rest, lap), on its own ground, "
                         "and measure it")

@@ -17,7 +17,8 @@ def configure(name: str, parser: argparse.ArgumentParser) -> None:
                           "population.md and laps.png.")
     parser.add_argument("--out", required=True, help="folder for the logs and the summary")
     add_options(parser, PopulationConfig, ["track", "vehicle", "students", "laps", "seed",
-                                           "coach", "gamma", "skill_low", "skill_high"])
+                                           "coach", "gamma", "accuracy", "skill_low",
+                                           "skill_high"])
     parser.add_argument("--expert-log", help="an expert's MCAP log: its best flying lap is the "
                         "reference (default: the racing line's lap time)")
     parser.add_argument("--against", help="the uncoached run of the same population (its "

@@ -38,8 +38,9 @@ class PopulationConfig:
       students: how many students are sampled.
       laps: laps each drives, the first from a standing start.
       seed: the population's seed (who the students are, and their noise).
-      coach: ``none`` or ``oracle``.
+      coach: ``none``, ``oracle``, ``mirror`` or ``random`` (``coach.coaching.teacher_for``).
       gamma: the oracle's weight of habit against the moment.
+      accuracy: the share of the oracle's categories kept (the rest replaced at random).
       skill_low, skill_high: the range of skills sampled (0 novice, 1 intermediate).
     """
 
@@ -50,12 +51,16 @@ class PopulationConfig:
     seed: int = 0
     coach: str = "none"
     gamma: float = 0.0
+    accuracy: float = 1.0
     skill_low: float = 0.0
     skill_high: float = 1.0
 
     def validate(self) -> PopulationConfig:
         checks = {"students": 1 <= self.students <= 256, "laps": 2 <= self.laps <= 50,
-                  "coach": self.coach in ("none", "oracle"), "gamma": 0.0 <= self.gamma <= 1.0,
+                  "coach": self.coach in ("none", "oracle", "mirror", "random"),
+                  "gamma": 0.0 <= self.gamma <= 1.0,
+                  "accuracy": 0.0 <= self.accuracy <= 1.0
+                  and (self.accuracy == 1.0 or self.coach == "oracle"),
                   "skill_low": 0.0 <= self.skill_low <= self.skill_high,
                   "skill_high": self.skill_low <= self.skill_high <= 1.0}
         for name, ok in checks.items():
@@ -82,7 +87,7 @@ def session_of(cfg: PopulationConfig, ids: list[int], directory: str | Path, lin
     return Session(
         track=cfg.track, vehicle=cfg.vehicle, line=line, driver="human",
         profiles=tuple(profiles), student_ids=tuple(ids), coach=cfg.coach, gamma=cfg.gamma,
-        laps=cfg.laps, seed=cfg.seed, logs=tuple(str(log_path(directory, i)) for i in ids),
+        accuracy=cfg.accuracy, teacher_seed=(cfg.seed, 23), laps=cfg.laps, seed=cfg.seed, logs=tuple(str(log_path(directory, i)) for i in ids),
         metadata={"population_seed": str(cfg.seed)},
         car_metadata=tuple({"student": str(i), **profile_metadata(p)}
                            for i, p in zip(ids, profiles)))

@@ -9,7 +9,13 @@ group under one condition:
   ``assets/coach``);
 - ``oracle``: the rule-based teacher (``coach.oracle``);
 - ``placebo``: instructions when the model would speak, their categories drawn at random
-  (``coach.placebo``): the model's rate and timing, none of its content.
+  (``coach.placebo``): the model's rate and timing, none of its content;
+- ``random``: instructions at random moments at the oracle's rate, categories drawn at random
+  (``coach.controls``);
+- ``mirror``: the oracle judging every error with its sign reversed (``coach.controls``).
+
+An ``oracle`` group may set ``accuracy`` (0 to 1): each category the oracle says is kept with
+that probability, else replaced by another drawn at random.
 
 Every subject drives the phases in order, one lap a trial: ``practice``, ``training`` (the only
 phase in which the group's coach speaks) and ``retention``. Lap 0, the first practice trial,
@@ -59,7 +65,7 @@ from sim.logs.schema import LAP_PHASES
 from tracks import DEFAULT_TRACK
 from vehicles import DEFAULT_VEHICLE
 
-CONDITIONS: tuple[str, ...] = ("none", "model", "oracle", "placebo")
+CONDITIONS: tuple[str, ...] = ("none", "model", "oracle", "placebo", "random", "mirror")
 PHASES: tuple[str, ...] = LAP_PHASES  # in order; the /lap schema names them
 COACHED_PHASE = "training"
 MAX_SUBJECTS = 512
@@ -79,7 +85,9 @@ class Group:
       condition: one of ``CONDITIONS``.
       subjects: how many subjects it gets.
       checkpoint: the coach checkpoint folder (``model`` and ``placebo``), resolved.
-      gamma: the oracle's weight of habit against the moment (``oracle``).
+      gamma: the oracle's weight of habit against the moment (``oracle``, ``mirror``).
+      accuracy: the share of the oracle's categories kept (``oracle``; the rest replaced by
+        others drawn at random).
     """
 
     name: str
@@ -87,6 +95,7 @@ class Group:
     subjects: int
     checkpoint: str = ""
     gamma: float = 0.0
+    accuracy: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -145,7 +154,7 @@ class StudyConfig:
 
 
 _TOP = {"name", "seed", "track", "vehicle", "control", "phases", "population", "groups"}
-_GROUP = {"name", "condition", "subjects", "checkpoint", "gamma"}
+_GROUP = {"name", "condition", "subjects", "checkpoint", "gamma", "accuracy"}
 
 
 def _typed(path, field, value, kind, lo=None, hi=None):
@@ -216,13 +225,17 @@ def parse_study(raw: dict, path: Path, text: str = "") -> StudyConfig:
                              f"known: {', '.join(CONDITIONS)}")
         subjects = _typed(path, f"{where}.subjects", g["subjects"], int, 1, MAX_SUBJECTS)
         gamma = _typed(path, f"{where}.gamma", g.get("gamma", 0.0), float, 0.0, 1.0)
+        accuracy = _typed(path, f"{where}.accuracy", g.get("accuracy", 1.0), float, 0.0, 1.0)
+        if "accuracy" in g and condition != "oracle":
+            raise StudyError(f"{path}: {where}.accuracy: only an oracle group has an accuracy "
+                             f"(condition {condition!r})")
         checkpoint = ""
         if condition in ("model", "placebo"):
             checkpoint = _checkpoint(path, f"{where}.checkpoint", g.get("checkpoint"))
         elif "checkpoint" in g:
             raise StudyError(f"{path}: {where}.checkpoint: condition {condition!r} has no coach "
                              "checkpoint")
-        groups.append(Group(name, condition, subjects, checkpoint, gamma))
+        groups.append(Group(name, condition, subjects, checkpoint, gamma, accuracy))
     names = [g.name for g in groups]
     if len(set(names)) != len(names):
         raise StudyError(f"{path}: groups: the name {next(n for n in names if names.count(n) > 1)!r}"

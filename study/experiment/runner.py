@@ -92,10 +92,13 @@ def session_of(cfg: StudyConfig, chunk: Chunk, directory: str | Path, line: str)
             "study_seed": str(cfg.seed), "coached_phase": COACHED_PHASE}
     if group.checkpoint:
         meta["checkpoint"] = group.checkpoint
+    if group.accuracy < 1.0:
+        meta["accuracy"] = f"{group.accuracy:g}"
     return Session(
         track=cfg.track, vehicle=cfg.vehicle, line=line, driver="human",
         profiles=tuple(people[i].profile for i in chunk.ids), student_ids=chunk.ids,
         coach=_spec(group.condition, group.checkpoint), gamma=group.gamma,
+        accuracy=group.accuracy,
         teacher_seed=(cfg.seed, 23, *chunk.ids), coached_laps=cfg.coached_laps(),
         laps=cfg.laps, seed=cfg.seed, lap_phases=tuple(cfg.phase_of_lap()),
         logs=tuple(str(log_path(directory, i)) for i in chunk.ids), metadata=meta,

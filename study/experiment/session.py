@@ -65,10 +65,12 @@ class Session:
       profiles: the students' profiles, one car each (``human`` only).
       student_ids: each student's number in its population, its random streams' key (empty:
         its place in this batch).
-      coach: who teaches the students: ``none``, ``oracle``, ``model[:PATH]`` or
-        ``placebo[:PATH]`` (``coach.coaching.teacher_for``).
-      gamma: the oracle's weight of habit against the moment.
-      teacher_seed: the placebo's draws of categories.
+      coach: who teaches the students: ``none``, ``oracle``, ``mirror``, ``random``,
+        ``model[:PATH]`` or ``placebo[:PATH]`` (``coach.coaching.teacher_for``).
+      gamma: the oracle's (and the mirror's) weight of habit against the moment.
+      accuracy: the share of the oracle's categories it keeps (the rest replaced at random).
+      teacher_seed: the teacher's random draws (placebos' categories and moments, an oracle's
+        replacements), with each student's number.
       coached_laps: the laps [first, end) in which the teacher is heard (None: every lap).
       laps: laps each car drives (None: until ``duration_s``).
       duration_s: the most simulated time (None: ``LAP_ALLOWANCE_S`` per lap).
@@ -91,6 +93,7 @@ class Session:
     student_ids: tuple[int, ...] = ()
     coach: str = "none"
     gamma: float = 0.0
+    accuracy: float = 1.0
     teacher_seed: int | Sequence[int] = 0
     coached_laps: tuple[int, int] | None = None
     laps: int | None = None
@@ -224,7 +227,8 @@ def _teacher(session: Session, track: Track, line: RacingLine) -> Teacher | None
 
         torch.set_num_threads(session.torch_threads)
     teacher = teacher_for(session.coach, track, line, session.cars, gamma=session.gamma,
-                          seed=session.teacher_seed)
+                          seed=session.teacher_seed, accuracy=session.accuracy,
+                          car_ids=list(session.student_ids) or None)
     if teacher is not None and session.coached_laps is not None:
         teacher = PhaseGate(teacher, *session.coached_laps)
     return teacher

@@ -135,7 +135,9 @@ def test_the_practice_curve_closes_the_gap_to_the_ceiling(setup) -> None:
 
 
 @pytest.mark.slow
-def test_a_coached_drive_logs_the_teachers_instructions(tmp_path) -> None:
+@pytest.mark.parametrize("coach, source", [("oracle", "oracle"), ("mirror", "mirror"),
+                                           ("random", "random")])
+def test_a_coached_drive_logs_the_teachers_instructions(tmp_path, coach, source) -> None:
     import subprocess
     import sys
 
@@ -144,20 +146,21 @@ def test_a_coached_drive_logs_the_teachers_instructions(tmp_path) -> None:
 
     out = tmp_path / "coached.mcap"
     run = subprocess.run([sys.executable, "-m", "study.cli", "drive", "--driver", "human",
-                          "--profile", "novice", "--coach", "oracle", "--duration", "40",
+                          "--profile", "novice", "--coach", coach, "--duration", "40",
                           "--out", str(out)], capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr
     log = read_log(out)
-    assert log.metadata["coach"] == "oracle" and log.metadata["driver_profile"] == "novice"
+    assert log.metadata["coach"] == coach and log.metadata["driver_profile"] == "novice"
     spoken = log.topics["/coach/instruction"]
     gaps = np.diff(spoken["t"])
     assert len(spoken["t"]) >= 5 and gaps.min() >= 1.5 - 1e-6
-    assert set(spoken["category"]) <= set(CATEGORIES) and set(spoken["source"]) == {"oracle"}
+    assert set(spoken["category"]) <= set(CATEGORIES) and set(spoken["source"]) == {source}
     assert log.attachments["raceline.csv"].startswith(b"# track: thunderhill_west")
 
 
 @pytest.mark.parametrize("flag, value, message", [
     ("--profile", "pro", "unknown driver profile"), ("--coach", "shouty", "unknown coach"),
+    ("--accuracy", "1.5", "accuracy = 1.5 is outside [0, 1]"),
     pytest.param("--coach", "model:nowhere", "not a coach checkpoint",
                  marks=pytest.mark.slow)])  # torch imported to look: the slow tier's
 def test_a_bad_profile_or_coach_is_named_and_writes_nothing(tmp_path, flag, value, message) -> None:

@@ -600,7 +600,11 @@ def test_schemas_match_the_design_table() -> None:
         if name.startswith("trackcoach."):
             assert log_schema.SCHEMAS[name]["required"] == fields, topic
     instruction_cell = table[log_schema.TOPIC_INSTRUCTION][2]
-    for field_name, values in (("category", log_schema.INSTRUCTION_CATEGORIES),
-                               ("source", log_schema.INSTRUCTION_SOURCES)):
+    # the design names the control teachers' sources as additions to come (the mirror and
+    # the placebo at random times): exactly those may follow the table's list
+    for field_name, values, additions in (
+            ("category", log_schema.INSTRUCTION_CATEGORIES, ()),
+            ("source", log_schema.INSTRUCTION_SOURCES, ("mirror", "random"))):
         listed = re.search(rf"`{field_name}` \(([^)]*)\)", instruction_cell).group(1)
-        assert tuple(re.findall(r"`([^`]+)`", listed)) == values
+        listed = tuple(re.findall(r"`([^`]+)`", listed))
+        assert values in (listed, listed + additions)

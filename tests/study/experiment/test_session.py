@@ -70,6 +70,26 @@ def test_a_study_chunk_is_one_session_through_every_phase(tmp_path: Path) -> Non
         cfg.digest()
 
 
+def test_a_control_group_is_a_session_with_its_teacher(tmp_path: Path) -> None:
+    import tomllib
+
+    from study.experiment.protocol import parse_study
+    from study.experiment.runner import chunks, session_of
+
+    text = ('[[groups]]\nname = "half"\ncondition = "oracle"\nsubjects = 2\naccuracy = 0.5\n'
+            '[[groups]]\nname = "mirror"\ncondition = "mirror"\nsubjects = 2\n'
+            '[[groups]]\nname = "random"\ncondition = "random"\nsubjects = 2\n')
+    cfg = parse_study(tomllib.loads(text), tmp_path / "controls.toml")
+    by_group = {c.group: session_of(cfg, c, tmp_path, "line.csv").validate()
+                for c in chunks(cfg, 1)}
+    assert (by_group["half"].coach, by_group["half"].accuracy) == ("oracle", 0.5)
+    assert by_group["half"].metadata["accuracy"] == "0.5"
+    assert (by_group["mirror"].coach, by_group["mirror"].accuracy) == ("mirror", 1.0)
+    assert "accuracy" not in by_group["mirror"].metadata
+    assert by_group["random"].coach == "random"
+    assert by_group["random"].teacher_seed[:2] == (cfg.seed, 23)
+
+
 def test_a_population_split_drives_the_same_students(tmp_path: Path) -> None:
     from study.experiment.population import PopulationConfig, session_of
 

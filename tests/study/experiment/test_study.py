@@ -32,6 +32,10 @@ from tests.study.conftest import TINY, _file
     ('seed = 1\n', "groups: a study needs at least one"),
     ('control = "b"\n[[groups]]\nname = "a"\ncondition = "none"\nsubjects = 2\n',
      "control = 'b' is not a group"),
+    ('[[groups]]\nname = "a"\ncondition = "oracle"\nsubjects = 2\naccuracy = 1.5\n',
+     "groups[0].accuracy = 1.5 is out of range [0.0, 1.0]"),
+    ('[[groups]]\nname = "a"\ncondition = "mirror"\nsubjects = 2\naccuracy = 0.5\n',
+     "groups[0].accuracy: only an oracle group has an accuracy"),
 ])
 def test_a_bad_study_file_is_one_line_naming_file_and_field_before_any_run(
         tmp_path: Path, capsys, text: str, named: str) -> None:
