@@ -106,7 +106,7 @@ def teacher_for(spec: str, track: Track, line: RacingLine, n_cars: int, gamma: f
             if kind == "placebo":
                 from coach.placebo import PlaceboTeacher
 
-                teacher = PlaceboTeacher(teacher, seed)
+                teacher = PlaceboTeacher(teacher, seed, car_ids)
             return teacher
     raise CoachError(f"unknown coach {spec!r}; known: {', '.join(TEACHERS)}")
 

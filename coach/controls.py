@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from coach.instructions import CATEGORIES, Instruction, Teacher
+from coach.instructions import CATEGORIES, Instruction, Teacher, car_stream
 from coach.oracle import OracleSettings, OracleTeacher
 
 if TYPE_CHECKING:
@@ -41,8 +41,7 @@ class MirrorTeacher(OracleTeacher):
 
 
 def _streams(seed, car_ids) -> list[np.random.Generator]:
-    key = list(np.atleast_1d(seed).astype(int))
-    return [np.random.default_rng([*key, int(i)]) for i in car_ids]
+    return [car_stream(seed, i) for i in car_ids]
 
 
 class AccurateOracle(Teacher):

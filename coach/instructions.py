@@ -66,6 +66,15 @@ class Instruction:
                                    f"{', '.join(SOURCES)}")
 
 
+def car_stream(seed, number: int):
+    """A teacher's random stream for one car, keyed by the teacher's ``seed`` (an int or a
+    sequence of them) and the car's number in its population, so that a student hears the same
+    whichever batch it is driven in."""
+    import numpy as np
+
+    return np.random.default_rng([*np.atleast_1d(seed).astype(int).tolist(), int(number)])
+
+
 class Teacher(Protocol):
     """Who watches a batch of cars and speaks (the oracle, the trained coach, the placebo):
     ``watch`` sees every sample, the cars' state with the pedals applied at it, and returns the

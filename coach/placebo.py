@@ -11,17 +11,27 @@ from __future__ import annotations
 
 import numpy as np
 
-from coach.instructions import CATEGORIES, Instruction, Teacher
+from coach.instructions import CATEGORIES, Instruction, Teacher, car_stream
 
 
 class PlaceboTeacher(Teacher):
     """The sham ``Teacher``: the model teacher's moments, categories drawn at random."""
 
-    def __init__(self, model_teacher: Teacher, seed) -> None:
+    def __init__(self, model_teacher: Teacher, seed, car_ids=None) -> None:
+        """Each car draws from its own stream, keyed by ``seed`` and its number in its
+        population (``car_ids``; by default its place in the batch)."""
         self.model = model_teacher
-        self.rng = np.random.default_rng(seed)
+        self.seed, self.car_ids = seed, car_ids
+        self._rng: dict[int, np.random.Generator] = {}
+
+    def _stream(self, car: int) -> np.random.Generator:
+        if car not in self._rng:
+            number = car if self.car_ids is None else int(self.car_ids[car])
+            self._rng[car] = car_stream(self.seed, number)
+        return self._rng[car]
 
     def watch(self, obs, throttle, brake) -> list[Instruction]:
         said = self.model.watch(obs, throttle, brake)
-        return [Instruction(ins.t_s, ins.car, CATEGORIES[int(self.rng.integers(len(CATEGORIES)))],
+        return [Instruction(ins.t_s, ins.car,
+                            CATEGORIES[int(self._stream(ins.car).integers(len(CATEGORIES)))],
                             "placebo") for ins in said]

@@ -212,8 +212,8 @@ def profile(name: str) -> DriverProfile:
                            f"{', '.join(PROFILES)}") from None
 
 
-def sample_population(n: int, seed: int, skill_range: tuple[float, float] = (0.0, 1.0)
-                      ) -> list[DriverProfile]:
+def sample_population(n: int, seed: int, skill_range: tuple[float, float] = (0.0, 1.0),
+                      stratified: bool = False) -> list[DriverProfile]:
     """``n`` students from novice (skill 0) to intermediate (skill 1), the paper's students.
 
     Each student has a skill; each of its fields is the novice-to-intermediate interpolation at
@@ -221,11 +221,18 @@ def sample_population(n: int, seed: int, skill_range: tuple[float, float] = (0.0
     better at some things than others. The field's skill stays within ``FIELD_SKILL_RANGE``: a
     student of the population never dares more of the car's grip than a little beyond the
     intermediate (a spread in proportion to the grip share itself put some above the racing
-    line's, who then crashed once a lap)."""
+    line's, who then crashed once a lap). ``stratified`` draws one skill in each of ``n`` equal
+    slices of the range, lowest first."""
     rng = np.random.default_rng([seed, 7])
     lo, hi = PROFILES["novice"], PROFILES["intermediate"]
+    skills = rng.uniform(*skill_range, size=n)
+    if stratified:
+        # one skill in each of n equal slices of the range, lowest first (a paired study's
+        # subjects then span the range however few they are)
+        a, b = skill_range
+        skills = a + (b - a) * (np.arange(n) + (skills - a) / max(b - a, 1e-12)) / n
     out = []
-    for i, skill in enumerate(rng.uniform(*skill_range, size=n)):
+    for i, skill in enumerate(skills):
         values = {}
         for f in dataclasses.fields(DriverProfile):
             if f.name == "name":

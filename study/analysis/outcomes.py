@@ -1,4 +1,4 @@
-"""A study's outcomes read from its logs: every subject's trials, normalised per subject, and their means per phase.
+"""A study's outcomes read from its logs: every subject's trials, normalised per subject, and their means per phase (or other stretches of laps).
 
 Each trial is a lap. Its outcomes are the lap time and the percentage of its time out of bounds
 (two or more wheels off), from the log's ``/lap`` messages, which also name the lap's phase. As
@@ -6,7 +6,8 @@ in the paper's Figure 3 each subject is measured against itself: the lap time as
 subject's own mean over its practice laps, the time out of bounds as the difference from its
 practice mean in percentage points (a ratio to a practice with no wheels off would be
 undefined). A lap the car did not finish in the simulation (``valid`` false), or never drove, is
-missing, not zero.
+missing, not zero. A paired study's subject has a row per group it drove, in the groups' order;
+each row is normalised by its own practice laps.
 """
 
 from __future__ import annotations
@@ -56,6 +57,22 @@ class Trials:
         """[S] each subject's mean of ``outcome`` over the phase's laps it drove."""
         return _row_mean(getattr(self, outcome)[:, self.phase == phase])
 
+    def window_means(self, outcome: str, window: str) -> np.ndarray:
+        """[S] each row's mean of ``outcome`` over a window: a phase, or the first laps of one
+        (``"training 1-4"``)."""
+        return _row_mean(getattr(self, outcome)[:, self.window_laps(window)])
+
+    def window_laps(self, window: str) -> np.ndarray:
+        """The laps [L] (a mask) of a window (see ``window_means``)."""
+        phase, _, span = window.partition(" ")
+        mask = self.phase == phase
+        if span:
+            first, last = (int(x) for x in span.split("-"))
+            where = np.flatnonzero(mask)
+            mask = np.zeros_like(mask)
+            mask[where[first - 1:last]] = True
+        return mask
+
 
 def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
     """The trials of the study's ``logs`` (one per subject); a log of another study, or one
@@ -91,7 +108,12 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         counts = {str(c): int(np.sum(said == c)) for c in np.unique(said)}
         rows.append((int(meta["subject"]), meta["group"], meta["condition"],
                      meta.get("driver_profile", ""), times, off, counts))
-    rows.sort(key=lambda r: r[0])
+    order = {g.name: k for k, g in enumerate(cfg.groups)}
+    rows.sort(key=lambda r: (r[0], order.get(r[1], len(order))))
+    runs = [(r[0], r[1]) for r in rows]
+    if len(set(runs)) != len(runs):
+        twice = next(r for r in runs if runs.count(r) > 1)
+        raise StudyError(f"subject {twice[0]} in group {twice[1]!r}: two logs")
     phase = np.array(cfg.phase_of_lap(), dtype=object)
     lap_time_s = np.array([r[4] for r in rows]).reshape(len(rows), n_laps)
     oob = np.array([r[5] for r in rows]).reshape(len(rows), n_laps)

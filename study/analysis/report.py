@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from study.analysis.outcomes import LABELS, OUTCOMES, Trials
-from study.analysis.statistics import POWER_CAP, Comparison, compare, mean_interval
-from study.experiment.protocol import PHASES, StudyConfig
+from study.analysis.statistics import (POWER_CAP, Slope, compare, effect_slope, mean_interval,
+                                      paired_compare)
+from study.experiment.protocol import COACHED_PHASE, PHASES, StudyConfig
 from tracks.files import atomic_output, atomic_write_text
 
 FIGURES = {"lap_time": "lap_time.png", "out_of_bounds": "out_of_bounds.png"}
@@ -30,8 +31,35 @@ class Block:
     content: object
 
 
-def comparisons(cfg: StudyConfig, trials: Trials) -> dict[tuple[str, str, str], Comparison]:
-    """(group, outcome, phase) -> the group against the control, for every other group."""
+EARLY_TRAINING_LAPS = 4  # a paired study also compares the first laps of training
+
+
+def windows(cfg: StudyConfig) -> tuple[str, ...]:
+    """The stretches of laps compared: the phases, and (paired, with more training laps than
+    that) the first ``EARLY_TRAINING_LAPS`` of training."""
+    early = (f"training 1-{EARLY_TRAINING_LAPS}",) \
+        if cfg.paired and cfg.training > EARLY_TRAINING_LAPS else ()
+    return PHASES[:2] + early + PHASES[2:]
+
+
+def _paired_rows(cfg: StudyConfig, trials: Trials, group: str) -> np.ndarray:
+    """The rows of ``group``, one per subject in the control's order (a subject missing there
+    is -1)."""
+    where = {int(s): k for k, (s, g) in enumerate(zip(trials.subject, trials.group))
+             if g == group}
+    control = [int(s) for s, g in zip(trials.subject, trials.group) if g == cfg.control]
+    return np.array([where.get(s, -1) for s in control], dtype=int)
+
+
+def _pick(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    return np.where(rows >= 0, values[np.maximum(rows, 0)], np.nan)
+
+
+def comparisons(cfg: StudyConfig, trials: Trials) -> dict[tuple[str, str, str], object]:
+    """(group, outcome, window) -> the group against the control, for every other group: a
+    ``Comparison`` between subjects, a ``PairedComparison`` within them (paired)."""
+    if cfg.paired:
+        return _paired_comparisons(cfg, trials)
     out = {}
     control = trials.group == cfg.control
     for k, g in enumerate(cfg.groups):
@@ -46,6 +74,36 @@ def comparisons(cfg: StudyConfig, trials: Trials) -> dict[tuple[str, str, str], 
                 out[(g.name, outcome, phase)] = compare(
                     means[mine], means[control], values[mine][:, cols], values[control][:, cols],
                     seed=cfg.seed * 1000 + 100 * k + 10 * OUTCOMES.index(outcome) + j)
+    return out
+
+
+def _paired_comparisons(cfg: StudyConfig, trials: Trials) -> dict:
+    out = {}
+    control = _paired_rows(cfg, trials, cfg.control)
+    for k, g in enumerate(cfg.groups):
+        if g.name == cfg.control:
+            continue
+        mine = _paired_rows(cfg, trials, g.name)
+        for i, outcome in enumerate(OUTCOMES):
+            for j, window in enumerate(windows(cfg)):
+                means = trials.window_means(outcome, window)
+                out[(g.name, outcome, window)] = paired_compare(
+                    _pick(means, mine), _pick(means, control),
+                    seed=cfg.seed * 1000 + 100 * k + 10 * i + j)
+    return out
+
+
+def slopes(cfg: StudyConfig, trials: Trials) -> dict[str, Slope]:
+    """Paired studies: each group's training effect on the normalised lap time against the
+    subjects' practice pace (their mean practice lap time under the control, s)."""
+    control = _paired_rows(cfg, trials, cfg.control)
+    pace = _pick(trials.phase_means("lap_time_s", PHASES[0]), control)
+    training = trials.window_means("lap_time", COACHED_PHASE)
+    out = {}
+    for k, g in enumerate(cfg.groups):
+        if g.name != cfg.control:
+            d = _pick(training, _paired_rows(cfg, trials, g.name)) - _pick(training, control)
+            out[g.name] = effect_slope(d, pace, seed=cfg.seed * 1000 + 7 * k)
     return out
 
 
@@ -100,11 +158,29 @@ def _p(p: float) -> str:
 def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
            wall_s: float | None) -> list[Block]:
     """The report's content."""
-    people = ", ".join(f"{g.name} ({g.condition}, {g.subjects})" for g in cfg.groups)
+    if cfg.paired:
+        people = ", ".join(f"{g.name} ({g.condition})" for g in cfg.groups)
+        who = (f"{cfg.subjects} proxy subjects sampled with seed {cfg.seed}, their skills "
+               f"stratified over {cfg.skill_low:g} to {cfg.skill_high:g} (0 novice, 1 "
+               f"intermediate), each driven under every condition from the same initial state "
+               f"with the same seeds (a paired design): {people}.")
+        method = ("Per stretch of laps, each subject contributes its mean under a condition and "
+                  "under the control; the difference is the mean of the subjects' differences "
+                  "(condition minus control), with a percentile bootstrap 95% interval over "
+                  "subjects, Cohen's d_z and a two-sided sign-flip permutation test.")
+    else:
+        people = ", ".join(f"{g.name} ({g.condition}, {g.subjects})" for g in cfg.groups)
+        who = (f"{cfg.subjects} proxy subjects sampled with seed {cfg.seed} (skill "
+               f"{cfg.skill_low:g} to {cfg.skill_high:g}, 0 novice, 1 intermediate) and "
+               f"assigned at random to groups: {people}.")
+        method = ("Per phase, each subject contributes its mean over the phase's laps. "
+                  "Difference: group minus control, with a percentile bootstrap 95% interval; "
+                  "Hedges' g; a two-sided permutation test of the difference; a mixed-effects "
+                  "model over every trial of the phase (outcome ~ group, random intercept per "
+                  "subject); and the subjects per group a t-test needs to detect the observed g "
+                  "at 80% power, 5% significance.")
     out = [Block("h1", f"Study {cfg.name}"), Block("p", (
-        f"{cfg.subjects} proxy subjects sampled with seed {cfg.seed} (skill "
-        f"{cfg.skill_low:g} to {cfg.skill_high:g}, 0 novice, 1 intermediate) and assigned at "
-        f"random to groups: {people}. Track {cfg.track}, vehicle {cfg.vehicle}. Phases: "
+        f"{who} Track {cfg.track}, vehicle {cfg.vehicle}. Phases: "
         f"practice {_laps(cfg.practice)}, training {_laps(cfg.training)} (the coach speaks), "
         f"retention {_laps(cfg.retention)} (nobody speaks). Each trial is one lap; trial 1 starts from rest. "
         f"Every group is compared with the control group {cfg.control!r}.")),
@@ -118,16 +194,52 @@ def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
             "subject's baseline: its phase means are 1 and 0 by construction.",
             "A lap the car did not finish in the simulation is missing, not zero; a subject "
             "without a finished lap in a phase is left out of that phase's comparison.",
-            "Per phase, each subject contributes its mean over the phase's laps. Difference: "
-            "group minus control, with a percentile bootstrap 95% interval; Hedges' g; a "
-            "two-sided permutation test of the difference; a mixed-effects model over every "
-            "trial of the phase (outcome ~ group, random intercept per subject); and the "
-            "subjects per group a t-test needs to detect the observed g at 80% power, 5% "
-            "significance."]),
+            method]),
         Block("h2", "Figures")]
     for outcome in OUTCOMES:
         out.append(Block("figure", (FIGURES[outcome], LABELS[outcome] + " per trial, each "
                                     "group's mean with its 95% interval")))
+    if cfg.paired:
+        out += _paired_tables(cfg, trials, results)
+    else:
+        out += _between_tables(cfg, results)
+    out += [Block("h2", "Subjects"), Block("table", _subject_rows(cfg, trials)),
+            Block("p", "Lap times in seconds, trial 1 first; * a lap not finished in the "
+                       "simulation; the last column counts the instructions heard.")]
+    out += [Block("h2", "Study file"), Block("code", cfg.source.rstrip() or "(defaults)")]
+    return out
+
+
+def _paired_tables(cfg: StudyConfig, trials: Trials, results: dict) -> list[Block]:
+    out = []
+    for outcome in OUTCOMES:
+        out.append(Block("h2", f"Within subjects: {LABELS[outcome]}"))
+        rows = [["laps", "condition", "subjects", "condition mean", "control mean",
+                 "paired difference", "95% CI", "Cohen d_z", "sign-flip p"]]
+        for g in cfg.groups:
+            if g.name == cfg.control:
+                continue
+            for window in windows(cfg):
+                c = results[(g.name, outcome, window)]
+                rows.append([window, g.name, str(c.n), _num(c.mean_treated),
+                             _num(c.mean_control), _num(c.difference),
+                             f"[{_num(c.ci_low)}, {_num(c.ci_high)}]", _num(c.cohen_dz, 2),
+                             _p(c.sign_flip_p)])
+        out.append(Block("table", rows))
+    out.append(Block("h2", "The training effect against skill"))
+    rows = [["condition", "subjects", "slope per s of practice lap time", "95% CI"]]
+    for name, sl in slopes(cfg, trials).items():
+        rows.append([name, str(sl.n), _num(sl.slope, 5),
+                     f"[{_num(sl.ci_low, 5)}, {_num(sl.ci_high, 5)}]"])
+    out += [Block("table", rows), Block("p", (
+        "Each subject's paired difference in normalised lap time over training against its "
+        "mean practice lap time under the control (s): a negative slope means the condition "
+        "helps slower subjects more."))]
+    return out
+
+
+def _between_tables(cfg: StudyConfig, results: dict) -> list[Block]:
+    out = []
     for outcome in OUTCOMES:
         out.append(Block("h2", f"Per phase: {LABELS[outcome]}"))
         rows = [["phase", "group", "subjects", "group mean", "control mean", "difference",
@@ -144,10 +256,6 @@ def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
                              _num(c.hedges_g, 2), _p(c.permutation_p), _p(c.mixed_p),
                              _num(c.subjects_for_power, 0)])
         out.append(Block("table", rows))
-    out += [Block("h2", "Subjects"), Block("table", _subject_rows(cfg, trials)),
-            Block("p", "Lap times in seconds, trial 1 first; * a lap not finished in the "
-                       "simulation; the last column counts the instructions heard.")]
-    out += [Block("h2", "Study file"), Block("code", cfg.source.rstrip() or "(defaults)")]
     return out
 
 

@@ -1,4 +1,4 @@
-"""Between-group statistics of a study: the difference with a bootstrap interval, the effect size, a permutation and a mixed-effects test, and the power.
+"""A study's statistics: between groups, the difference with a bootstrap interval, the effect size, a permutation and a mixed-effects test, and the power; within subjects (paired), the mean paired difference with its interval, a sign-flip test and the effect's slope against skill.
 
 The unit of randomisation is the subject, so the per-phase comparison is over subjects' phase
 means: the difference of group means with a percentile bootstrap 95% interval (scipy), Hedges' g,
@@ -7,6 +7,14 @@ against 8), and the subjects per group a two-sample t-test would need to detect 
 at 80% power and 5% significance (statsmodels). The mixed-effects test uses every trial of the
 phase: the outcome against the group with a random intercept per subject (statsmodels MixedLM),
 so a subject's repeated laps count as one subject's, not as independent observations.
+
+In a paired study every subject drives under every condition, so each comparison is of the
+subject with itself: its phase mean under the condition minus under the control. The mean of
+these differences has a percentile bootstrap interval over subjects, Cohen's d_z (the mean
+difference over its SD) and a two-sided sign-flip permutation test (exact below 2^14 subjects'
+sign patterns, scipy). Whether the effect depends on skill is the slope of each subject's
+difference against its practice pace (its mean practice lap time, s), with a bootstrap
+interval over subjects.
 """
 
 from __future__ import annotations
@@ -59,6 +67,124 @@ class Comparison:
     @property
     def ci_includes_zero(self) -> bool:
         return self.ci_low <= 0.0 <= self.ci_high
+
+    @property
+    def effect_size(self) -> float:
+        return self.hedges_g
+
+    @property
+    def p_value(self) -> float:
+        return self.permutation_p
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """One condition against the control within subjects, over one stretch of laps.
+
+    Attributes:
+      n: subjects with a value under both.
+      mean_treated, mean_control: means of the subjects' values under each.
+      difference: mean of the subjects' differences (condition minus control).
+      ci_low, ci_high: bootstrap 95% interval of it.
+      cohen_dz: the mean difference over the differences' SD (NaN where they do not vary).
+      sign_flip_p: two-sided sign-flip permutation p-value of the mean difference.
+    """
+
+    n: int
+    mean_treated: float
+    mean_control: float
+    difference: float
+    ci_low: float
+    ci_high: float
+    cohen_dz: float
+    sign_flip_p: float
+
+    @property
+    def ci_includes_zero(self) -> bool:
+        return self.ci_low <= 0.0 <= self.ci_high
+
+    @property
+    def effect_size(self) -> float:
+        return self.cohen_dz
+
+    @property
+    def p_value(self) -> float:
+        return self.sign_flip_p
+
+
+@dataclass(frozen=True)
+class Slope:
+    """A paired effect's slope against the subjects' practice pace.
+
+    Attributes:
+      n: subjects.
+      slope: change of the paired difference per second of practice lap time.
+      ci_low, ci_high: bootstrap 95% interval over subjects.
+    """
+
+    n: int
+    slope: float
+    ci_low: float
+    ci_high: float
+
+
+def _mean(x, axis=-1):
+    return np.mean(x, axis=axis)
+
+
+def paired_compare(treated: np.ndarray, control: np.ndarray, seed: int = 0) -> PairedComparison:
+    """Subjects' values under a condition and under the control [subjects] (NaN: no value;
+    a subject without both is left out)."""
+    from scipy.stats import bootstrap, permutation_test
+
+    both = np.isfinite(treated) & np.isfinite(control)
+    a, b = treated[both], control[both]
+    d = a - b
+    nan = math.nan
+    if d.size < 2:
+        m = float(d.mean()) if d.size else nan
+        return PairedComparison(d.size, float(a.mean()) if d.size else nan,
+                                float(b.mean()) if d.size else nan, m, nan, nan, nan, nan)
+    rng = np.random.default_rng(seed)
+    scale = max(1.0, float(np.abs(np.concatenate([a, b])).max()))
+    if np.ptp(d) <= DEGENERATE * scale:
+        # every subject's difference alike (the practice phase, driven the same under both):
+        # no spread to resample
+        if np.abs(d).max() <= DEGENERATE * scale:
+            d = np.zeros_like(d)
+        low = high = float(d.mean())
+    else:
+        ci = bootstrap((d,), _mean, n_resamples=BOOTSTRAP_RESAMPLES,
+                       confidence_level=CONFIDENCE, method="percentile", vectorized=True,
+                       rng=rng).confidence_interval
+        low, high = float(ci.low), float(ci.high)
+    p = float(permutation_test((d,), _mean, permutation_type="samples",
+                               alternative="two-sided", n_resamples=PERMUTATIONS,
+                               vectorized=True, rng=rng).pvalue)
+    sd = float(d.std(ddof=1))
+    return PairedComparison(d.size, float(a.mean()), float(b.mean()), float(d.mean()), low, high,
+                            float(d.mean()) / sd if sd > DEGENERATE * scale else nan, min(p, 1.0))
+
+
+def _slope(x, y, axis=-1):
+    xm = x - x.mean(axis=axis, keepdims=True)
+    ym = y - y.mean(axis=axis, keepdims=True)
+    return (xm * ym).sum(axis=axis) / np.maximum((xm * xm).sum(axis=axis), 1e-300)
+
+
+def effect_slope(difference: np.ndarray, pace_s: np.ndarray, seed: int = 0) -> Slope:
+    """The least-squares slope of subjects' paired ``difference`` against their practice pace
+    ``pace_s`` (s), with a bootstrap interval over subjects (pairs resampled together)."""
+    from scipy.stats import bootstrap
+
+    ok = np.isfinite(difference) & np.isfinite(pace_s)
+    d, x = difference[ok], pace_s[ok]
+    if d.size < 3 or np.ptp(x) == 0.0:
+        return Slope(int(d.size), math.nan, math.nan, math.nan)
+    ci = bootstrap((x, d), _slope, paired=True, n_resamples=BOOTSTRAP_RESAMPLES,
+                   confidence_level=CONFIDENCE, method="percentile", vectorized=True,
+                   rng=np.random.default_rng(seed)).confidence_interval
+    return Slope(int(d.size), float(_slope(x, d)), float(ci.low), float(ci.high))
 
 
 def _difference(x, y, axis=-1):

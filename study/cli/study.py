@@ -72,7 +72,7 @@ def conduct(cfg, out: Path, workers: int | None, ray: bool) -> int:
     try:
         prepare(cfg, out)  # another study's folder is refused before anything is driven
         started = time.perf_counter()
-        with tqdm(total=cfg.subjects * cfg.laps, desc=f"study {cfg.name}", unit="lap") as bar:
+        with tqdm(total=cfg.runs * cfg.laps, desc=f"study {cfg.name}", unit="lap") as bar:
             logs = run_study(cfg, out, workers=workers, backend="ray" if ray else "process",
                              progress=bar.update,
                              on_solve=lambda m: print(m, file=sys.stderr, flush=True))
@@ -82,12 +82,13 @@ def conduct(cfg, out: Path, workers: int | None, ray: bool) -> int:
         md, results = write_report(cfg, trials, out / "report", software_version(), wall_s)
     except StudyError as exc:
         raise CliError(str(exc)) from None
-    print(f"study      {cfg.name}: {cfg.subjects} subjects, {cfg.laps} laps each, "
+    each = f" x {len(cfg.groups)} conditions" if cfg.paired else ""
+    print(f"study      {cfg.name}: {cfg.subjects} subjects{each}, {cfg.laps} laps each, "
           f"{wall_s:.0f} s")
     for (group, outcome, phase), c in results.items():
-        print(f"{group:>10s} {phase:9s} {outcome:14s} "
+        print(f"{group:>10s} {phase:12s} {outcome:14s} "
               f"{c.difference:+.4f} [{c.ci_low:+.4f}, {c.ci_high:+.4f}] vs {cfg.control}, "
-              f"g {c.hedges_g:+.2f}, p {c.permutation_p:.3f}")
+              f"{'d_z' if cfg.paired else 'g'} {c.effect_size:+.2f}, p {c.p_value:.3f}")
     print(f"report     {md} and {md.with_suffix('.html')}")
     print(f"review     trackcoach view {out / 'logs'}/*.mcap")
     return 0

@@ -87,7 +87,8 @@ def session_of(cfg: PopulationConfig, ids: list[int], directory: str | Path, lin
     return Session(
         track=cfg.track, vehicle=cfg.vehicle, line=line, driver="human",
         profiles=tuple(profiles), student_ids=tuple(ids), coach=cfg.coach, gamma=cfg.gamma,
-        accuracy=cfg.accuracy, teacher_seed=(cfg.seed, 23), laps=cfg.laps, seed=cfg.seed, logs=tuple(str(log_path(directory, i)) for i in ids),
+        accuracy=cfg.accuracy, teacher_seed=(cfg.seed, 23), laps=cfg.laps, seed=cfg.seed,
+        logs=tuple(str(log_path(directory, i)) for i in ids),
         metadata={"population_seed": str(cfg.seed)},
         car_metadata=tuple({"student": str(i), **profile_metadata(p)}
                            for i, p in zip(ids, profiles)))

@@ -1,8 +1,15 @@
-"""The study protocol: a TOML study file read and checked, its subjects sampled and assigned to groups, its phases.
+"""The study protocol: a TOML study file read and checked, its subjects sampled and assigned to groups (or to every condition), its phases.
 
-A study is a between-subjects experiment on proxy students (``drivers.human``): ``subjects``
-are sampled from the population with the study's seed and assigned at random to groups, each
-group under one condition:
+A study is an experiment on proxy students (``drivers.human``) of one of two designs:
+
+- ``between`` (the paper's): each group's ``subjects`` are sampled from the population with the
+  study's seed and assigned at random to the groups, each group under one condition;
+- ``paired``: the study's ``subjects`` (a top-level key; the groups have none) are sampled with
+  their skills stratified (one in each equal slice of the skill range), and every subject drives
+  under every group's condition from the same initial state with the same seeds: a simulation's
+  twins, compared within subjects.
+
+The conditions:
 
 - ``none``: nobody speaks;
 - ``model``: a trained coach checkpoint (``checkpoint``, else the one shipped in
@@ -47,8 +54,11 @@ starts from rest. A study file::
     condition = "none"
     subjects = 8
 
-A file with an unknown key or condition, a phase of zero laps or a checkpoint that is not there
-is a ``StudyError`` naming the file and the field, raised before anything is driven.
+A paired study gives ``design = "paired"`` and ``subjects`` at the top, and no ``subjects`` in its
+groups (``assets/studies/mechanism.toml``).
+
+A file with an unknown key, design or condition, a phase of zero laps or a checkpoint that is not
+there is a ``StudyError`` naming the file and the field, raised before anything is driven.
 """
 
 from __future__ import annotations
@@ -66,6 +76,7 @@ from tracks import DEFAULT_TRACK
 from vehicles import DEFAULT_VEHICLE
 
 CONDITIONS: tuple[str, ...] = ("none", "model", "oracle", "placebo", "random", "mirror")
+DESIGNS: tuple[str, ...] = ("between", "paired")
 PHASES: tuple[str, ...] = LAP_PHASES  # in order; the /lap schema names them
 COACHED_PHASE = "training"
 MAX_SUBJECTS = 512
@@ -83,7 +94,7 @@ class Group:
     Attributes:
       name: the group's name (unique in the study).
       condition: one of ``CONDITIONS``.
-      subjects: how many subjects it gets.
+      subjects: how many subjects it gets (paired: every subject of the study).
       checkpoint: the coach checkpoint folder (``model`` and ``placebo``), resolved.
       gamma: the oracle's weight of habit against the moment (``oracle``, ``mirror``).
       accuracy: the share of the oracle's categories kept (``oracle``; the rest replaced by
@@ -111,6 +122,8 @@ class StudyConfig:
       groups: the arms.
       control: the name of the group the others are compared with.
       source: the study file's text, as read (for the report).
+      design: ``between`` (each subject in one group) or ``paired`` (every subject in every
+        group).
     """
 
     name: str
@@ -125,13 +138,24 @@ class StudyConfig:
     groups: tuple[Group, ...]
     control: str
     source: str = ""
+    design: str = "between"
 
     @property
     def laps(self) -> int:
         return self.practice + self.training + self.retention
 
     @property
+    def paired(self) -> bool:
+        return self.design == "paired"
+
+    @property
     def subjects(self) -> int:
+        """Subjects sampled (paired: each drives every group's condition)."""
+        return self.groups[0].subjects if self.paired else self.runs
+
+    @property
+    def runs(self) -> int:
+        """Sessions driven: one per subject and group it is in."""
         return sum(g.subjects for g in self.groups)
 
     def phase_of_lap(self) -> list[str]:
@@ -150,10 +174,18 @@ class StudyConfig:
         """What identifies the study's runs (everything but the file's own text)."""
         held = asdict(self)
         held.pop("source")
+        # fields added since studies were first run are held only where they say something
+        # those studies could not, so an earlier study's folder is still its own
+        if held["design"] == "between":
+            held.pop("design")
+        for g in held["groups"]:
+            if g["accuracy"] == 1.0:
+                g.pop("accuracy")
         return hashlib.sha256(json.dumps(held, sort_keys=True).encode()).hexdigest()[:16]
 
 
-_TOP = {"name", "seed", "track", "vehicle", "control", "phases", "population", "groups"}
+_TOP = {"name", "seed", "track", "vehicle", "control", "phases", "population", "groups", "design",
+        "subjects"}
 _GROUP = {"name", "condition", "subjects", "checkpoint", "gamma", "accuracy"}
 
 
@@ -192,6 +224,18 @@ def parse_study(raw: dict, path: Path, text: str = "") -> StudyConfig:
     """Check a study file's table (``path`` names it in errors; a checkpoint is relative to
     its folder)."""
     _unknown(path, "", raw, _TOP)
+    design = _typed(path, "design", raw.get("design", "between"), str)
+    if design not in DESIGNS:
+        raise StudyError(f"{path}: design = {design!r}: unknown design; known: "
+                         f"{', '.join(DESIGNS)}")
+    paired = design == "paired"
+    if paired and "subjects" not in raw:
+        raise StudyError(f"{path}: subjects: missing (a paired study samples its subjects once "
+                         "and drives each under every condition)")
+    if not paired and "subjects" in raw:
+        raise StudyError(f"{path}: subjects: a between-subjects study gives each group its "
+                         "subjects (design = \"paired\" drives every subject in every group)")
+    everyone = _typed(path, "subjects", raw["subjects"], int, 2, MAX_SUBJECTS) if paired else 0
     phases = raw.get("phases", {})
     if not isinstance(phases, dict):
         raise StudyError(f"{path}: phases is not a table")
@@ -213,9 +257,12 @@ def parse_study(raw: dict, path: Path, text: str = "") -> StudyConfig:
         if not isinstance(g, dict):
             raise StudyError(f"{path}: {where} is not a table")
         _unknown(path, f"{where}.", g, _GROUP)
-        for key in ("name", "condition", "subjects"):
+        for key in ("name", "condition") + (() if paired else ("subjects",)):
             if key not in g:
                 raise StudyError(f"{path}: {where}.{key}: missing")
+        if paired and "subjects" in g:
+            raise StudyError(f"{path}: {where}.subjects: in a paired study every subject is in "
+                             "every group (set the top-level subjects)")
         name = _typed(path, f"{where}.name", g["name"], str)
         if not name or not name.replace("_", "").replace("-", "").isalnum():
             raise StudyError(f"{path}: {where}.name = {name!r}: use letters, digits, - and _")
@@ -223,7 +270,8 @@ def parse_study(raw: dict, path: Path, text: str = "") -> StudyConfig:
         if condition not in CONDITIONS:
             raise StudyError(f"{path}: {where}.condition = {condition!r}: unknown condition; "
                              f"known: {', '.join(CONDITIONS)}")
-        subjects = _typed(path, f"{where}.subjects", g["subjects"], int, 1, MAX_SUBJECTS)
+        subjects = everyone if paired else \
+            _typed(path, f"{where}.subjects", g["subjects"], int, 1, MAX_SUBJECTS)
         gamma = _typed(path, f"{where}.gamma", g.get("gamma", 0.0), float, 0.0, 1.0)
         accuracy = _typed(path, f"{where}.accuracy", g.get("accuracy", 1.0), float, 0.0, 1.0)
         if "accuracy" in g and condition != "oracle":
@@ -241,7 +289,8 @@ def parse_study(raw: dict, path: Path, text: str = "") -> StudyConfig:
         raise StudyError(f"{path}: groups: the name {next(n for n in names if names.count(n) > 1)!r}"
                          " is used twice")
     if sum(g.subjects for g in groups) > MAX_SUBJECTS:
-        raise StudyError(f"{path}: groups: more than {MAX_SUBJECTS} subjects in all")
+        raise StudyError(f"{path}: groups: more than {MAX_SUBJECTS} "
+                         f"{'sessions (subjects times groups)' if paired else 'subjects'} in all")
     default_control = next((g.name for g in groups if g.condition == "none"), names[0])
     control = _typed(path, "control", raw.get("control", default_control), str)
     if control not in names:
@@ -253,7 +302,8 @@ def parse_study(raw: dict, path: Path, text: str = "") -> StudyConfig:
         track=_typed(path, "track", raw.get("track", DEFAULT_TRACK), str),
         vehicle=_typed(path, "vehicle", raw.get("vehicle", DEFAULT_VEHICLE), str),
         practice=laps["practice"], training=laps["training"], retention=laps["retention"],
-        skill_low=lo, skill_high=hi, groups=tuple(groups), control=control, source=text)
+        skill_low=lo, skill_high=hi, groups=tuple(groups), control=control, source=text,
+        design=design)
     _check_world(path, cfg)
     return cfg
 
@@ -325,11 +375,18 @@ class Subject:
 
 
 def subjects(cfg: StudyConfig) -> list[Subject]:
-    """The study's subjects, sampled from the population with the study's seed and assigned to
-    the groups by a random permutation (subject ``k`` is the ``k``-th sampled)."""
+    """The study's subjects in their groups. Between subjects: sampled from the population with
+    the study's seed and assigned to the groups by a random permutation (subject ``k`` is the
+    ``k``-th sampled). Paired: sampled with stratified skills, each subject once per group (in
+    the groups' order), the same profile in each."""
     from drivers.human import sample_population
 
-    profiles = sample_population(cfg.subjects, cfg.seed, (cfg.skill_low, cfg.skill_high))
+    skills = (cfg.skill_low, cfg.skill_high)
+    if cfg.paired:
+        profiles = sample_population(cfg.subjects, cfg.seed, skills, stratified=True)
+        return [Subject(k, g.name, g.condition, p) for k, p in enumerate(profiles)
+                for g in cfg.groups]
+    profiles = sample_population(cfg.subjects, cfg.seed, skills)
     order = np.random.default_rng([cfg.seed, 11]).permutation(cfg.subjects)
     out, start = [], 0
     for g in cfg.groups:

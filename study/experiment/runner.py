@@ -7,7 +7,8 @@ call per tick), the chunks spread over worker processes or Ray tasks
 random streams come from (the study's seed, its number), so how the subjects are chunked does
 not change what anyone drives. Each subject's session is one MCAP log,
 ``logs/subject_NNN.mcap``, its ``trackcoach.run`` metadata naming the subject, its group, its
-condition and its profile, each ``/lap`` message the lap's phase. A chunk's logs appear only
+condition and its profile, each ``/lap`` message the lap's phase (a paired study's subject has
+one log per group, ``logs/subject_NNN_GROUP.mcap``, driven with the same seeds in each). A chunk's logs appear only
 when it has finished (until then they are ``.partial``), so a killed study, run again on the same
 folder, drives the chunks whose logs are missing and keeps the rest. The folder holds the study
 file as read (``study.toml``) and its digest (``study.json``); a folder of another study is
@@ -41,8 +42,14 @@ class Chunk:
     ids: tuple[int, ...]
 
 
-def log_path(directory: str | Path, subject: int) -> Path:
-    return Path(directory) / LOGS / f"subject_{subject:03d}.mcap"
+def log_path(directory: str | Path, subject: int, group: str = "") -> Path:
+    """A subject's log; a paired study's names the group too."""
+    return Path(directory) / LOGS / f"subject_{subject:03d}{'_' + group if group else ''}.mcap"
+
+
+def study_logs(cfg: StudyConfig, directory: str | Path, group: str, ids) -> list[Path]:
+    """The logs of subjects ``ids`` in ``group``."""
+    return [log_path(directory, i, group if cfg.paired else "") for i in ids]
 
 
 def chunks(cfg: StudyConfig, workers: int) -> list[Chunk]:
@@ -52,7 +59,7 @@ def chunks(cfg: StudyConfig, workers: int) -> list[Chunk]:
     out = []
     for g in cfg.groups:
         ids = [s.id for s in people if s.group == g.name]
-        share = max(1, round(workers * g.subjects / cfg.subjects))
+        share = max(1, round(workers * g.subjects / cfg.runs))
         parts = min(len(ids), max(math.ceil(len(ids) / MAX_BATCH), share))
         out += [Chunk(g.name, g.condition, tuple(ids[k::parts])) for k in range(parts)]
     return sorted(out, key=lambda c: -len(c.ids))
@@ -61,7 +68,7 @@ def chunks(cfg: StudyConfig, workers: int) -> list[Chunk]:
 def pending(cfg: StudyConfig, directory: str | Path, workers: int) -> list[Chunk]:
     """The chunks with a log still missing."""
     return [c for c in chunks(cfg, workers)
-            if not all(log_path(directory, i).exists() for i in c.ids)]
+            if not all(p.exists() for p in study_logs(cfg, directory, c.group, c.ids))]
 
 
 STUDY_CLAIM = Claim(record=STATE, key="digest", outputs=f"{LOGS}/*", what="study")
@@ -89,7 +96,8 @@ def session_of(cfg: StudyConfig, chunk: Chunk, directory: str | Path, line: str)
     people = {s.id: s for s in subjects(cfg)}
     group = cfg.group(chunk.group)
     meta = {"coach": group.condition, "study": cfg.name, "study_digest": cfg.digest(),
-            "study_seed": str(cfg.seed), "coached_phase": COACHED_PHASE}
+            "study_seed": str(cfg.seed), "coached_phase": COACHED_PHASE,
+            "design": cfg.design}
     if group.checkpoint:
         meta["checkpoint"] = group.checkpoint
     if group.accuracy < 1.0:
@@ -99,9 +107,10 @@ def session_of(cfg: StudyConfig, chunk: Chunk, directory: str | Path, line: str)
         profiles=tuple(people[i].profile for i in chunk.ids), student_ids=chunk.ids,
         coach=_spec(group.condition, group.checkpoint), gamma=group.gamma,
         accuracy=group.accuracy,
-        teacher_seed=(cfg.seed, 23, *chunk.ids), coached_laps=cfg.coached_laps(),
+        teacher_seed=(cfg.seed, 23), coached_laps=cfg.coached_laps(),
         laps=cfg.laps, seed=cfg.seed, lap_phases=tuple(cfg.phase_of_lap()),
-        logs=tuple(str(log_path(directory, i)) for i in chunk.ids), metadata=meta,
+        logs=tuple(str(p) for p in study_logs(cfg, directory, chunk.group, chunk.ids)),
+        metadata=meta,
         car_metadata=tuple({"subject": str(i), "group": chunk.group,
                             "condition": chunk.condition, **profile_metadata(people[i].profile)}
                            for i in chunk.ids),
@@ -136,5 +145,5 @@ def run_study(cfg: StudyConfig, directory: str | Path, workers: int | None = Non
     for ids in run_jobs(drive_chunk, jobs, workers, backend, progress):
         if progress is not None and backend == "ray":
             progress(len(ids) * cfg.laps)
-    return [log_path(directory, s.id) for s in subjects(cfg)]
+    return [p for s in subjects(cfg) for p in study_logs(cfg, directory, s.group, [s.id])]
 

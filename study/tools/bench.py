@@ -271,10 +271,10 @@ def bench_study(study: str = "paper", workers: int = 2, directory: str | None = 
         driven_s = time.perf_counter() - start
         write_report(cfg, read_trials(cfg, logs), out / "report", software_version(), driven_s)
         total_s = time.perf_counter() - start
-    laps = cfg.subjects * cfg.laps
+    laps = cfg.runs * cfg.laps
     return "\n".join([
         machine(),
-        f"study      {cfg.name}: {cfg.subjects} subjects x {cfg.laps} laps on {workers} "
+        f"study      {cfg.name}: {cfg.runs} sessions x {cfg.laps} laps on {workers} "
         f"workers",
         f"driven     {driven_s:.0f} s ({driven_s * workers / laps:.2f} core-s per subject-lap)",
         f"report     {total_s - driven_s:.1f} s (logs read, statistics, figures)",

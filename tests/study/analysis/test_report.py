@@ -109,3 +109,101 @@ def test_a_log_of_another_study_is_named(study, tmp_path: Path) -> None:
     other = load_study(tmp_path / "s.toml")
     with pytest.raises(StudyError, match="study_digest .* is another study's"):
         read_trials(other, logs)
+
+
+PAIRED = """name = "twins"
+design = "paired"
+seed = 3
+subjects = 8
+[phases]
+practice = 2
+training = 6
+retention = 2
+
+[[groups]]
+name = "none"
+condition = "none"
+
+[[groups]]
+name = "told"
+condition = "oracle"
+
+[[groups]]
+name = "reversed"
+condition = "mirror"
+"""
+
+
+def _paired_lap_s(subject: int, group: str, phase: str, lap: int) -> float:
+    """Each subject's own pace (its number: 1% a number slower), its noise lap by lap the same
+    under every condition (the twins' seeds); the told subjects gain 1% plus 0.5% per number in
+    training (the slower gain more), the reversed lose 2%."""
+    pace = BASE_S * (1.0 + 0.01 * subject) * (1.0 + 0.003 * np.sin(7.0 * subject + lap))
+    if phase != "training":
+        return pace
+    return pace * {"none": 1.0, "told": 1.0 - 0.01 - 0.005 * subject, "reversed": 1.02}[group]
+
+
+def test_a_paired_study_compares_each_subject_with_itself(tmp_path: Path) -> None:
+    (tmp_path / "twins.toml").write_text(PAIRED)
+    cfg = load_study(tmp_path / "twins.toml")
+    assert cfg.paired and cfg.subjects == 8 and cfg.runs == 24
+    people = subjects(cfg)
+    assert [(s.id, s.group) for s in people[:3]] == [(0, "none"), (0, "told"), (0, "reversed")]
+    skills = [float(s.profile.name.rsplit("_", 1)[1]) for s in people[::3]]
+    assert all(k / 8 <= x <= (k + 1) / 8 for k, x in enumerate(skills))  # one a stratum
+    logs = []
+    for s in people:
+        path = log_path(tmp_path, s.id, s.group)
+        meta = {"track": "thunderhill_west", "vehicle": "lc500", "driver": "human",
+                "coach": s.condition, "seed": str(cfg.seed), "software_version": "test",
+                "subject": str(s.id), "group": s.group, "condition": s.condition,
+                "study_digest": cfg.digest(), "driver_profile": s.profile.name}
+        with LogWriter(path, meta) as log:
+            for lap, phase in enumerate(cfg.phase_of_lap()):
+                log.write(TOPIC_LAP, int((lap + 1) * 1e11), {
+                    "lap": lap, "lap_time": _paired_lap_s(s.id, s.group, phase, lap),
+                    "out_of_bounds_fraction": 0.0, "valid": True, "phase": phase})
+        logs.append(path)
+    trials = read_trials(cfg, logs)
+    assert list(trials.subject[:3]) == [0, 0, 0] and list(trials.group[:3]) == \
+        ["none", "told", "reversed"]
+    md, results = write_report(cfg, trials, tmp_path / "report", software_version())
+    told = results[("told", "lap_time", "training")]
+    # the subjects' own differences: -(1% + 0.5% x number), whatever their pace (their noise
+    # is their practice's, within 0.3%)
+    assert told.n == 8 and told.difference == pytest.approx(-0.01 - 0.005 * 3.5, rel=2e-3)
+    assert told.ci_high < 0 and told.sign_flip_p < 0.01
+    early = results[("told", "lap_time", "training 1-4")]
+    assert early.difference == pytest.approx(told.difference, rel=1e-2)
+    reversed_ = results[("reversed", "lap_time", "training")]
+    assert reversed_.difference == pytest.approx(0.02, rel=2e-3) and reversed_.ci_low > 0
+    practice = results[("told", "lap_time", "practice")]
+    assert practice.difference == 0.0 and practice.sign_flip_p == 1.0
+    text = md.read_text()
+    assert "paired design" in text and "sign-flip p" in text and "training 1-4" in text
+    from study.analysis.report import slopes
+
+    slope = slopes(cfg, trials)["told"]
+    assert slope.ci_high < 0 and slope.slope < 0  # the slower subjects gain more
+    # 0.5% a number, about 1 s a number (the practice laps' noise moves each pace 0.3 s)
+    assert slope.slope == pytest.approx(-0.005, rel=0.15)
+    assert abs(slopes(cfg, trials)["reversed"].slope) < 0.01 * abs(slope.slope)  # alike
+
+
+@pytest.mark.parametrize("text, named", [
+    ('design = "crossover"\n[[groups]]\nname = "a"\ncondition = "none"\nsubjects = 2\n',
+     "design = 'crossover': unknown design; known: between, paired"),
+    ('design = "paired"\n[[groups]]\nname = "a"\ncondition = "none"\n',
+     "subjects: missing"),
+    ('design = "paired"\nsubjects = 4\n[[groups]]\nname = "a"\ncondition = "none"\n'
+     'subjects = 2\n', "groups[0].subjects: in a paired study every subject is in every group"),
+    ('subjects = 4\n[[groups]]\nname = "a"\ncondition = "none"\nsubjects = 2\n',
+     "subjects: a between-subjects study gives each group its subjects"),
+])
+def test_a_bad_design_is_named(tmp_path: Path, text: str, named: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(StudyError) as info:
+        load_study(path)
+    assert str(path) in str(info.value) and named in str(info.value)

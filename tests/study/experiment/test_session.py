@@ -90,6 +90,34 @@ def test_a_control_group_is_a_session_with_its_teacher(tmp_path: Path) -> None:
     assert by_group["random"].teacher_seed[:2] == (cfg.seed, 23)
 
 
+def test_a_paired_study_drives_every_subject_under_every_condition_with_the_same_seeds(
+        tmp_path: Path) -> None:
+    import tomllib
+
+    from study.experiment.protocol import parse_study
+    from study.experiment.runner import chunks, pending, session_of
+
+    text = ('design = "paired"\nsubjects = 10\n'
+            '[[groups]]\nname = "none"\ncondition = "none"\n'
+            '[[groups]]\nname = "oracle"\ncondition = "oracle"\n'
+            '[[groups]]\nname = "mirror"\ncondition = "mirror"\n')
+    cfg = parse_study(tomllib.loads(text), tmp_path / "twins.toml")
+    batches = chunks(cfg, 2)
+    assert sorted((c.group, i) for c in batches for i in c.ids) == \
+        sorted((g, i) for g in ("none", "oracle", "mirror") for i in range(10))
+    sessions = [session_of(cfg, c, tmp_path, "line.csv").validate() for c in batches]
+    by_subject = {}
+    for c, session in zip(batches, sessions):
+        for i, student, log in zip(c.ids, session.profiles, session.logs):
+            by_subject.setdefault(i, []).append((student, session.seed, session.teacher_seed,
+                                                 Path(log).name))
+            assert Path(log).name == f"subject_{i:03d}_{c.group}.mcap"
+    for runs in by_subject.values():  # the same student, seeds and teacher's seed in each
+        assert len(runs) == 3 and len({(r[0], r[1], r[2]) for r in runs}) == 1
+    assert sessions[0].metadata["design"] == "paired"
+    assert len(pending(cfg, tmp_path, 2)) == len(batches)
+
+
 def test_a_population_split_drives_the_same_students(tmp_path: Path) -> None:
     from study.experiment.population import PopulationConfig, session_of
 

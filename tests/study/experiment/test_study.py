@@ -62,7 +62,12 @@ def test_the_default_study_is_the_papers_and_subjects_are_assigned_at_random() -
     model = [s.id for s in people if s.group == "model"]
     assert len(model) == 7 and model != list(range(7))  # a permutation, not the first seven
     assert [s.id for s in subjects(cfg)] == [s.id for s in people]  # the seed decides
-    assert set(bundled_studies()) >= {"paper", "demo", "arms"}
+    assert set(bundled_studies()) >= {"paper", "demo", "arms", "mechanism"}
+    mechanism = load_study("mechanism")
+    assert mechanism.paired and (mechanism.subjects, mechanism.runs) == (16, 96)
+    assert [(g.condition, g.accuracy) for g in mechanism.groups] == [
+        ("none", 1.0), ("oracle", 1.0), ("oracle", 0.75), ("oracle", 0.5), ("random", 1.0),
+        ("mirror", 1.0)]
     for name in bundled_studies():
         load_study(name)
     # two cores: one batch per group (the model's seven, the uncoached eight)
