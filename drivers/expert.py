@@ -10,8 +10,9 @@ line's does. The first control of the solution drives the car: road-wheel angle 
 longitudinal force, split smoothly into drive (through the powertrain's full-throttle force in the
 engaged gear) or brake (through the brakes' force per pedal), never both, each raised by the share
 the rotating parts take. A solve that fails falls back to the previous solution shifted by one
-period; every fallback is counted. Below walking pace, or well off the track or turned across it, a
-pure-pursuit controller drives instead (counted too).
+period; every fallback is counted. Below walking pace a pure-pursuit starter drives; well off the
+track or turned across it, the car recovers (``drivers.recovery``: it slows, steers back at a
+shallow angle and rejoins) until it is back on the road pointing along it (both counted).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from drivers import ocp_vehicle
+from drivers import ocp_vehicle, recovery
 from drivers.ocp_vehicle import KN, NR, OcpVehicle, dynamics
 from sim.cars import Controls
 from sim.driver import Driver, Observation
@@ -42,7 +43,6 @@ NS = 6  # NMPC state: [s, n, xi, vx, vy, r]
 NC = 2  # NMPC control: [road-wheel angle, longitudinal force kN (drive > 0, brake < 0)]
 LOST_OFF_TRACK_M = 1.5  # beyond an edge by this much, or
 LOST_HEADING_RAD = 0.8  # turned this far from the line's direction: recover, do not plan
-RECOVERY_THROTTLE = 0.25
 SPLIT_KN = 0.05  # smoothing of the drive / brake split of the longitudinal force
 REACHABLE_ACCEL_MPS2 = 5.0  # the speed asked for rises from the car's own at most this fast
 PREDICT_DT_S = 0.02  # step of ``predicted``'s integration
@@ -276,6 +276,7 @@ class ExpertDriver(Driver):
         self._applied: list[tuple[float, np.ndarray]] = []  # (time, control) of recent plans
         self._last_plan_t = -np.inf
         self._controls = None
+        self._recovering = False  # driving back to the road (drivers.recovery)
         gb, e = params.gearbox, params.engine
         self._ratios = np.array((np.nan,) + gb.ratios) * gb.final_drive * gb.efficiency
         self._curve = (np.array(e.torque_curve_rpm), np.array(e.torque_curve_nm))
@@ -306,6 +307,7 @@ class ExpertDriver(Driver):
         other._u_prev = np.zeros(NC)
         other._applied = []
         other._last_plan_t = -np.inf
+        other._recovering = False
         return other
 
     def _along(self, values: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -346,8 +348,7 @@ class ExpertDriver(Driver):
         return throttle, brake
 
     def _starter(self, obs: Observation, throttle: float = 1.0) -> Controls:
-        """Pure pursuit of the racing line: full throttle gets the car rolling; a light one
-        brings a car that left the track back to it."""
+        """Pure pursuit of the racing line: full throttle gets the car rolling."""
         st, pos = obs.state, obs.position
         ahead = pos.s + 8.0
         goal = self.track.to_xy(ahead, self._along(self._n_line, ahead))
@@ -413,11 +414,24 @@ class ExpertDriver(Driver):
             return self._controls  # hold between plans (the simulator samples at 50 Hz)
         self._last_plan_t = t
         lost = self._lost(obs)
-        if lost or obs.state.vx[0] < self.cfg.min_speed_mps:
-            self.stats.starter_steps += not lost
-            self.stats.recoveries += lost
+        st, pos = obs.state, obs.position
+        # once lost, it recovers until it is back on the road pointing along it (not merely
+        # until it is no longer lost: it would be lost again a moment later)
+        self._recovering = lost or (self._recovering and not bool(
+            recovery.rejoined(self.track, pos.s[:1], pos.n[:1], st.yaw[:1])[0]))
+        if self._recovering:
+            self.stats.recoveries += 1
             self._x_guess = None
-            self._controls = self._starter(obs, RECOVERY_THROTTLE if lost else 1.0)
+            steer, throttle, brake = recovery.controls(
+                self.track, pos.s[:1], pos.n[:1], st.x[:1], st.y[:1], st.yaw[:1], st.vx[:1],
+                self.vehicle.wheelbase_m, self.vehicle.max_steer_rad)
+            self._controls = Controls(steer, throttle, brake)
+            self._u_prev = np.array([float(steer[0]), 0.0])
+            return self._controls
+        if st.vx[0] < self.cfg.min_speed_mps:
+            self.stats.starter_steps += 1
+            self._x_guess = None
+            self._controls = self._starter(obs)
             self._u_prev = np.array([self._controls.steer_rad[0], 0.0])
             return self._controls
         x0 = self._state(obs) if state is None else np.asarray(state, dtype=float)

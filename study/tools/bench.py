@@ -249,6 +249,51 @@ def bench_coach(checkpoint: str | None = None) -> str:
     ])
 
 
+BUDGET_STUDENT_LAP_CORE_S = 3.0
+
+
+def bench_students(students: int = 2, laps: int = 2, seed: int = 0) -> str:
+    """Core-seconds per student lap of the default track with logging: ``students`` sampled
+    students driven together for ``laps`` laps in this process (the students' planner loaded
+    from the cache or compiled first, outside the measurement), CPU time of the process over
+    the laps completed."""
+    import tempfile
+
+    from drivers.human import sample_population
+    from study.experiment.session import Session, drive_session, resolve_line
+
+    line = str(resolve_line(DEFAULT_TRACK, "lc500"))
+    # one lap of one student first: the planner's compiled solver built or loaded, the imports
+    # made (what a study's worker pays once)
+    with tempfile.TemporaryDirectory(prefix="trackcoach-bench-students-") as tmp:
+        warm = Session(line=line, profiles=tuple(sample_population(1, seed + 1)),
+                       duration_s=2.0, logs=(f"{tmp}/warm.mcap",))
+        start = time.perf_counter()
+        drive_session(warm)
+        setup_s = time.perf_counter() - start
+        profiles = tuple(sample_population(students, seed))
+        session = Session(line=line, profiles=profiles, laps=laps, seed=seed,
+                          logs=tuple(f"{tmp}/student_{i}.mcap" for i in range(students)))
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        driven = drive_session(session)
+        cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
+    done = len(driven.result.laps)
+    simulated = float(driven.result.samples["t"][-1, 0]) if driven.result.samples["t"].size \
+        else 0.0
+    per_lap = cpu_s / max(done, 1)
+    ok = done > 0 and per_lap <= BUDGET_STUDENT_LAP_CORE_S
+    return "\n".join([
+        machine(),
+        f"students   {students} sampled (seed {seed}) x {laps} laps, logged; {done} laps "
+        f"completed in {simulated:.0f} s simulated",
+        f"setup      {setup_s:.1f} s wall (imports, world, planner compiled or loaded; once a "
+        f"worker)",
+        f"driven     {cpu_s:.1f} core-s ({wall_s:.1f} s wall)",
+        f"per lap    {per_lap:.2f} core-s per student lap (budget {BUDGET_STUDENT_LAP_CORE_S:g}); "
+        f"{'within budget' if ok else 'OVER BUDGET'}",
+    ])
+
+
 BUDGET_STUDY_S = 600.0
 
 

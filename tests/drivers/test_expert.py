@@ -93,7 +93,7 @@ def test_a_car_off_the_track_is_driven_back_not_planned(setup) -> None:
     controls = expert.act(Observation(state, pos))
     assert expert.stats.recoveries == 1 and not expert.stats.solve_ms
     assert controls.steer_rad[0] < 0.0  # back to the right, toward the track
-    assert controls.throttle[0] < 0.5 and controls.brake[0] == 0.0
+    assert controls.throttle[0] == 0.0 and controls.brake[0] > 0.0  # slowing first
 
 
 def test_lost_means_turned_from_the_line_not_from_the_track(setup) -> None:
