@@ -397,8 +397,7 @@ def powertrain_step(k, ratios, curve_rpm, curve_nm, gear, shift_timer_s, throttl
     drag = k.engine_drag_nm * (1.0 - pedal) * coupled * (1.0 if rpm > k.idle_rpm else 0.0)
     engine_torque = 0.0 if timer > 0.0 else drive - drag
     total = engine_torque * converter * ratio * (k.efficiency if engine_torque > 0 else 1.0)
-    if speed_mps < -0.5:
-        total = _min(total, 0.0)  # no drive in reverse
+    # rolling backwards the converter at stall drives forward (vehicles.powertrain)
     bound = k.lsd_locking * 0.5 * abs(total) + k.lsd_preload_nm
     lock = _clip(k.lsd_gain_nmsprad * 0.5 * (omega_rl - omega_rr), -bound, bound)
     return gear, timer, 0.5 * total - lock, 0.5 * total + lock, rpm, coupled

@@ -181,7 +181,10 @@ class Powertrain:
         drag = e.drag_torque_nm * (1.0 - pedal) * coupled * (rpm > e.idle_rpm)
         engine_torque = np.where(state.shift_timer_s > 0.0, 0.0, drive - drag)
         total = engine_torque * converter * ratio * np.where(engine_torque > 0, gb.efficiency, 1.0)
-        total = np.where(speed_mps < -0.5, np.minimum(total, 0.0), total)  # no drive in reverse
+        # rolling backwards in a forward gear the converter's turbine turns backwards, the wheel
+        # side held at zero: the converter at stall drives forward, as an automatic in D stops a
+        # car rolling back and pulls it forward (cutting the drive there left a car that had
+        # spun rolling backwards across the grass whatever its throttle)
         lock = np.clip(LSD_GAIN_NMSPRAD * 0.5 * (rear_omega_radps[..., 0] - rear_omega_radps[..., 1]),
                        -(gb.lsd_locking * 0.5 * np.abs(total) + gb.lsd_preload_nm),
                        gb.lsd_locking * 0.5 * np.abs(total) + gb.lsd_preload_nm)

@@ -80,3 +80,16 @@ def test_a_car_mujoco_resets_counts_as_diverged(world) -> None:
 def test_unknown_ground_is_refused() -> None:
     with pytest.raises(TypeError):
         kernel.ground_arrays(object())
+
+
+def test_a_car_rolling_backwards_in_gear_is_driven_forward_by_the_throttle(world) -> None:
+    # an automatic in drive: the converter at stall stops a car rolling back and pulls it
+    # forward (a spun car on the grass must be able to drive back to the road)
+    cars = Cars(world, 1)
+    cars.reset(speed_mps=-3.0)
+    cars.set_controls(Controls(np.zeros(1), np.full(1, 0.35), np.zeros(1)))
+    speeds = []
+    for _ in range(5):
+        cars.step(400)  # one second (2.5 ms steps)
+        speeds.append(float(cars.state().vx[0]))
+    assert speeds[0] > -1.0 and speeds[-1] > 5.0 and np.all(np.diff(speeds) > 0.0)
