@@ -225,6 +225,23 @@ class Track:
     # ------------------------------------------------------------------ projection
     def _newton(self, p: np.ndarray, s: np.ndarray, max_step_m: float,
                 iterations: int) -> tuple[np.ndarray, np.ndarray]:
+        """Foot points of ``p`` [..., 2] from ``s`` by Newton's method, in one compiled loop
+        (``tracks.projection``: each point the steps of ``_newton_numpy``)."""
+        from tracks.projection import newton
+
+        p = np.asarray(p, dtype=float)
+        shape = p.shape[:-1]
+        flat = p.reshape(-1, 2)
+        s_out, n_out = np.empty(flat.shape[0]), np.empty(flat.shape[0])
+        newton(np.ascontiguousarray(flat[:, 0]), np.ascontiguousarray(flat[:, 1]),
+               np.broadcast_to(np.asarray(s, dtype=float), shape).reshape(-1).copy(),
+               self._xy._c, self._xy.ds_m, self.length_m, float(max_step_m), int(iterations),
+               NEWTON_TOLERANCE_M, s_out, n_out)
+        return s_out.reshape(shape), n_out.reshape(shape)
+
+    def _newton_numpy(self, p: np.ndarray, s: np.ndarray, max_step_m: float,
+                      iterations: int) -> tuple[np.ndarray, np.ndarray]:
+        """The same Newton steps in numpy, array at a time (the compiled loop's reference)."""
         active = np.ones(np.shape(s), dtype=bool)
         for _ in range(iterations):
             c, d1, d2 = self._xy.with_derivatives(s)

@@ -140,3 +140,23 @@ def test_road_profile_of_a_sine_hill() -> None:
     k = 2.0 * np.pi / track.length_m  # the polygon's lap is a little shorter than the circle's
     assert np.allclose(grade, 2.0 * k * np.cos(k * s), atol=2e-5)
     assert np.allclose(bend, -2.0 * k ** 2 * np.sin(k * s), atol=2e-6)  # the crest: a quarter on
+
+
+def test_the_compiled_projection_takes_the_numpy_steps_point_by_point() -> None:
+    track = load_track("thunderhill_west")
+    rng = np.random.default_rng(4)
+    s0 = np.concatenate([rng.uniform(0.0, track.length_m, 3000),
+                         rng.uniform(-3.0, 3.0, 200) % track.length_m])  # and about the seam
+    n0 = rng.uniform(-15.0, 15.0, s0.size)
+    p = track.to_xy(s0, n0) + rng.normal(0.0, 0.3, (s0.size, 2))
+    guess = s0 + rng.normal(0.0, 2.0, s0.size)
+    for max_step_m, iterations in ((2.5, 8), (1.0, 6), (0.1, 2)):
+        s, n = track._newton(p, guess, max_step_m, iterations)
+        s_ref, n_ref = track._newton_numpy(p, guess, max_step_m, iterations)
+        np.testing.assert_allclose(s, s_ref, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(n, n_ref, rtol=0, atol=1e-9)
+        assert np.all((s >= 0.0) & (s < track.length_m))
+    # any shape of points, as the numpy steps take them
+    s, n = track._newton(p[:12].reshape(3, 4, 2), guess[:12].reshape(3, 4), 2.5, 8)
+    assert s.shape == n.shape == (3, 4)
+    np.testing.assert_allclose(s.ravel(), track._newton_numpy(p[:12], guess[:12], 2.5, 8)[0])

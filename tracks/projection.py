@@ -1,0 +1,58 @@
+"""The warm projection of points onto a centre line as one compiled loop: Newton's method on the spline's own coefficients, point by point.
+
+``tracks.geometry.Track.project`` with a guess (every car and wheel patch, every sample) runs
+here: the numpy version of the same steps costs a few dozen small array operations per
+iteration, about 0.3 ms a car per sample, more than the car's physics. Each point follows exactly
+the steps of the numpy version (``Track._newton``): the same clipped Newton step, the same
+gradient step beyond the centre of curvature, stopping on its own once its step is below the
+tolerance, so its answer does not depend on the other points of the call.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, error_model="numpy")
+def newton(px, py, s_guess, coef, ds_m, length_m, max_step_m, iterations, tolerance_m, s_out,
+           n_out):
+    """Foot points of points (``px``, ``py``) [P] from ``s_guess`` [P] on the periodic cubic
+    with coefficients ``coef`` [4, intervals, 2] (``PeriodicCubic``); writes ``s_out`` (in
+    [0, length)) and ``n_out`` (offset, positive left)."""
+    last = coef.shape[1] - 1
+    for k in range(px.size):
+        s = s_guess[k]
+        for _ in range(iterations):
+            w = s % length_m
+            i = min(int(w / ds_m), last)
+            h = w - i * ds_m
+            c3x, c2x, c1x, c0x = coef[0, i, 0], coef[1, i, 0], coef[2, i, 0], coef[3, i, 0]
+            c3y, c2y, c1y, c0y = coef[0, i, 1], coef[1, i, 1], coef[2, i, 1], coef[3, i, 1]
+            x = ((c3x * h + c2x) * h + c1x) * h + c0x
+            y = ((c3y * h + c2y) * h + c1y) * h + c0y
+            dx = (3.0 * c3x * h + 2.0 * c2x) * h + c1x
+            dy = (3.0 * c3y * h + 2.0 * c2y) * h + c1y
+            ddx = 6.0 * c3x * h + 2.0 * c2x
+            ddy = 6.0 * c3y * h + 2.0 * c2y
+            rx, ry = px[k] - x, py[k] - y
+            g = -(rx * dx + ry * dy)
+            hess = dx * dx + dy * dy - (rx * ddx + ry * ddy)
+            step = -g / hess if hess > 1e-6 else -g
+            step = min(max(step, -max_step_m), max_step_m)
+            s = s + step
+            if abs(step) < tolerance_m:
+                break
+        s = s % length_m
+        if s >= length_m:
+            s = 0.0
+        w = s
+        i = min(int(w / ds_m), last)
+        h = w - i * ds_m
+        x = ((coef[0, i, 0] * h + coef[1, i, 0]) * h + coef[2, i, 0]) * h + coef[3, i, 0]
+        y = ((coef[0, i, 1] * h + coef[1, i, 1]) * h + coef[2, i, 1]) * h + coef[3, i, 1]
+        dx = (3.0 * coef[0, i, 0] * h + 2.0 * coef[1, i, 0]) * h + coef[2, i, 0]
+        dy = (3.0 * coef[0, i, 1] * h + 2.0 * coef[1, i, 1]) * h + coef[2, i, 1]
+        norm = np.sqrt(dx * dx + dy * dy)
+        s_out[k] = s
+        n_out[k] = ((px[k] - x) * -dy + (py[k] - y) * dx) / norm
