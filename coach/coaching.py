@@ -3,9 +3,9 @@
 ``CoachedDriver`` is what the simulation loop drives with: every sample the students act, the
 teacher sees the sample (the cars' state and the pedals just applied) and what it says is passed
 to the students; what was said goes to each car's log on ``/coach/instruction``. With no teacher
-it is the students alone. ``teacher_for`` turns a coach's name (``none``, ``oracle``, ``mirror``,
-``random``, ``model:PATH``, ``placebo:PATH``) into its ``Teacher``; ``PhaseGate`` keeps a teacher quiet
-outside a study's coached laps.
+it is the students alone. ``teacher_for`` turns a coach's name (``none``, ``oracle``,
+``mirror``, ``random``, ``model:PATH``, ``placebo:PATH``) into its ``Teacher``; ``PhaseGate``
+keeps a teacher quiet outside a study's coached laps.
 """
 
 from __future__ import annotations

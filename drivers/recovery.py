@@ -3,10 +3,11 @@
 What drivers are taught to do after an off: slow down, steer back toward the road at a shallow
 angle some way ahead, rejoin and drive on. A recovering car aims at a point in the middle half of
 the road ahead of its own station, far enough ahead that it crosses back at about
-``REJOIN_ANGLE_RAD``; it brakes gently down to ``CRAWL_MPS`` and holds that with light throttle. A
-car pointing away from its aim (a spin, or facing the grass) brakes in a straight line to
-``TURN_MPS`` and then turns at full lock toward it. It has rejoined once it is inside the road by ``REJOINED_INSIDE_M`` with its
-heading within ``REJOINED_HEADING_RAD`` of the road's: then its plan resumes.
+``REJOIN_ANGLE_RAD``; it brakes gently down to ``CRAWL_MPS`` and holds that with light
+throttle. A car pointing away from its aim (a spin, or facing the grass) brakes in a straight
+line to ``TURN_MPS`` and then turns at full lock toward it. It has rejoined once it is inside
+the road by ``REJOINED_INSIDE_M`` with its heading within ``REJOINED_HEADING_RAD`` of the
+road's: then its plan resumes.
 
 Every function works on arrays over cars.
 """

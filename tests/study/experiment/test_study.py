@@ -137,3 +137,34 @@ def test_another_studys_folder_is_refused(tiny, tmp_path: Path, capsys) -> None:
     other = _file(tmp_path, TINY.replace("seed = 4", "seed = 5"))
     assert main(["study", "--config", str(other), "--out", str(out)]) == 2
     assert "holds another study" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_paired_study_drives_twins_alike_until_the_coach_speaks(tmp_path: Path) -> None:
+    text = ('name = "twins"\ndesign = "paired"\nseed = 2\nsubjects = 2\n'
+            '[phases]\npractice = 1\ntraining = 1\nretention = 1\n'
+            '[[groups]]\nname = "none"\ncondition = "none"\n'
+            '[[groups]]\nname = "mirror"\ncondition = "mirror"\n')
+    path = _file(tmp_path, text)
+    out = tmp_path / "out"
+    assert main(["study", "--config", str(path), "--out", str(out), "--workers", "2"]) == 0
+    for subject in range(2):
+        none = read_log(log_path(out, subject, "none"))
+        mirror = read_log(log_path(out, subject, "mirror"))
+        assert none.metadata["design"] == "paired" and mirror.metadata["condition"] == "mirror"
+        said = mirror.topics[TOPIC_INSTRUCTION]
+        assert said["t"].size > 0 and set(said["source"]) == {"mirror"}
+        assert TOPIC_INSTRUCTION not in none.topics
+        # the same student from the same state with the same seeds: the practice lap is the
+        # same sample for sample, to the last bit, and the lap time with it
+        a, b = none.topics["/vehicle/state"], mirror.topics["/vehicle/state"]
+        practice = a["lap"] == 0
+        k = int(practice.sum())
+        assert k > 1000 and np.array_equal(b["lap"][:k], a["lap"][practice])
+        for name in ("x", "y", "vx", "yaw"):
+            assert np.array_equal(a[name][practice], b[name][:k]), name
+        assert none.topics[TOPIC_LAP]["lap_time"][0] == mirror.topics[TOPIC_LAP]["lap_time"][0]
+        # and once the mirror speaks they part
+        assert not np.array_equal(a["x"][~practice][:2000], b["x"][~(b["lap"] == 0)][:2000])
+    report = (out / "report" / "report.md").read_text()
+    assert "Within subjects" in report and "sign-flip p" in report
