@@ -1,0 +1,199 @@
+"""What a student learns from what it perceives: its technique per corner, its own uncertainty about it and its trust in the coach, updated after each lap from its lap time, its offs and what it was told, never from the racing line.
+
+A student's technique is, per corner, one value per dimension of ``TECHNIQUE`` in the units the
+dimension names (metres, a share of grip). What it drives on a lap is its technique plus a trial
+of its own (exploration: a draw scaled by its uncertainty, so a student that grows sure varies
+less). After the lap it knows what it tried, and it perceives:
+
+- its lap time at the line (``Perception.lap_time_s``), against what it expects of itself
+  (``Knowledge.baseline_s``, a running mean of its own laps): a faster lap credits every trial
+  it made, a slower one debits them, all alike. It cannot tell which corner made the difference,
+  so the more it varies at once the noisier each dimension's credit: the problem a coach solves;
+- its offs, per corner and side: a local event whose cause it cannot see. The blame is shared
+  among the corner's dimensions by its uncertainty about each (the one it is least sure of takes
+  most), each moved toward caution (brake earlier, less grip, away from the side it went off);
+- its clean passes: familiarity shrinks its uncertainty about a corner, and where it stayed on it
+  dares a little more (more grip, a later braking point), which is how an uncoached student gets
+  faster until an off pushes it back;
+- what it was told (``Heard``): the word names a dimension and a direction, the place it was
+  heard names the corner. The student moves that dimension by its own uncertainty times its
+  trust in the coach (a sure student moves less, a distrustful one barely), grows surer of it,
+  and keeps a consolidated share for good while the rest fades lap by lap. Trust follows how
+  the laps with advice went, as the student perceives them (noisily).
+
+``learn`` is a pure function of the student's knowledge, its perceptions and its parameters: it
+is given neither the racing line, nor the expert, nor the student's hidden best technique, nor
+the sign of any error, so no improvement can come from them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+# the technique's dimensions per corner, in the units their names carry; their order is the last
+# axis of every [corners, dims] array
+TECHNIQUE: tuple[str, ...] = ("brake_late_m", "grip", "turn_early_m", "bias_m")
+DIM = {name: i for i, name in enumerate(TECHNIQUE)}
+# toward caution, per dimension: an earlier braking point, less grip; the lateral one is away
+# from the side of the off (set per off); the turn-in has no safe side (early runs wide at the
+# exit, late runs wide at the entry), so an off does not move it
+CAUTION = np.array([-1.0, -1.0, 0.0, 0.0])
+# where it stayed on, what it dares more of: a later braking point, more grip
+DARE = np.array([1.0, 1.0, 0.0, 0.0])
+# what each word says: the dimension it names and the direction it asks for
+MEANING: dict[str, tuple[str, float]] = {
+    "brake": ("brake_late_m", -1.0),  # brake earlier
+    "accelerate": ("grip", 1.0),  # carry more speed, get on the power
+    "stay_left": ("bias_m", 1.0),
+    "stay_right": ("bias_m", -1.0),
+    "turn": ("turn_early_m", 1.0),  # turn in (earlier)
+}
+
+
+@dataclass(frozen=True)
+class LearningParams:
+    """How one student learns (frozen before any coached run: fitted on uncoached laps only).
+
+    Attributes:
+      explore: the spread of its trials, in units of its uncertainty.
+      credit_rate: how far a lap's credit moves each trial's dimension, per unit of credit and of
+        the trial.
+      time_scale_s: a lap this much faster than it expects is one unit of credit.
+      baseline_rate: how fast its expectation of its own lap time follows its laps.
+      caution_step: how far an off moves the blamed dimensions, in units of their uncertainty.
+      dare_step: how far a clean pass moves what it dares, in units of its uncertainty.
+      familiarity: the share of its uncertainty a clean pass takes away.
+      told_step: how far an instruction moves the named dimension, in units of its uncertainty,
+        at full trust.
+      told_sure: the share of its uncertainty about the named dimension an instruction takes
+        away.
+      consolidated: the share of an instruction's change it keeps for good.
+      fade: the share of the rest that is still there after a lap.
+      trust_rate: how far one lap with advice moves its trust, per unit of perceived credit.
+      perception_sd: the noise on its sense of how a lap went (units of credit).
+    """
+
+    explore: float = 0.5
+    credit_rate: float = 0.3
+    time_scale_s: float = 1.0
+    baseline_rate: float = 0.5
+    caution_step: float = 1.0
+    dare_step: float = 0.15
+    familiarity: float = 0.1
+    told_step: float = 1.0
+    told_sure: float = 0.3
+    consolidated: float = 0.5
+    fade: float = 0.5
+    trust_rate: float = 0.1
+    perception_sd: float = 0.5
+
+
+@dataclass(frozen=True)
+class Knowledge:
+    """One student's own state of knowledge (arrays [corners, dims] over ``TECHNIQUE``).
+
+    Attributes:
+      technique: what it means to do at each corner.
+      sd: its uncertainty about each value (the spread of its trials follows it).
+      floor_sd: the least uncertainty practice leaves (its consistency).
+      explicit: the part of ``technique`` that instructions put there and that is still fading.
+      trust: its trust in the coach, 0 to 1.
+      baseline_s: the lap time it expects of itself (NaN before its first lap).
+    """
+
+    technique: np.ndarray
+    sd: np.ndarray
+    floor_sd: np.ndarray
+    explicit: np.ndarray
+    trust: float
+    baseline_s: float = float("nan")
+
+
+@dataclass(frozen=True)
+class Heard:
+    """One instruction as the student took it: the corner it names (from where it was heard) and
+    the word."""
+
+    corner: int
+    category: str
+
+
+@dataclass(frozen=True)
+class Perception:
+    """What a student perceived of one lap.
+
+    Attributes:
+      lap_time_s: its lap time at the line (NaN: the lap was not finished).
+      trial: what it tried on the lap, [corners, dims] in the dimensions' units (its own
+        choice: it knows it).
+      off_side: [corners] the side it left the road at each corner (+1 left, -1 right, 0 none;
+        the first off of the corner counts).
+      passed: [corners] the corners it drove through on the lap.
+      heard: the instructions it acted on during the lap.
+    """
+
+    lap_time_s: float
+    trial: np.ndarray
+    off_side: np.ndarray
+    passed: np.ndarray
+    heard: tuple[Heard, ...] = ()
+
+
+def explore(knowledge: Knowledge, params: LearningParams, rng: np.random.Generator
+            ) -> np.ndarray:
+    """The student's trial for its next lap, [corners, dims]: a draw scaled by its uncertainty."""
+    return params.explore * knowledge.sd * rng.standard_normal(knowledge.sd.shape)
+
+
+def hear(knowledge: Knowledge, heard: Heard, params: LearningParams) -> Knowledge:
+    """An instruction acted on: the dimension and direction its word names, at the corner where
+    it was heard, moved by the student's uncertainty times its trust; it grows surer there."""
+    name, direction = MEANING[heard.category]
+    k, d = heard.corner, DIM[name]
+    technique, explicit, sd = (a.copy() for a in (knowledge.technique, knowledge.explicit,
+                                                   knowledge.sd))
+    step = direction * knowledge.trust * params.told_step * sd[k, d]
+    technique[k, d] += step
+    explicit[k, d] += step
+    sd[k, d] = max(sd[k, d] * (1.0 - params.told_sure), knowledge.floor_sd[k, d])
+    return replace(knowledge, technique=technique, explicit=explicit, sd=sd)
+
+
+def learn(knowledge: Knowledge, seen: Perception, params: LearningParams,
+          rng: np.random.Generator) -> Knowledge:
+    """The student's knowledge after a lap, from what it perceived of it (see the module
+    docstring); ``rng`` draws the noise on its sense of how the lap went."""
+    technique, sd = knowledge.technique.copy(), knowledge.sd.copy()
+    floor = knowledge.floor_sd
+    baseline, trust = knowledge.baseline_s, knowledge.trust
+    finished = np.isfinite(seen.lap_time_s)
+    credit = 0.0
+    if finished and np.isfinite(baseline):
+        credit = float(np.clip((baseline - seen.lap_time_s) / params.time_scale_s, -2.0, 2.0))
+        # every trial credited alike: it cannot tell which corner made the lap
+        technique += params.credit_rate * credit * seen.trial
+    off = seen.off_side != 0
+    # an off: blame shared by uncertainty over the corner's dimensions, toward caution
+    caution = np.broadcast_to(CAUTION, sd.shape).copy()
+    caution[:, DIM["bias_m"]] = -seen.off_side  # away from the side it went off
+    share = sd ** 2 / np.maximum((sd ** 2 * (caution != 0)).sum(axis=1, keepdims=True), 1e-12)
+    technique += np.where(off[:, None], params.caution_step * caution * sd * share, 0.0)
+    # a clean pass: surer of the corner, and daring a little more there
+    clean = seen.passed & ~off
+    technique += np.where(clean[:, None], params.dare_step * DARE * sd, 0.0)
+    sd = np.where(clean[:, None], np.maximum(sd * (1.0 - params.familiarity), floor), sd)
+    # what it was told: a consolidated share stays, the rest fades
+    explicit = knowledge.explicit
+    leaving = explicit * (1.0 - params.fade)
+    technique -= leaving * (1.0 - params.consolidated)
+    explicit = explicit - leaving
+    if seen.heard and finished and np.isfinite(baseline):
+        sensed = credit + params.perception_sd * float(rng.standard_normal())
+        trust = float(np.clip(trust + params.trust_rate * np.tanh(sensed), 0.0, 1.0))
+    if finished:
+        baseline = seen.lap_time_s if not np.isfinite(baseline) else \
+            baseline + params.baseline_rate * (seen.lap_time_s - baseline)
+    return replace(knowledge, technique=technique, sd=sd, explicit=explicit, trust=trust,
+                   baseline_s=baseline)

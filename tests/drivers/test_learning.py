@@ -1,0 +1,143 @@
+"""A student's learning from what it perceives: credit from its lap time, caution from its offs, daring and familiarity from its clean passes, an instruction's meaning sized by its uncertainty and trust."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drivers.learning import (DIM, TECHNIQUE, Heard, Knowledge, LearningParams, Perception,
+                              explore, hear, learn)
+
+CORNERS = 3
+P = LearningParams()
+
+
+def _knowledge(**kw) -> Knowledge:
+    base = dict(technique=np.zeros((CORNERS, len(TECHNIQUE))),
+                sd=np.tile([4.0, 0.03, 2.0, 0.5], (CORNERS, 1)),
+                floor_sd=np.tile([1.0, 0.005, 0.5, 0.1], (CORNERS, 1)),
+                explicit=np.zeros((CORNERS, len(TECHNIQUE))), trust=0.6, baseline_s=100.0)
+    base.update(kw)
+    return Knowledge(**base)
+
+
+def _seen(lap_time_s=100.0, trial=None, off_side=(0, 0, 0), passed=(True,) * CORNERS,
+          heard=()) -> Perception:
+    return Perception(lap_time_s, np.zeros((CORNERS, len(TECHNIQUE))) if trial is None
+                      else trial, np.array(off_side), np.array(passed), tuple(heard))
+
+
+def _rng():
+    return np.random.default_rng(0)
+
+
+def test_a_faster_lap_keeps_what_it_tried_and_a_slower_one_takes_it_back() -> None:
+    trial = np.zeros((CORNERS, len(TECHNIQUE)))
+    trial[1, DIM["turn_early_m"]] = 1.0
+    no_dare = LearningParams(dare_step=0.0)
+    faster = learn(_knowledge(), _seen(99.0, trial), no_dare, _rng())
+    slower = learn(_knowledge(), _seen(101.0, trial), no_dare, _rng())
+    d = DIM["turn_early_m"]
+    assert faster.technique[1, d] > 0.0 > slower.technique[1, d]
+    assert faster.technique[1, d] == pytest.approx(-slower.technique[1, d])
+    # nothing it did not try moves, and a first lap (no expectation yet) credits nothing
+    assert np.count_nonzero(faster.technique) == 1
+    first = learn(_knowledge(baseline_s=float("nan")), _seen(99.0, trial), no_dare, _rng())
+    assert np.all(first.technique == 0.0) and first.baseline_s == 99.0
+
+
+def test_an_off_is_blamed_by_uncertainty_toward_caution() -> None:
+    sd = np.tile([4.0, 0.03, 2.0, 0.5], (CORNERS, 1))
+    sd[2, DIM["brake_late_m"]] = 8.0  # least sure of its braking point in corner 2
+    after = learn(_knowledge(sd=sd), _seen(off_side=(0, 0, 1), passed=(True,) * 3),
+                  LearningParams(dare_step=0.0), _rng())
+    moved = after.technique[2]
+    assert moved[DIM["brake_late_m"]] < 0.0 and moved[DIM["grip"]] < 0.0  # earlier, slower
+    assert moved[DIM["bias_m"]] < 0.0  # off to the left: away from it, right
+    assert moved[DIM["turn_early_m"]] == 0.0  # no safe side to blame it toward
+    # in units of its uncertainty, the braking point takes most of the blame
+    share = np.abs(moved) / sd[2]
+    assert share[DIM["brake_late_m"]] > share[DIM["grip"]] and \
+        share[DIM["brake_late_m"]] > share[DIM["bias_m"]]
+    assert np.all(after.technique[:2] == 0.0)  # the corners it stayed on are not blamed
+    assert np.all(after.sd[2] == sd[2])  # nor is it any surer of the corner it went off at
+
+
+def test_clean_passes_make_it_surer_and_bolder_along_a_practice_curve() -> None:
+    k = _knowledge()
+    grips = []
+    for _ in range(40):
+        k = learn(k, _seen(), P, _rng())
+        grips.append(k.technique[0, DIM["grip"]])
+    assert np.all(k.sd >= k.floor_sd) and np.allclose(k.sd[:, DIM["brake_late_m"]], 1.0)
+    steps = np.diff(grips)
+    assert np.all(steps > 0.0) and steps[0] > 3 * steps[-1]  # bolder, by less and less
+    assert k.technique[0, DIM["brake_late_m"]] > 0.0  # braking later
+    assert np.all(k.technique[:, DIM["bias_m"]] == 0.0)  # its line has no bolder side
+
+
+def test_an_instruction_moves_what_its_word_names_by_uncertainty_and_trust() -> None:
+    k = _knowledge()
+    told = hear(k, Heard(1, "brake"), P)
+    d = DIM["brake_late_m"]
+    assert told.technique[1, d] == pytest.approx(-P.told_step * k.trust * k.sd[1, d])
+    assert told.sd[1, d] == pytest.approx(k.sd[1, d] * (1 - P.told_sure))
+    assert np.count_nonzero(told.technique) == 1
+    assert hear(_knowledge(trust=0.0), Heard(1, "brake"), P).technique[1, d] == 0.0
+    sure = _knowledge(sd=k.sd / 4)  # a sure student moves a quarter as far
+    assert hear(sure, Heard(1, "brake"), P).technique[1, d] == \
+        pytest.approx(told.technique[1, d] / 4)
+    for word, (name, sign) in (("stay_left", ("bias_m", 1)), ("stay_right", ("bias_m", -1)),
+                               ("accelerate", ("grip", 1)), ("turn", ("turn_early_m", 1))):
+        moved = hear(k, Heard(0, word), P).technique[0, DIM[name]]
+        assert np.sign(moved) == sign, word
+
+
+def test_what_it_was_told_fades_to_its_consolidated_share() -> None:
+    params = LearningParams(dare_step=0.0, familiarity=0.0)
+    k = hear(_knowledge(), Heard(0, "stay_left"), params)
+    step = k.technique[0, DIM["bias_m"]]
+    kept = []
+    for _ in range(30):
+        k = learn(k, _seen(), params, _rng())
+        kept.append(k.technique[0, DIM["bias_m"]])
+    assert kept[0] < step and np.all(np.diff(kept) <= 0.0)
+    assert kept[-1] == pytest.approx(params.consolidated * step, rel=1e-6)
+
+
+def test_trust_follows_how_the_laps_with_advice_went_as_it_perceives_them() -> None:
+    heard = (Heard(0, "brake"),)
+    rng = np.random.default_rng(1)
+    good = [learn(_knowledge(), _seen(98.5, heard=heard), P, rng).trust for _ in range(400)]
+    bad = [learn(_knowledge(), _seen(101.5, heard=heard), P, rng).trust for _ in range(400)]
+    assert np.mean(good) > 0.6 > np.mean(bad)
+    assert np.std(good) > 0.0  # its sense of a lap is noisy
+    assert learn(_knowledge(), _seen(98.5), P, rng).trust == 0.6  # no advice, no change
+
+
+def test_the_more_it_varies_at_once_the_slower_it_learns_from_lap_times() -> None:
+    # a world of the test's own: each dimension's error costs time quadratically; the student
+    # sees only its lap time. Learning one dimension alone, it closes most of its error; varying
+    # twelve at once (its whole lap), the same dimension's error closes far less in as many laps
+    def laps_of(corners: int, laps: int = 30, seeds: int = 40) -> float:
+        left = []
+        d = DIM["turn_early_m"]
+        for seed in range(seeds):
+            rng = np.random.default_rng(seed)
+            sd = np.zeros((corners, len(TECHNIQUE)))
+            sd[:, d] = 1.0  # one dimension a corner varied, as sure of each
+            k = Knowledge(technique=np.zeros_like(sd), sd=sd, floor_sd=sd,
+                          explicit=np.zeros_like(sd), trust=0.5)
+            best = np.zeros_like(sd)
+            best[:, d] = 1.0  # hidden from the student
+            params = LearningParams(dare_step=0.0, familiarity=0.0, credit_rate=0.5)
+            for _ in range(laps):
+                trial = explore(k, params, rng)
+                lap_s = 100.0 + float(((k.technique + trial - best) ** 2).sum())
+                k = learn(k, Perception(lap_s, trial, np.zeros(corners),
+                                        np.ones(corners, bool)), params, rng)
+            left.append(abs(1.0 - k.technique[0, d]))
+        return float(np.mean(left))
+
+    alone, together = laps_of(1), laps_of(12)
+    assert alone < 0.5 and together > 1.5 * alone
