@@ -39,8 +39,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coach.instructions import CATEGORIES, Instruction, Student, category_index
+from coach.instructions import Instruction, Student, category_index
 from drivers.expert import ExpertDriver, ExpertSettings
+from drivers.learning import (DIM, TECHNIQUE, Heard, Knowledge, LearningParams, Perception,
+                              explore, learn)
+from drivers.learning import hear as heed
 from sim.cars import Controls
 from sim.driver import Observation
 from tracks.corners import Corners, find_corners
@@ -52,30 +55,21 @@ CORNERING_MPS2 = 3.0  # the line's lateral acceleration above which a station is
 BLEND_M = 25.0  # a per-corner line bias blends into the next corner's over this distance
 EDGE_KEEP_M = 0.3  # the intended line keeps this far inside the edge (beyond half the car)
 CURVATURE_SMOOTH_M = 10.0  # a line's curvature is judged over this length
-INSTRUCTION_EFFECT_S = 1.5  # an instruction's immediate effect lasts this long
 GRIP_FLOOR = 0.5
-# the most an instruction moves a student's choice in a corner
-INSTRUCTION_GRIP_SPAN = 0.1  # grip share below its starting share
-INSTRUCTION_BRAKE_EARLY_M = 25.0  # braking this much before its own braking curve
-INSTRUCTION_BIAS_M = 2.5  # lateral shift an instruction puts on the line, either side
-INSTRUCTION_SHIFT_M = 0.6  # how far one stay_left / stay_right moves the line (at gain 1)
-# where it moves it: from this far before the station where the student heard it to this far
-# after, eased in and out over the ramp (the error the teacher saw is about there, in the half
-# second before it spoke and what follows, not in the whole corner: a shift of the corner's
-# whole line to mend its exit moved its entry off the line; and one starting where the student
-# acted, half a second on, mended the stretch past the error and put a new one there). Over
-# 50 m ramps a full shift bends the line by at most 0.0012 /m, a sixth of a fast corner's
-# curvature (ramps of 30 m bent it 0.0033 /m; ten random shifts then cost 2 s a lap)
-INSTRUCTION_SHIFT_SPAN_M = (60.0, 120.0)
-INSTRUCTION_SHIFT_RAMP_M = 50.0
 RECOVERING_M = 1.5  # this far off its own line, a student is getting back to it, not placing it
-SHIFT_MEMORY_M = 50.0  # the remembered shifts are blurred (twice) over this length after each lap
-INSTRUCTION_SHIFT_NOW_M = 30.0  # on the lap it hears it, the shift ramps in from the car over this
-INSTRUCTION_TURN_EARLY_M = 6.0  # turning in this much before the racing line
-INSTRUCTION_TURN_STEP_M = 3.0  # the most one turn moves its turn-in earlier (at gain 1)
+# each instruction costs attention, whatever it says: for this long the student sees the car
+# this much later (a second task: listening and deciding)
+ATTENTION_S = 1.0
+ATTENTION_DELAY_S = 0.1
+# a novice's habits, as driving instruction describes them: it brakes early and turns in early
+# (by its own spread, always that side), and now and then enters a corner too fast (a share of
+# its corners at this much more grip than it means to use: how offs happen)
+FAST_ENTRY_SHARE = 0.1
+FAST_ENTRY_GRIP = 0.04
+UNSURE_GRIP = 0.02  # its uncertainty about grip beyond the gap to its own ceiling
+FLOOR_SHARE = 0.25  # practice leaves this share of its first uncertainty
 BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the line's braking point
 ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
-TRIAL_NONE, TRIAL_SET, TRIAL_IN, TRIAL_DRIVEN = -1, 0, 1, 2
 TURN_IN_RAMP_OUT_M = 30.0  # a turn-in error fades out over this much past the apex
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
 # each re-plan carries its warm-started plan two solver iterations on (real-time iteration):
@@ -373,23 +367,33 @@ class HumanDriver(Student):
         self._lap_rng = [np.random.default_rng([seed, i, 2]) for i in ids]
         k = self.corners.count
         # personal errors per corner, within two spreads (a 4-sigma bias is not a style)
-        personal = np.clip(np.array([r.standard_normal((3, k)) for r in self._lap_rng]), -2, 2)
-        self.memory = Memory(
-            bias_m=personal[:, 0] * self.p["line_bias_sd_m"][:, None],
-            grip=np.repeat(self.p["grip_fraction"][:, None], k, axis=1),
-            brake_late_m=personal[:, 1] * self.p["brake_point_sd_m"][:, None],
-            turn_early_m=personal[:, 2] * self.p["turn_in_sd_m"][:, None])
-        # the part of each memory entry an instruction put there this lap (kept at the lap's end
-        # by the retention share, if the corner went well)
-        self._from_instruction = Memory(*(np.zeros((self.n, k)) for _ in range(4)))
-        self._lap_grip = self.memory.grip.copy()
-        # the lateral shifts stay_left / stay_right put on the intended line, per station
-        # (positive left), and the part of them heard this lap
-        self.shift_m = np.zeros((self.n, self._s.size))
-        self._shift_lap = np.zeros((self.n, self._s.size))
-        # the part of this lap's shifts on stations the car has passed (or is upon) when it
-        # heard them: driven from the next lap on
-        self._shift_later = np.zeros((self.n, self._s.size))
+        # what each student knows (drivers.learning), from its habits; what it drives each lap
+        # is that plus its own trial
+        draws = np.clip(np.array([r.standard_normal((3, k)) for r in self._lap_rng]), -2, 2)
+        fast = np.array([r.uniform(size=k) < FAST_ENTRY_SHARE for r in self._lap_rng])
+        p = self.p
+        technique = np.stack([
+            -np.abs(draws[:, 0]) * p["brake_point_sd_m"][:, None],  # early braking
+            p["grip_fraction"][:, None] + fast * FAST_ENTRY_GRIP,
+            np.abs(draws[:, 1]) * p["turn_in_sd_m"][:, None],  # early turn-in
+            draws[:, 2] * p["line_bias_sd_m"][:, None]], axis=2)  # [cars, corners, dims]
+        sd = np.repeat(np.stack([p["brake_point_sd_m"],
+                                 p["grip_ceiling"] - p["grip_fraction"] + UNSURE_GRIP,
+                                 p["turn_in_sd_m"], p["line_bias_sd_m"]], axis=1)[:, None],
+                       k, axis=1)
+        self.params = [LearningParams(familiarity=float(p["learning_rate"][i]),
+                                      told_step=float(p["instruction_gain"][i]),
+                                      consolidated=float(p["retention"][i]))
+                       for i in range(self.n)]
+        self.knowledge = [Knowledge(technique=technique[i], sd=sd[i],
+                                    floor_sd=FLOOR_SHARE * sd[i],
+                                    explicit=np.zeros_like(sd[i]), trust=float(p["compliance"][i]))
+                          for i in range(self.n)]
+        self._tried = np.array([explore(self.knowledge[i], self.params[i], self._lap_rng[i])
+                                for i in range(self.n)])
+        self.memory = Memory(*(np.zeros((self.n, k)) for _ in range(4)))
+        for car in range(self.n):
+            self._drive_as_known(car)
         # the motor program: one preview controller per student on one compiled solver
         first = planner if planner is not None else ExpertDriver(
             track, line, params, ExpertSettings(plan_period_s=PLAN_PERIOD_S,
@@ -405,17 +409,16 @@ class HumanDriver(Student):
         self._noise_block = None
         self._noise_at = 0
         self._pending: list[_Pending] = []
-        self._boost_until = np.full((len(CATEGORIES), self.n), -np.inf)
+        self._attention_until = np.full(self.n, -np.inf)
+        self._extra = int(round(ATTENTION_DELAY_S / self.dt))
         self._lap = None
+        self._lap_start_s = np.zeros(self.n)  # its own clock at the line
         self._lap_time = np.zeros((self.n, k))
         self._lap_off = np.zeros((self.n, k))
+        self._lap_off_side = np.zeros((self.n, k))
+        self._lap_off_exit = np.zeros((self.n, k), dtype=bool)
         self._lap_heard = np.zeros((self.n, k))
-        # an instruction's change to a corner is a trial, judged once the corner is driven with
-        # it: TRIAL_NONE (no change), TRIAL_SET (changed, not yet entered), TRIAL_IN (entered
-        # with it), TRIAL_DRIVEN (driven through); the lap before's section times to judge by
-        self._trial = np.full((self.n, k), TRIAL_NONE)
-        self._section_before_s = np.full((self.n, k), np.inf)
-        self._sec = None
+        self._lap_told: list[list[Heard]] = [[] for _ in range(self.n)]
         self.outcomes: list[LapOutcome] = []
         self.heard: list[Instruction] = []
         self.acted: list[tuple[float, int, str]] = []
@@ -474,9 +477,8 @@ class HumanDriver(Student):
         at = np.mod(self._s[None, :] + early, self.track.length_m)
         base = np.array([np.interp(a, self._s, b, period=self.track.length_m)
                          for a, b in zip(at, base)])
-        shift = self.shift_m[cars] - self._shift_later[cars]
-        self._intended[cars] = np.clip(base + bias + shift, self._n_lo, self._n_hi)
-        grip = self._lap_grip[cars][:, sec]
+        self._intended[cars] = np.clip(base + bias, self._n_lo, self._n_hi)
+        grip = self.memory.grip[cars][:, sec]
         # as fast as the grip it dares holds on its own path: the share of the lateral
         # acceleration the racing line uses there, on its own line's curvature
         curvature = self._path_curvature(self._intended[cars])
@@ -538,151 +540,66 @@ class HumanDriver(Student):
                 where = float(self._seen[-1].position.s[ins.car]) if self._seen else np.nan
                 self._pending.append(_Pending(t, ins.car, ins.category, where))
 
+    def _drive_as_known(self, car: int) -> None:
+        """What student ``car`` drives: its technique plus its trial, within what a car allows
+        (a grip share beyond its own ceiling only as a trial or a misjudged entry)."""
+        driven = self.knowledge[car].technique + self._tried[car]
+        for name in TECHNIQUE:
+            getattr(self.memory, name)[car] = driven[:, DIM[name]]
+        self.memory.grip[car] = np.clip(self.memory.grip[car], GRIP_FLOOR, 1.05)
+
     def _act_on(self, car: int, category: str, s_m: float, t_s: float,
                 heard_s_m: float | None = None, n_m: float | None = None) -> None:
-        """Change the student's own state for one instruction, acted on at station ``s_m``
-        and offset ``n_m`` (heard at ``heard_s_m``; by default there too)."""
-        lateral = category in ("stay_left", "stay_right")
-        if lateral and n_m is not None:
+        """Student ``car`` acts on an instruction at station ``s_m`` and offset ``n_m``: the
+        word names a dimension of its technique and a direction, where it is names the corner
+        (``drivers.learning.hear``). It costs a moment's attention whatever it says."""
+        self._attention_until[car] = t_s + ATTENTION_S
+        if category in ("stay_left", "stay_right") and n_m is not None:
             # far off its own line it is busy getting back to it (off the road, or sliding):
             # where it is then says nothing about where its line should go
             i = int(np.mod(s_m, self.track.length_m) / self._ds) % self._s.size
             if abs(n_m - self._intended[car, i]) > RECOVERING_M:
                 return
-        gain = self.p["instruction_gain"][car]
         k_now = int(self.corners.section(np.array([s_m]))[0])
         past_apex = float(self.corners.ahead_m(np.array([s_m]), self.corners.apex_s_m)[0]) < 0
-        # the corner an instruction is about: this one until its apex, then the next
+        # the corner an instruction is about: this one until its apex, then the next (except
+        # accelerate, which is about getting out of this one)
         k = (k_now + 1) % self.corners.count if past_apex and category != "accelerate" else k_now
-        m, f, p = self.memory, self._from_instruction, self.p
-        # each change is bounded by what the student would ever do of itself: an instruction
-        # moves it within its own range (repeated, it does not add up to a crash)
-        def change(field: str, by: float, lo: float, hi: float) -> None:
-            arr = getattr(m, field)
-            new = float(np.clip(arr[car, k] + by, lo, max(hi, lo)))
-            getattr(f, field)[car, k] += new - arr[car, k]
-            arr[car, k] = new
-
-        grip_lo = max(GRIP_FLOOR, p["grip_fraction"][car] - INSTRUCTION_GRIP_SPAN)
-        if category == "brake":
-            change("brake_late_m", -8.0 * gain, -INSTRUCTION_BRAKE_EARLY_M, np.inf)
-            change("grip", -0.02 * gain, grip_lo, np.inf)
-        elif category == "accelerate":
-            # towards the grip it can reach by practice, never beyond
-            ceiling = p["grip_ceiling"][car]
-            change("grip", 0.3 * gain * max(ceiling - m.grip[car, k], 0.0), grip_lo, ceiling)
-        elif category in ("stay_left", "stay_right"):
-            side = 1.0 if category == "stay_left" else -1.0
-            heard = s_m if heard_s_m is None or not np.isfinite(heard_s_m) else heard_s_m
-            self._shift(car, heard, s_m, INSTRUCTION_SHIFT_M * gain * side)
-        elif category == "turn":
-            # "turn" is a cue to turn in: acting on it before its own turn-in, it turns in
-            # earlier next time, towards where it acted (acting after it, it had turned in
-            # already and moves nothing: its turn-in is not what was wrong)
-            own = self.corners.turn_in_s_m[k] - m.turn_early_m[car, k]
-            length = self.track.length_m
-            before_own = np.mod(own - s_m + length / 2, length) - length / 2
-            step = float(np.clip(before_own, 0.0, INSTRUCTION_TURN_STEP_M)) * gain
-            change("turn_early_m", step, -np.inf, INSTRUCTION_TURN_EARLY_M)
-        self._lap_grip[car, k] = m.grip[car, k]
-        self._boost_until[category_index(category), car] = t_s + INSTRUCTION_EFFECT_S
+        told = Heard(k, category)
+        self.knowledge[car] = heed(self.knowledge[car], told, self.params[car])
+        self._lap_told[car].append(told)
         self._lap_heard[car, k_now] += 1
         self.acted.append((t_s, car, category))
+        self._drive_as_known(car)
         # a corner ahead is driven the new way now; in the corner it is in, the student cannot
-        # re-plan under its wheels (its line and speed would jump where it is): it goes on as it
-        # was and drives the corner the new way from the next lap (a lateral shift ramps in
-        # from the car, so it is driven at once; its trial is set by ``_shift``)
-        if k != k_now or lateral:
+        # re-plan under its wheels (its line and speed would jump where it is): it drives that
+        # corner the new way from the next lap
+        if k != k_now:
             self._plan(np.array([car]))
-        if not lateral:
-            self._trial[car, k] = TRIAL_SET
-
-    def _shift(self, car: int, heard_s_m: float, car_s_m: float, by_m: float) -> None:
-        """Move student ``car``'s intended line ``by_m`` sideways about the station where it
-        heard the instruction (``INSTRUCTION_SHIFT_SPAN_M``), within ``INSTRUCTION_BIAS_M``
-        either side; this lap from where the car is (``car_s_m``) on, ramped in."""
-        length = self.track.length_m
-        before, after = INSTRUCTION_SHIFT_SPAN_M
-        ramp = INSTRUCTION_SHIFT_RAMP_M
-        at = np.mod(self._s - heard_s_m + length / 2, length) - length / 2  # signed, metres
-        bump = _ease((at + before) / ramp) * _ease((after - at) / ramp)
-        new = np.clip(self.shift_m[car] + by_m * bump, -INSTRUCTION_BIAS_M, INSTRUCTION_BIAS_M)
-        added = new - self.shift_m[car]
-        self._shift_lap[car] += added
-        self.shift_m[car] = new
-        # this lap: only ahead of the car, eased in from it (the line does not jump under it)
-        ahead = np.mod(self._s - car_s_m, length)
-        now = np.where(ahead < length / 2, _ease(ahead / INSTRUCTION_SHIFT_NOW_M), 0.0)
-        self._shift_later[car] += added * (1.0 - now)
-        # its trial: every corner it touches, judged once driven through with all of it
-        touched = np.unique(self._section[np.abs(added) > 0.05 * abs(by_m)])
-        self._trial[car, touched] = TRIAL_SET
 
     # ------------------------------------------------------------------ learning
-    def _track_trials(self, sec_now: np.ndarray) -> None:
-        """The sections the cars are in now [cars]: a corner entered with a change on trial is
-        being driven with it, one left so is driven through."""
-        if self._sec is not None:
-            moved = np.flatnonzero(sec_now != self._sec)
-            left, entered = self._sec[moved], sec_now[moved]
-            was = self._trial[moved, left]
-            self._trial[moved, left] = np.where(was == TRIAL_IN, TRIAL_DRIVEN, was)
-            was = self._trial[moved, entered]
-            self._trial[moved, entered] = np.where(was == TRIAL_SET, TRIAL_IN, was)
-        self._sec = np.array(sec_now, copy=True)
-
-    def _learn(self, car: int, lap: int) -> None:
-        """After a lap: each corner's choices move along the student's practice curve from what
-        happened there (and what it heard there)."""
-        lost = self._lap_time[car] - self._line_section_s
+    def _learn(self, car: int, lap: int, lap_time_s: float) -> None:
+        """After a lap: what the student perceived of it (its lap time at the line, NaN for a
+        lap from rest, which it does not compare; its offs per corner and side; the corners it
+        drove; what it acted on) updates what it knows (``drivers.learning.learn``), and it
+        chooses its trial for the next lap."""
+        lost = self._lap_time[car] - self._line_section_s  # for the analyses, not the student
         off = self._lap_off[car]
-        heard = self._lap_heard[car]
-        self.outcomes.append(LapOutcome(car, lap, lost, off.copy(), heard.copy()))
-        m, f, p = self.memory, self._from_instruction, self.p
-        rate = p["learning_rate"][car] * np.where(heard > 0, 2.0, 1.0)
-        went_off = off > 0
-        # an instruction's change is judged by how the corner went with it: kept by the
-        # retention share if the corner stayed on the track and was no slower than the lap
-        # before; one not yet driven through waits for its corner's next pass
-        section_s = self._lap_time[car]
-        judged = ~np.isin(self._trial[car], (TRIAL_SET, TRIAL_IN))
-        worse = went_off | (section_s > self._section_before_s[car])
-        keep = np.where(worse, 0.0, p["retention"][car])
-        for name in ("bias_m", "grip", "brake_late_m", "turn_early_m"):
-            getattr(m, name)[car] -= np.where(judged, 1.0 - keep, 0.0) * getattr(f, name)[car]
-        ceiling = p["grip_ceiling"][car]
-        grip = m.grip[car]
-        m.grip[car] = np.where(went_off, grip - 0.04, grip + rate * (ceiling - grip))
-        m.grip[car] = np.clip(m.grip[car], GRIP_FLOOR, 1.05)
-        m.brake_late_m[car] = np.where(went_off, m.brake_late_m[car] - 6.0,
-                                       m.brake_late_m[car] * (1.0 - rate))
-        m.bias_m[car] = m.bias_m[car] * np.where(went_off, 0.5, 1.0 - rate)
-        m.turn_early_m[car] = m.turn_early_m[car] * (1.0 - rate)
-        for arr in (f.bias_m, f.grip, f.brake_late_m, f.turn_early_m):
-            arr[car] = np.where(judged, 0.0, arr[car])
-        # so is a lateral shift, station by station; what is kept fades as the student's own
-        # practice takes over, at the rate its own line bias does (kept for good, every
-        # shift a teacher's small errors asked for added up lap after lap)
-        judged_at, keep_at = judged[self._section], keep[self._section]
-        self.shift_m[car] -= np.where(judged_at, 1.0 - keep_at, 0.0) * self._shift_lap[car]
-        self._shift_lap[car] = np.where(judged_at, 0.0, self._shift_lap[car])
-        fade = 1.0 - rate[self._section]
-        self.shift_m[car] *= fade
-        self._shift_lap[car] *= fade
-        self._shift_later[car] = 0.0
-        # and what it remembers of where its line goes is smooth: its shifts blur into one
-        # line over about SHIFT_MEMORY_M (shifts kept side by side as told, each with its own
-        # ramps, made a wavy line whose curvature cost more than the shifts gained)
-        both = self._smooth(np.vstack([self.shift_m[car], self._shift_lap[car]]), SHIFT_MEMORY_M)
-        self.shift_m[car], self._shift_lap[car] = self._smooth(both, SHIFT_MEMORY_M)
-        self._trial[car] = np.where(judged, TRIAL_NONE, self._trial[car])
-        self._section_before_s[car] = section_s
-        # this lap's grip: the remembered one, give or take the student's consistency
-        spread = p["consistency_sd"][car] * self._lap_rng[car].standard_normal(grip.size)
-        self._lap_grip[car] = np.clip(m.grip[car] + spread, GRIP_FLOOR, 1.05)
+        self.outcomes.append(LapOutcome(car, lap, lost, off.copy(), self._lap_heard[car].copy()))
+        seen = Perception(lap_time_s=lap_time_s, trial=self._tried[car],
+                          off_side=self._lap_off_side[car].copy(),
+                          passed=self._lap_time[car] > 0.0, heard=tuple(self._lap_told[car]),
+                          off_exit=self._lap_off_exit[car].copy())
+        rng = self._lap_rng[car]
+        self.knowledge[car] = learn(self.knowledge[car], seen, self.params[car], rng)
+        self._tried[car] = explore(self.knowledge[car], self.params[car], rng)
+        self._drive_as_known(car)
         self._lap_time[car] = 0.0
         self._lap_off[car] = 0.0
+        self._lap_off_side[car] = 0.0
+        self._lap_off_exit[car] = False
         self._lap_heard[car] = 0.0
+        self._lap_told[car] = []
         self._plan(np.array([car]))
 
     # ------------------------------------------------------------------ driving
@@ -704,7 +621,9 @@ class HumanDriver(Student):
         """What student ``car`` saw a reaction time ago (stamped now), and how long ago: its
         motor program carries that on by its own model of the car (``ExpertDriver.predicted``),
         wrong by whatever its hands, feet and the road did meanwhile."""
-        back = min(int(self._delay[car]), len(self._seen) - 1)
+        # listening to an instruction, it sees a moment later still
+        busy = self._extra if t_s < self._attention_until[car] else 0
+        back = min(int(self._delay[car]) + busy, len(self._seen) - 1)
         obs = self._seen[-1 - back]
         one = lambda a: a[car:car + 1].copy() if isinstance(a, np.ndarray) and a.ndim else a  # noqa: E731
         st = dataclasses.replace(obs.state, **{f.name: one(getattr(obs.state, f.name))
@@ -722,18 +641,30 @@ class HumanDriver(Student):
         st, pos = obs.state, obs.position
         t = float(st.t[0])
         self._seen.append(obs)
-        if len(self._seen) > int(self._delay.max()) + 1:
+        if len(self._seen) > int(self._delay.max()) + self._extra + 1:
             self._seen.pop(0)
         if self._lap is None:
             self._lap = pos.lap.copy()
-        # outcomes of the lap under way, per corner, from what really happened
+            self._lap_start_s[:] = t
+        # what it perceives of the lap under way, per corner: where it is, its offs and their
+        # side (the road's edges and its own car, no more)
         sec_now = self.corners.section(pos.s)
         cars = np.arange(self.n)
-        self._track_trials(sec_now)
         self._lap_time[cars, sec_now] += self.dt
-        self._lap_off[cars, sec_now] += pos.wheels_off >= 2
+        off = pos.wheels_off >= 2
+        self._lap_off[cars, sec_now] += off
+        first = off & (self._lap_off_side[cars, sec_now] == 0)
+        if np.any(first):
+            self._lap_off_side[cars[first], sec_now[first]] = np.where(pos.n[first] >= 0, 1.0,
+                                                                       -1.0)
+            past = self.corners.ahead_m(pos.s[first], self.corners.turn_in_s_m) < 0.0
+            self._lap_off_exit[cars[first], sec_now[first]] = past
         for car in np.flatnonzero(pos.lap > self._lap):
-            self._learn(int(car), int(self._lap[car]))
+            lap = int(self._lap[car])
+            # its own lap time at the line; a lap from rest it does not compare with the others
+            lap_s = t - self._lap_start_s[car] if lap > 0 else float("nan")
+            self._lap_start_s[car] = t
+            self._learn(int(car), lap, lap_s)
         self._lap = pos.lap.copy()
         due = [q for q in self._pending if q.t_s <= t + 1e-9]
         self._pending = [q for q in self._pending if q.t_s > t + 1e-9]
@@ -753,14 +684,6 @@ class HumanDriver(Student):
                 u = planner.held_controls
             steer_cmd[car], throttle_cmd[car], brake_cmd[car] = \
                 u.steer_rad[0], u.throttle[0], u.brake[0]
-        # an instruction's immediate effect: a little more brake now, or more throttle
-        brake_now = t < self._boost_until[category_index("brake")]
-        accel_now = t < self._boost_until[category_index("accelerate")]
-        brake_cmd = np.where(brake_now & (throttle_cmd < 0.5), np.maximum(brake_cmd, 0.15), brake_cmd)
-        throttle_cmd = np.where(brake_now, throttle_cmd * 0.5, throttle_cmd)
-        throttle_cmd = np.where(accel_now & (brake_cmd <= 0.0), np.minimum(throttle_cmd + 0.2, 1.0),
-                                throttle_cmd)
-
         noise = self._motor_noise()
         a_s = np.minimum(self.dt / self.p["steer_lag_s"], 1.0)
         a_p = np.minimum(self.dt / self.p["pedal_lag_s"], 1.0)

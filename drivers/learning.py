@@ -9,9 +9,11 @@ less). After the lap it knows what it tried, and it perceives:
   (``Knowledge.baseline_s``, a running mean of its own laps): a faster lap credits every trial
   it made, a slower one debits them, all alike. It cannot tell which corner made the difference,
   so the more it varies at once the noisier each dimension's credit: the problem a coach solves;
-- its offs, per corner and side: a local event whose cause it cannot see. The blame is shared
-  among the corner's dimensions by its uncertainty about each (the one it is least sure of takes
-  most), each moved toward caution (brake earlier, less grip, away from the side it went off);
+- its offs, per corner, side and part of the corner: a local event whose cause it cannot see.
+  The blame is shared among the corner's dimensions by its uncertainty about each, relative to
+  the least practice leaves it (the one it is least sure of takes most), each moved toward
+  caution (under braking: brake earlier, less grip; once turned in: less grip, turn in later;
+  away from the side it went off);
 - its clean passes: familiarity shrinks its uncertainty about a corner, and where it stayed on it
   dares a little more (more grip, a later braking point), which is how an uncoached student gets
   faster until an off pushes it back;
@@ -36,10 +38,16 @@ import numpy as np
 # axis of every [corners, dims] array
 TECHNIQUE: tuple[str, ...] = ("brake_late_m", "grip", "turn_early_m", "bias_m")
 DIM = {name: i for i, name in enumerate(TECHNIQUE)}
-# toward caution, per dimension: an earlier braking point, less grip; the lateral one is away
-# from the side of the off (set per off); the turn-in has no safe side (early runs wide at the
-# exit, late runs wide at the entry), so an off does not move it
-CAUTION = np.array([-1.0, -1.0, 0.0, 0.0])
+# toward caution, per dimension, by where in the corner it went off (what driving instruction
+# teaches of an off): under braking (before its turn-in), an earlier braking point and less
+# grip; once turned in (running wide), less grip and a later turn-in. The lateral one
+# is away from the side of the off, set per off
+CAUTION_ENTRY = np.array([-1.0, -1.0, 0.0, 1.0])
+CAUTION_EXIT = np.array([0.0, -1.0, -1.0, 1.0])
+# FINDING (branch): with the lateral caution on, a student that spun under braking at
+# Thunderhill's corner 6 (off to the left after the spin) moved its line right, swerved more
+# under braking and spun again, lap after lap: the side of an off after a spin says nothing.
+# To settle when calibrating: drop the lateral caution, or take it only from offs without a spin.
 # where it stayed on, what it dares more of: a later braking point, more grip
 DARE = np.array([1.0, 1.0, 0.0, 0.0])
 # what each word says: the dimension it names and the direction it asks for
@@ -75,12 +83,12 @@ class LearningParams:
       perception_sd: the noise on its sense of how a lap went (units of credit).
     """
 
-    explore: float = 0.5
+    explore: float = 0.3
     credit_rate: float = 0.3
     time_scale_s: float = 1.0
     baseline_rate: float = 0.5
     caution_step: float = 1.0
-    dare_step: float = 0.15
+    dare_step: float = 0.1
     familiarity: float = 0.1
     told_step: float = 1.0
     told_sure: float = 0.3
@@ -130,6 +138,8 @@ class Perception:
         choice: it knows it).
       off_side: [corners] the side it left the road at each corner (+1 left, -1 right, 0 none;
         the first off of the corner counts).
+      off_exit: [corners] whether that off came once turned in (running wide) rather than under
+        braking.
       passed: [corners] the corners it drove through on the lap.
       heard: the instructions it acted on during the lap.
     """
@@ -139,6 +149,7 @@ class Perception:
     off_side: np.ndarray
     passed: np.ndarray
     heard: tuple[Heard, ...] = ()
+    off_exit: np.ndarray | None = None
 
 
 def explore(knowledge: Knowledge, params: LearningParams, rng: np.random.Generator
@@ -176,9 +187,13 @@ def learn(knowledge: Knowledge, seen: Perception, params: LearningParams,
         technique += params.credit_rate * credit * seen.trial
     off = seen.off_side != 0
     # an off: blame shared by uncertainty over the corner's dimensions, toward caution
-    caution = np.broadcast_to(CAUTION, sd.shape).copy()
-    caution[:, DIM["bias_m"]] = -seen.off_side  # away from the side it went off
-    share = sd ** 2 / np.maximum((sd ** 2 * (caution != 0)).sum(axis=1, keepdims=True), 1e-12)
+    exit_ = np.zeros(off.shape, bool) if seen.off_exit is None else np.asarray(seen.off_exit)
+    caution = np.where(exit_[:, None], CAUTION_EXIT, CAUTION_ENTRY)
+    caution[:, DIM["bias_m"]] *= -seen.off_side  # away from the side it went off
+    # its uncertainty about each dimension relative to the least practice leaves it (the
+    # dimensions' units differ: metres, shares of grip)
+    unsure = (sd / np.maximum(floor, 1e-12)) ** 2 * (caution != 0)
+    share = unsure / np.maximum(unsure.sum(axis=1, keepdims=True), 1e-12)
     technique += np.where(off[:, None], params.caution_step * caution * sd * share, 0.0)
     # a clean pass: surer of the corner, and daring a little more there
     clean = seen.passed & ~off
