@@ -78,10 +78,10 @@ ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line 
 TRIAL_NONE, TRIAL_SET, TRIAL_IN, TRIAL_DRIVEN = -1, 0, 1, 2
 TURN_IN_RAMP_OUT_M = 30.0  # a turn-in error fades out over this much past the apex
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
-# each re-plan carries its warm-started plan two solver iterations on (real-time iteration):
-# four sampled students' laps came out within 0.5 s of eight iterations' (the expert's), at
-# 2.35 ms a plan instead of 5.45 (`trackcoach bench students`)
-PLAN_ITERATIONS = 2
+# each re-plan runs the expert's solver iterations: with two or three (real-time iteration) a
+# sampled student's laps came out within 0.5 s and a plan cost 2.35 or 3.40 ms instead of 5.45,
+# but a student told stay_left moved its line 0.13 or 0.18 m in the 6 s after instead of more
+# than 0.2 (tests/drivers/test_human.py): the motor program followed its own changed line less
 FIELD_SKILL_SD = 0.25  # a sampled student's spread, field by field, about its own skill
 FIELD_SKILL_RANGE = (-0.4, 1.2)  # the skills a sampled field may take (0 novice, 1 intermediate)
 
@@ -315,8 +315,7 @@ class HumanDriver(Student):
                  planner: ExpertDriver | None = None,
                  student_ids: list[int] | None = None) -> None:
         """``line`` is the racing line; ``planner`` an
-        expert planning every ``PLAN_PERIOD_S`` with ``PLAN_ITERATIONS`` solver iterations
-        whose compiled solver the students share (built,
+        expert planning every ``PLAN_PERIOD_S`` whose compiled solver the students share (built,
         or loaded from the cache, when not given); ``student_ids`` each student's number in its
         population (its random streams come from ``(seed, id)``; by default its place in this
         batch), so that a population split over processes drives as it would in one batch."""
@@ -392,8 +391,7 @@ class HumanDriver(Student):
         self._shift_later = np.zeros((self.n, self._s.size))
         # the motor program: one preview controller per student on one compiled solver
         first = planner if planner is not None else ExpertDriver(
-            track, line, params, ExpertSettings(plan_period_s=PLAN_PERIOD_S,
-                                                max_iter=PLAN_ITERATIONS))
+            track, line, params, ExpertSettings(plan_period_s=PLAN_PERIOD_S))
         self._planners = [first.clone() for _ in range(self.n)]
         self._plan_all()
         self._delay = np.maximum(np.round(self.p["reaction_s"] / self.dt).astype(int), 1)
