@@ -5,7 +5,8 @@ here: the numpy version of the same steps costs a few dozen small array operatio
 iteration, about 0.3 ms a car per sample, more than the car's physics. Each point follows exactly
 the steps of the numpy version (``Track._newton``): the same clipped Newton step, the same
 gradient step beyond the centre of curvature, stopping on its own once its step is below the
-tolerance, so its answer does not depend on the other points of the call.
+tolerance, so its answer does not depend on the other points of the call, and each operation in
+the same order, so its answer is the numpy version's to the bit.
 """
 
 from __future__ import annotations
@@ -53,6 +54,8 @@ def newton(px, py, s_guess, coef, ds_m, length_m, max_step_m, iterations, tolera
         y = ((coef[0, i, 1] * h + coef[1, i, 1]) * h + coef[2, i, 1]) * h + coef[3, i, 1]
         dx = (3.0 * coef[0, i, 0] * h + 2.0 * coef[1, i, 0]) * h + coef[2, i, 0]
         dy = (3.0 * coef[0, i, 1] * h + 2.0 * coef[1, i, 1]) * h + coef[2, i, 1]
+        # the offset along the unit left normal, in the numpy version's order of operations (the
+        # same bits: a car's state, and so its whole run, does not change with the loop)
         norm = np.sqrt(dx * dx + dy * dy)
         s_out[k] = s
-        n_out[k] = ((px[k] - x) * -dy + (py[k] - y) * dx) / norm
+        n_out[k] = (px[k] - x) * -(dy / norm) + (py[k] - y) * (dx / norm)

@@ -153,10 +153,11 @@ def test_the_compiled_projection_takes_the_numpy_steps_point_by_point() -> None:
     for max_step_m, iterations in ((2.5, 8), (1.0, 6), (0.1, 2)):
         s, n = track._newton(p, guess, max_step_m, iterations)
         s_ref, n_ref = track._newton_numpy(p, guess, max_step_m, iterations)
-        np.testing.assert_allclose(s, s_ref, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(n, n_ref, rtol=0, atol=1e-9)
+        # to the bit: a car's run must not change with the loop that projects it
+        np.testing.assert_array_equal(s, s_ref)
+        np.testing.assert_array_equal(n, n_ref)
         assert np.all((s >= 0.0) & (s < track.length_m))
     # any shape of points, as the numpy steps take them
     s, n = track._newton(p[:12].reshape(3, 4, 2), guess[:12].reshape(3, 4), 2.5, 8)
     assert s.shape == n.shape == (3, 4)
-    np.testing.assert_allclose(s.ravel(), track._newton_numpy(p[:12], guess[:12], 2.5, 8)[0])
+    np.testing.assert_array_equal(s.ravel(), track._newton_numpy(p[:12], guess[:12], 2.5, 8)[0])
