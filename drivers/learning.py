@@ -12,8 +12,7 @@ less). After the lap it knows what it tried, and it perceives:
 - its offs, per corner, side and part of the corner: a local event whose cause it cannot see.
   The blame is shared among the corner's dimensions by its uncertainty about each, relative to
   the least practice leaves it (the one it is least sure of takes most), each moved toward
-  caution (under braking: brake earlier, less grip; once turned in: less grip, turn in later;
-  away from the side it went off);
+  caution (under braking: brake earlier, less grip; once turned in: less grip, turn in later);
 - its clean passes: familiarity shrinks its uncertainty about a corner, and where it stayed on it
   dares a little more (more grip, a later braking point), which is how an uncoached student gets
   faster until an off pushes it back;
@@ -40,14 +39,12 @@ TECHNIQUE: tuple[str, ...] = ("brake_late_m", "grip", "turn_early_m", "bias_m")
 DIM = {name: i for i, name in enumerate(TECHNIQUE)}
 # toward caution, per dimension, by where in the corner it went off (what driving instruction
 # teaches of an off): under braking (before its turn-in), an earlier braking point and less
-# grip; once turned in (running wide), less grip and a later turn-in. The lateral one
-# is away from the side of the off, set per off
-CAUTION_ENTRY = np.array([-1.0, -1.0, 0.0, 1.0])
-CAUTION_EXIT = np.array([0.0, -1.0, -1.0, 1.0])
-# FINDING (branch): with the lateral caution on, a student that spun under braking at
-# Thunderhill's corner 6 (off to the left after the spin) moved its line right, swerved more
-# under braking and spun again, lap after lap: the side of an off after a spin says nothing.
-# To settle when calibrating: drop the lateral caution, or take it only from offs without a spin.
+# grip; once turned in (running wide), less grip and a later turn-in. Not its line's side: a
+# student that spun under braking into Thunderhill's corner 6 left the road to the left, moved
+# its line right, swerved more under braking and spun again, lap after lap (the side of an off
+# after a spin says nothing about the line)
+CAUTION_ENTRY = np.array([-1.0, -1.0, 0.0, 0.0])
+CAUTION_EXIT = np.array([0.0, -1.0, -1.0, 0.0])
 # where it stayed on, what it dares more of: a later braking point, more grip
 DARE = np.array([1.0, 1.0, 0.0, 0.0])
 # what each word says: the dimension it names and the direction it asks for
@@ -189,7 +186,6 @@ def learn(knowledge: Knowledge, seen: Perception, params: LearningParams,
     # an off: blame shared by uncertainty over the corner's dimensions, toward caution
     exit_ = np.zeros(off.shape, bool) if seen.off_exit is None else np.asarray(seen.off_exit)
     caution = np.where(exit_[:, None], CAUTION_EXIT, CAUTION_ENTRY)
-    caution[:, DIM["bias_m"]] *= -seen.off_side  # away from the side it went off
     # its uncertainty about each dimension relative to the least practice leaves it (the
     # dimensions' units differ: metres, shares of grip)
     unsure = (sd / np.maximum(floor, 1e-12)) ** 2 * (caution != 0)

@@ -53,12 +53,17 @@ def test_an_off_is_blamed_by_uncertainty_toward_caution() -> None:
                   LearningParams(dare_step=0.0), _rng())
     moved = after.technique[2]
     assert moved[DIM["brake_late_m"]] < 0.0 and moved[DIM["grip"]] < 0.0  # earlier, slower
-    assert moved[DIM["bias_m"]] < 0.0  # off to the left: away from it, right
-    assert moved[DIM["turn_early_m"]] == 0.0  # no safe side to blame it toward
+    assert moved[DIM["bias_m"]] == 0.0  # the side of an off says nothing of the line
+    assert moved[DIM["turn_early_m"]] == 0.0  # under braking the turn-in is not blamed
     # in units of its uncertainty, the braking point takes most of the blame
     share = np.abs(moved) / sd[2]
-    assert share[DIM["brake_late_m"]] > share[DIM["grip"]] and \
-        share[DIM["brake_late_m"]] > share[DIM["bias_m"]]
+    assert share[DIM["brake_late_m"]] > share[DIM["grip"]]
+    wide = learn(_knowledge(sd=sd), Perception(
+        100.0, np.zeros((CORNERS, len(TECHNIQUE))), np.array([0, 0, 1]), np.ones(3, bool), (),
+        np.array([False, False, True])), LearningParams(dare_step=0.0), _rng()).technique[2]
+    # running wide once turned in: less grip and a later turn-in, the braking point kept
+    assert wide[DIM["grip"]] < 0.0 and wide[DIM["turn_early_m"]] < 0.0
+    assert wide[DIM["brake_late_m"]] == 0.0
     assert np.all(after.technique[:2] == 0.0)  # the corners it stayed on are not blamed
     assert np.all(after.sd[2] == sd[2])  # nor is it any surer of the corner it went off at
 
