@@ -655,8 +655,12 @@ class HumanDriver(Student):
         if np.any(first):
             self._lap_off_side[cars[first], sec_now[first]] = np.where(pos.n[first] >= 0, 1.0,
                                                                        -1.0)
-            past = self.corners.ahead_m(pos.s[first], self.corners.turn_in_s_m) < 0.0
-            self._lap_off_exit[cars[first], sec_now[first]] = past
+            # once turned in: past its own turn-in point (its technique, which it knows)
+            c, k = cars[first], sec_now[first]
+            own = self.corners.turn_in_s_m[k] - self.memory.turn_early_m[c, k]
+            length = self.track.length_m
+            past = np.mod(pos.s[first] - own + length / 2, length) - length / 2 >= 0.0
+            self._lap_off_exit[c, k] = past
         for car in np.flatnonzero(pos.lap > self._lap):
             lap = int(self._lap[car])
             # its own lap time at the line; a lap from rest it does not compare with the others
