@@ -347,7 +347,7 @@ class ExpertDriver(Driver):
         brake = float(np.clip(-inertia * brake_kn * KN / self.vehicle.brake_force_n, 0.0, 1.0))
         return throttle, brake
 
-    def _starter(self, obs: Observation, throttle: float = 1.0) -> Controls:
+    def _starter(self, obs: Observation) -> Controls:
         """Pure pursuit of the racing line: full throttle gets the car rolling."""
         st, pos = obs.state, obs.position
         ahead = pos.s + 8.0
@@ -357,7 +357,7 @@ class ExpertDriver(Driver):
         ly = -np.sin(st.yaw) * dx + np.cos(st.yaw) * dy
         steer = np.arctan(self.vehicle.wheelbase_m * 2 * ly / np.maximum(lx * lx + ly * ly, 1))
         steer = np.clip(steer, -self.vehicle.max_steer_rad, self.vehicle.max_steer_rad)
-        return Controls(steer, np.full(1, throttle), np.zeros(1))
+        return Controls(steer, np.ones(1), np.zeros(1))
 
     def _lost(self, obs: Observation) -> bool:
         """Is the car where the plan cannot start: well off the track or turned across the

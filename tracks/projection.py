@@ -15,6 +15,20 @@ import numba
 import numpy as np
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _spline(coef, last, ds_m, length_m, s):
+    """The cubic's point and its first and second derivatives at ``s`` (as
+    ``PeriodicCubic.with_derivatives``, operation for operation)."""
+    w = s % length_m
+    i = min(int(w / ds_m), last)
+    h = w - i * ds_m
+    c3x, c2x, c1x, c0x = coef[0, i, 0], coef[1, i, 0], coef[2, i, 0], coef[3, i, 0]
+    c3y, c2y, c1y, c0y = coef[0, i, 1], coef[1, i, 1], coef[2, i, 1], coef[3, i, 1]
+    return (((c3x * h + c2x) * h + c1x) * h + c0x, ((c3y * h + c2y) * h + c1y) * h + c0y,
+            (3.0 * c3x * h + 2.0 * c2x) * h + c1x, (3.0 * c3y * h + 2.0 * c2y) * h + c1y,
+            6.0 * c3x * h + 2.0 * c2x, 6.0 * c3y * h + 2.0 * c2y)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def newton(px, py, s_guess, coef, ds_m, length_m, max_step_m, iterations, tolerance_m, s_out,
            n_out):
@@ -25,17 +39,7 @@ def newton(px, py, s_guess, coef, ds_m, length_m, max_step_m, iterations, tolera
     for k in range(px.size):
         s = s_guess[k]
         for _ in range(iterations):
-            w = s % length_m
-            i = min(int(w / ds_m), last)
-            h = w - i * ds_m
-            c3x, c2x, c1x, c0x = coef[0, i, 0], coef[1, i, 0], coef[2, i, 0], coef[3, i, 0]
-            c3y, c2y, c1y, c0y = coef[0, i, 1], coef[1, i, 1], coef[2, i, 1], coef[3, i, 1]
-            x = ((c3x * h + c2x) * h + c1x) * h + c0x
-            y = ((c3y * h + c2y) * h + c1y) * h + c0y
-            dx = (3.0 * c3x * h + 2.0 * c2x) * h + c1x
-            dy = (3.0 * c3y * h + 2.0 * c2y) * h + c1y
-            ddx = 6.0 * c3x * h + 2.0 * c2x
-            ddy = 6.0 * c3y * h + 2.0 * c2y
+            x, y, dx, dy, ddx, ddy = _spline(coef, last, ds_m, length_m, s)
             rx, ry = px[k] - x, py[k] - y
             g = -(rx * dx + ry * dy)
             hess = dx * dx + dy * dy - (rx * ddx + ry * ddy)
@@ -47,13 +51,7 @@ def newton(px, py, s_guess, coef, ds_m, length_m, max_step_m, iterations, tolera
         s = s % length_m
         if s >= length_m:
             s = 0.0
-        w = s
-        i = min(int(w / ds_m), last)
-        h = w - i * ds_m
-        x = ((coef[0, i, 0] * h + coef[1, i, 0]) * h + coef[2, i, 0]) * h + coef[3, i, 0]
-        y = ((coef[0, i, 1] * h + coef[1, i, 1]) * h + coef[2, i, 1]) * h + coef[3, i, 1]
-        dx = (3.0 * coef[0, i, 0] * h + 2.0 * coef[1, i, 0]) * h + coef[2, i, 0]
-        dy = (3.0 * coef[0, i, 1] * h + 2.0 * coef[1, i, 1]) * h + coef[2, i, 1]
+        x, y, dx, dy, _, _ = _spline(coef, last, ds_m, length_m, s)
         # the offset along the unit left normal, in the numpy version's order of operations (the
         # same bits: a car's state, and so its whole run, does not change with the loop)
         norm = np.sqrt(dx * dx + dy * dy)

@@ -55,7 +55,7 @@ class Trials:
 
     def phase_means(self, outcome: str, phase: str) -> np.ndarray:
         """[S] each subject's mean of ``outcome`` over the phase's laps it drove."""
-        return _row_mean(getattr(self, outcome)[:, self.phase == phase])
+        return self.window_means(outcome, phase)
 
     def window_means(self, outcome: str, window: str) -> np.ndarray:
         """[S] each row's mean of ``outcome`` over a window: a phase, or the first laps of one

@@ -37,7 +37,7 @@ EARLY_TRAINING_LAPS = 4  # a paired study also compares the first laps of traini
 def windows(cfg: StudyConfig) -> tuple[str, ...]:
     """The stretches of laps compared: the phases, and (paired, with more training laps than
     that) the first ``EARLY_TRAINING_LAPS`` of training."""
-    early = (f"training 1-{EARLY_TRAINING_LAPS}",) \
+    early = (f"{COACHED_PHASE} 1-{EARLY_TRAINING_LAPS}",) \
         if cfg.paired and cfg.training > EARLY_TRAINING_LAPS else ()
     return PHASES[:2] + early + PHASES[2:]
 

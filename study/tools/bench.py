@@ -14,6 +14,7 @@ from sim.cars import Cars, Controls
 from sim.world import build_world
 from tracks import DEFAULT_TRACK
 from tracks.catalog import load_track
+from vehicles import DEFAULT_VEHICLE
 from vehicles.params import load_vehicle
 
 BUDGET_RATIO = 1.6
@@ -262,7 +263,7 @@ def bench_students(students: int = 2, laps: int = 2, seed: int = 0) -> str:
     from drivers.human import sample_population
     from study.experiment.session import Session, drive_session, resolve_line
 
-    line = str(resolve_line(DEFAULT_TRACK, "lc500"))
+    line = str(resolve_line(DEFAULT_TRACK, DEFAULT_VEHICLE))
     # one lap of one student first: the planner's compiled solver built or loaded, the imports
     # made (what a study's worker pays once)
     with tempfile.TemporaryDirectory(prefix="trackcoach-bench-students-") as tmp:
