@@ -121,8 +121,12 @@ def test_the_page_shows_the_track_and_the_car_and_the_timeline_moves(viewer, tmp
             page.wait_for_selector("canvas", timeout=60_000)
             lap_box = page.get_by_role("combobox", name="Lap", exact=True)
             lap_box.wait_for(timeout=60_000)
-            first = _until(page, lambda im: _road_fraction(im) > 0.05)
-            assert _road_fraction(first) > 0.05, "the road never appeared"
+            # the first frame waits on chromium compiling its software shaders, which on a
+            # freshly installed chromium under CI's load once took longer than 40 s
+            waited = time.monotonic()
+            first = _until(page, lambda im: _road_fraction(im) > 0.05, timeout_s=150.0)
+            waited = time.monotonic() - waited
+            assert _road_fraction(first) > 0.05, f"the road never appeared in {waited:.0f} s"
             assert page.locator(".uplot").count() == 5  # four channels by distance and g-g
             assert viewer.ghost_ready.wait(60) and viewer._ghost_car[0].visible  # the other log
 
