@@ -52,7 +52,12 @@ from tracks.racing_line import RacingLine
 from vehicles.params import VehicleParams
 
 CORNERING_MPS2 = 3.0  # the line's lateral acceleration above which a station is cornering
-BLEND_M = 25.0  # a per-corner line bias blends into the next corner's over this distance
+BLEND_M = 25.0  # the grip the line finds at a station is its peak over this distance
+# a per-corner line bias moves into the next corner's on the straight before its braking point,
+# over this long at the line's speed (at most the whole straight from the apex): at most about
+# 2 m/s^2 sideways for a 2.4 m change. Blended over 25 m about the braking point, a novice
+# changed lanes in 0.6 s at 40 m/s while braking for Thunderhill's corner 6 and spun, lap after lap
+LANE_CHANGE_S = 2.5
 EDGE_KEEP_M = 0.3  # the intended line keeps this far inside the edge (beyond half the car)
 CURVATURE_SMOOTH_M = 10.0  # a line's curvature is judged over this length
 GRIP_FLOOR = 0.5
@@ -353,6 +358,7 @@ class HumanDriver(Student):
         self._braking_for = np.where(to_next <= BRAKE_APPROACH_M, nxt,
                                      np.where(self._braking_zone, self._section, -1))
         self._turn_weight = self._turn_in_weight()
+        self._lane_weight = self._lane_change_weight()
         self._turning_zone = (self.corners.ahead_m(self._s, self.corners.turn_in_s_m) <= 5.0) & \
             self._braking_zone
         self.max_steer_rad = params.steering.max_angle_rad
@@ -427,6 +433,22 @@ class HumanDriver(Student):
         self._v_target = np.zeros((self.n, self._s.size))
         self._plan(np.arange(self.n))
 
+    def _lane_change_weight(self) -> np.ndarray:
+        """How far each station's line bias has moved from its own corner's to the next one's:
+        none until the lane change begins on the straight, all of it at the next braking point
+        (the change takes ``LANE_CHANGE_S`` at the straight's top speed, from the apex at the
+        earliest)."""
+        c, length = self.corners, self.track.length_m
+        k = self._section
+        nxt = (k + 1) % c.count
+        to_brake = np.mod(c.brake_s_m[nxt] - self._s, length)  # metres to the next braking point
+        gap = np.mod(c.brake_s_m[nxt] - c.apex_s_m[k], length)  # the straight from the apex
+        # at the straight's top speed, which the line reaches at the braking point
+        top = np.interp(c.brake_s_m, self._s, self._v_line, period=length)
+        wanted = LANE_CHANGE_S * top[nxt]
+        span = np.maximum(np.minimum(gap, wanted), 1.0)
+        return _ease(1.0 - to_brake / span)
+
     def _turn_in_weight(self) -> np.ndarray:
         """How much of a corner's turn-in error applies at each station: none at its braking
         point, rising to all of it at the turn-in, all of it to the apex, none again at the
@@ -467,7 +489,8 @@ class HumanDriver(Student):
         if cars.size == 0:
             return
         sec = self._section
-        bias = self._smooth(self.memory.bias_m[cars][:, sec], BLEND_M)
+        b = self.memory.bias_m[cars]
+        bias = b[:, sec] + self._lane_weight * (b[:, (sec + 1) % self.corners.count] - b[:, sec])
         use = self.p["track_use"][cars][:, None]
         base = self._n_line * use
         # its turn-in: in a braking zone its line is the one ``turn_early_m`` further on

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from coach.instructions import Instruction
-from drivers.human import (PROFILES, DriverProfile, HumanDriver, ProfileError, profile,
-                           sample_population)
+from drivers.human import (ATTENTION_S, PROFILES, DriverProfile, HumanDriver, ProfileError,
+                           profile, sample_population)
+from drivers.learning import DIM, MEANING, Perception, learn
 from tracks.racing_line import read_raceline_csv, shipped_path
 from sim.driver import Driver
 from sim.run import drive
@@ -120,20 +121,6 @@ def test_stay_left_moves_its_line_left_and_brake_makes_it_brake_earlier(setup) -
     assert first_braking(braked) < first_braking(quiet) - 2.0
 
 
-def test_the_practice_curve_closes_the_gap_to_the_ceiling(setup) -> None:
-    track, params, line = setup
-    p = dataclasses.replace(profile("novice"), consistency_sd=0.0)
-    student = HumanDriver(track, line, params, [p])
-    grip0 = student.memory.grip[0].copy()
-    student._lap_off[0, 0] = 10  # the first corner ended off the track
-    student._learn(0, 0)
-    g = student.memory.grip[0]
-    rate = p.learning_rate
-    np.testing.assert_allclose(g[1:], grip0[1:] + rate * (p.grip_ceiling - grip0[1:]))
-    assert g[0] < grip0[0]  # where it went off it backs off
-    assert student.outcomes[0].off_samples[0] == 10
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("coach, source", [("oracle", "oracle"), ("mirror", "mirror"),
                                            ("random", "random")])
@@ -176,96 +163,91 @@ def test_a_bad_profile_or_coach_is_named_and_writes_nothing(tmp_path, flag, valu
     assert not list(tmp_path.iterdir())
 
 
-def test_instructions_move_a_student_within_its_own_range(setup) -> None:
-    """Told the same thing again and again, a student does not add it up past what it would
-    ever do: no grip beyond its ceiling, no line bias beyond 2.5 m, no braking point beyond
-    25 m early."""
+def test_a_novice_starts_with_the_habits_driving_instruction_describes(setup) -> None:
+    """Early braking and early turn-in everywhere (not zero-mean noise), a share of the road it
+    keeps away from, and now and then a corner it means to enter too fast."""
+    track, params, line = setup
+    students = HumanDriver(track, line, params, [profile("novice")] * 8, seed=0)
+    technique = np.array([k.technique for k in students.knowledge])
+    assert (technique[..., DIM["brake_late_m"]] <= 0.0).all()
+    assert (technique[..., DIM["turn_early_m"]] >= 0.0).all()
+    assert technique[..., DIM["brake_late_m"]].mean() < -3.0
+    fast = technique[..., DIM["grip"]] > profile("novice").grip_fraction + 1e-9
+    assert 0 < fast.sum() < 0.3 * fast.size
+
+
+def test_a_lap_is_learnt_from_what_the_student_perceived_and_not_from_the_line(setup) -> None:
+    """After a lap a student's knowledge is ``drivers.learning.learn`` of what it perceived (its
+    own lap time, offs and what it tried); the same student on a racing line moved sideways
+    (its hidden optimum elsewhere) learns exactly the same from the same perceptions."""
+    track, params, line = setup
+    moved = dataclasses.replace(line, n_m=np.asarray(line.n_m) + 0.4)
+    a = HumanDriver(track, line, params, [profile("novice")], seed=1)
+    b = HumanDriver(track, moved, params, [profile("novice")], seed=1)
+    for student in (a, b):
+        student._lap_time[0] = 10.0
+        student._lap_off[0, 2] = 30
+        student._lap_off_side[0, 2] = -1.0
+        student._lap_off_exit[0, 2] = True
+    before = a.knowledge[0]
+    rng = np.random.default_rng(0)
+    rng.bit_generator.state = a._lap_rng[0].bit_generator.state
+    seen = Perception(lap_time_s=101.0, trial=a._tried[0].copy(),
+                      off_side=a._lap_off_side[0].copy(), passed=np.ones(a.corners.count, bool),
+                      off_exit=a._lap_off_exit[0].copy())
+    expected = learn(before, seen, a.params[0], rng)
+    a._learn(0, 1, 101.0)
+    b._learn(0, 1, 101.0)
+    np.testing.assert_array_equal(a.knowledge[0].technique, expected.technique)
+    np.testing.assert_array_equal(a.knowledge[0].sd, expected.sd)
+    for field in ("technique", "sd", "explicit"):
+        np.testing.assert_array_equal(getattr(a.knowledge[0], field),
+                                      getattr(b.knowledge[0], field))
+    assert a.knowledge[0].baseline_s == b.knowledge[0].baseline_s == 101.0
+    # what it drives next is its knowledge plus its next trial
+    np.testing.assert_allclose(a.memory.brake_late_m[0], a.knowledge[0].technique[:, 0]
+                               + a._tried[0][:, 0])
+
+
+def test_an_instruction_moves_what_its_word_names_where_it_was_heard(setup) -> None:
+    """Before a corner's apex a word is about that corner, past it about the next (accelerate:
+    about getting out of this one); the named dimension moves by the student's uncertainty
+    times its trust, and nothing else it knows moves."""
+    track, params, line = setup
+    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
+    c = HumanDriver(track, line, params, [p], seed=0).corners
+    k = 3
+    before_apex = float(c.brake_s_m[k]) + 1.0
+    past_apex = float(c.apex_s_m[k]) + 5.0
+    for category, s_m, corner in [("brake", before_apex, k), ("brake", past_apex, k + 1),
+                                  ("accelerate", past_apex, k), ("turn", before_apex, k),
+                                  ("stay_left", before_apex, k), ("stay_right", past_apex, k + 1)]:
+        student = HumanDriver(track, line, params, [p], seed=0)
+        known = student.knowledge[0]
+        student._act_on(0, category, s_m, 1.0)
+        after = student.knowledge[0]
+        name, sign = MEANING[category]
+        d = DIM[name]
+        change = after.technique - known.technique
+        assert change[corner, d] == pytest.approx(sign * known.trust * known.sd[corner, d])
+        change[corner, d] = 0.0
+        assert not change.any(), category
+        assert after.sd[corner, d] < known.sd[corner, d]
+        assert student._attention_until[0] == pytest.approx(1.0 + ATTENTION_S)
+        driven = getattr(student.memory, name)[0, corner]
+        if name != "grip":
+            assert driven == pytest.approx(after.technique[corner, d] + student._tried[0][corner, d])
+
+
+def test_a_student_far_off_its_own_line_takes_nothing_from_stay_left(setup) -> None:
+    """Sliding or off the road, where it is says nothing about where its line should be."""
     track, params, line = setup
     p = dataclasses.replace(profile("novice"), compliance=1.0)
     student = HumanDriver(track, line, params, [p], seed=0)
-    k = 3
-    s_in = float(student.corners.brake_s_m[k]) + 1.0  # in corner k, before its apex
-    for t in range(40):
-        for category in ("accelerate", "stay_left", "brake"):
-            student._act_on(0, category, s_in, float(t))
-    m = student.memory
-    assert m.grip[0, k] <= p.grip_ceiling + 1e-9
-    assert np.abs(student.shift_m[0]).max() <= 2.5 + 1e-9
-    assert m.brake_late_m[0, k] >= -25.0 - 1e-9
-    assert m.grip[0, k] >= p.grip_fraction - 0.1 - 1e-9
-    others = [j for j in range(student.corners.count) if j != k]
-    np.testing.assert_array_equal(m.grip[0, others], p.grip_fraction)  # only corner k learnt
-
-
-@pytest.mark.parametrize("slower_s, kept", [(0.5, False), (-0.5, True)])
-def test_an_instructions_change_is_judged_once_its_corner_is_driven_with_it(
-        setup, slower_s, kept) -> None:
-    """Told to brake earlier for the corner ahead, a student keeps the change by its retention
-    share if that corner then went no slower than the lap before, and drops it if it went
-    slower; a lap that ends before the corner is driven judges nothing."""
-    track, params, line = setup
-    p = dataclasses.replace(profile("novice"), compliance=1.0, consistency_sd=0.0)
-    student = HumanDriver(track, line, params, [p], seed=0)
-    c = student.corners
-    k = 3
-    student._track_trials(np.array([k - 1]))
-    before = float(student.memory.brake_late_m[0, k])
-    student._act_on(0, "brake", float(c.brake_s_m[k]) - 1.0, 0.0)  # past corner k-1's apex
-    changed = float(student.memory.brake_late_m[0, k])
-    assert changed < before
-    student._section_before_s[0] = 10.0
-    student._lap_time[0] = 10.0
-    student._learn(0, 0)  # corner k not yet driven: nothing judged, the change stands
-    rate = p.learning_rate  # (heard in corner k-1, so corner k learns at the plain rate)
-    assert student.memory.brake_late_m[0, k] == pytest.approx(changed * (1.0 - rate))
-    for sec in (k, k + 1):
-        student._track_trials(np.array([sec]))
-    student._lap_time[0] = 10.0
-    student._lap_time[0, k] = 10.0 + slower_s
-    now = float(student.memory.brake_late_m[0, k])
-    student._learn(0, 1)
-    dropped = (1.0 - p.retention) if kept else 1.0
-    expected = (now - dropped * (changed - before)) * (1.0 - rate)
-    assert student.memory.brake_late_m[0, k] == pytest.approx(expected)
-
-
-def test_a_lateral_instruction_is_remembered_where_it_was_heard_and_driven_from_the_car(
-        setup) -> None:
-    """stay_left heard at one station and acted on 25 m on: the remembered line moves left
-    about the station where it was heard (from 60 m before it to 120 m after), this lap only
-    from the car on; a student far off its own line remembers nothing of it."""
-    track, params, line = setup
-    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
-    student = HumanDriver(track, line, params, [p], seed=0)
-    ds = student._ds
-    heard, acted = 700.0, 725.0
-    i_acted = int(acted / ds)
-    on_line = float(student._intended[0, i_acted])
-    before = student._intended[0].copy()
-    student._act_on(0, "stay_left", acted, 10.0, heard_s_m=heard, n_m=on_line)
-    at = lambda x: int(round(x / ds))  # noqa: E731
-    shift = student.shift_m[0]
-    assert shift[at(heard)] == pytest.approx(0.6, abs=0.01)  # remembered where it was heard
-    assert shift[at(heard - 60.0)] < 0.01 and shift[at(heard + 120.0)] < 0.01
-    moved = student._intended[0] - before
-    assert abs(moved[at(acted)]) < 0.01 and abs(moved[at(heard)]) < 0.01  # not under the car
-    assert moved[at(heard + 60.0)] > 0.5  # ahead of the car, at once
-    far = HumanDriver(track, line, params, [p], seed=0)
-    far._act_on(0, "stay_left", acted, 10.0, heard_s_m=heard, n_m=on_line + 3.0)
-    assert not far.shift_m.any()
-
-
-def test_turn_moves_the_turn_in_towards_where_it_was_acted_on(setup) -> None:
-    """Acting on turn 10 m before its own turn-in, a student turns in up to 3 m earlier;
-    acting on it past its own turn-in, it moves nothing."""
-    track, params, line = setup
-    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
-    student = HumanDriver(track, line, params, [p], seed=0)
-    c = student.corners
-    k = 2
-    student.memory.turn_early_m[0, k] = 0.0
-    turn_in = float(c.turn_in_s_m[k])
-    student._act_on(0, "turn", turn_in - 10.0, 1.0)
-    assert student.memory.turn_early_m[0, k] == pytest.approx(3.0)
-    student._act_on(0, "turn", turn_in + 5.0, 5.0)  # its turn-in is now 3 m before the line's
-    assert student.memory.turn_early_m[0, k] == pytest.approx(3.0)
+    s_m = 700.0
+    on_line = float(student._intended[0, int(s_m / student._ds)])
+    known = student.knowledge[0].technique.copy()
+    student._act_on(0, "stay_left", s_m, 10.0, n_m=on_line + 3.0)
+    np.testing.assert_array_equal(student.knowledge[0].technique, known)
+    student._act_on(0, "stay_left", s_m, 12.0, n_m=on_line)
+    assert (student.knowledge[0].technique[:, DIM["bias_m"]] > known[:, DIM["bias_m"]]).any()
