@@ -1,32 +1,36 @@
 """Human-proxy drivers: students with human limits who drive the simulator's car, hear a coach and learn over laps.
 
-Each car of a batch is one student with its own ``DriverProfile``. What a student decides is its
-own: the line it intends (the racing line, closer to the middle of the road by its own share,
-plus a lateral bias of its own per corner), the speed it dares (the share of the racing line's
-cornering grip it uses, on its own line's curvature, slowing mostly before it turns in), its
-braking point (misjudged per corner by its own error) and its turn-in. How it gets the car there
-is a preview controller of the road ahead, as driver models since MacAdam's optimal preview
-control are: the expert's NMPC machinery (``drivers.expert``) tracking the student's own line
-and speed over its 1.8 s preview, re-planned ten times a second (a person's rate, not a
-computer's), from what the student saw a reaction time ago carried forward by its own
-expectation. Its hands and feet lag the plan (first-order lags) and are noisy (Ornstein-Uhlenbeck
-motor noise on the steering and the pedals).
+Each car of a batch is one student with its own ``DriverProfile``. What it means to do at each
+corner is its technique (``drivers.learning``: braking point, grip share, turn-in, lateral bias,
+throttle point, each in its own units, with its own uncertainty about each); what it drives on a
+lap is that plus a trial of its own. From the technique it plans the line it intends (the racing
+line's shape, closer to the middle of the road by its own share, turned in earlier or later by its
+turn-in, moved sideways by its bias per corner, changing lanes on the straights), the speed it
+dares (its grip share of the line's cornering grip on its own line's curvature, slowing mostly
+before it turns in, braking at its own braking point, accelerating from its own throttle point).
+How it gets the car there is a preview controller of the road ahead, as driver models since
+MacAdam's optimal preview control are: the expert's NMPC machinery (``drivers.expert``) tracking
+the student's own line and speed over its 1.8 s preview, re-planned ten times a second (a
+person's rate, not a computer's), from what the student saw a reaction time ago carried forward
+by its own expectation. Its hands and feet lag the plan (first-order lags) and are noisy
+(Ornstein-Uhlenbeck motor noise on the steering and the pedals).
+
+Novices start with the habits driving instruction describes: they brake early, turn in early and
+get on the throttle late (by their own spread, always that side), keep away from the edges, and
+now and then mean to enter a corner too fast. What a student learns after each lap it learns from
+what it perceived (``drivers.learning.learn``): its own lap time at the line, its offs (where,
+which side, under braking or once turned in), the corners it drove cleanly, what it tried and
+what it was told. It is never given the racing line's times, the expert, the sign of an error or
+its own hidden best technique.
 
 An instruction it hears (``coach.instructions``) is acted on after a latency, with a probability
-(compliance), by changing the student's own state, never by copying anyone's controls:
-``stay_left`` / ``stay_right`` move its intended line sideways about where it heard it (from the
-car on at once, the rest from the next lap; not while it is far off its own line, getting back
-to it); ``brake`` moves its braking point earlier and ``accelerate`` its grip share up, for the
-corner ahead at once and for the corner it is in from the next lap; ``turn`` moves its turn-in
-earlier, towards where it acted on it, if it had not turned in yet. Each change is bounded by
-the student's own range; for a moment it also brakes or pushes a little more. What a student
-chooses in each corner is remembered and updated after every lap from its own outcome (wheels
-off, time lost against the line) along an exponential practice curve. A change an instruction
-made is a trial: once its corner has been driven with it, it is kept (by the student's retention
-share) if that corner stayed on the track and was no slower than the lap before, and dropped
-otherwise; a kept lateral shift blurs into the student's line and fades as its own practice takes
-over; a corner where it heard something learns at twice its rate. The student does not know
-whether it is coached: any effect of coaching comes out of this mechanism alone.
+(compliance): the word names a dimension of its technique and a direction, the place names the
+corner (``drivers.learning.hear``); the change is its uncertainty times its trust in the coach, a
+fast explicit part that fades lap by lap and a consolidated share that stays. A corner ahead is
+driven the new way at once, the corner it is in from the next lap; no pedal or steering is
+overridden. Listening costs a moment's attention (it sees the car a little later for a second),
+whatever was said. The student does not know whether it is coached: any effect of coaching comes
+out of this mechanism alone.
 
 Planning (intended line and speed target along the lap) is vectorised over the batch; the motor
 program plans one car at a time, on one compiled solver shared by the batch.
@@ -109,12 +113,12 @@ _RANGES: dict[str, tuple[float, float]] = {
     "line_bias_sd_m": (0.0, 3.0),
     "track_use": (0.3, 1.0),
     "slow_in": (0.0, 1.0),
-    "consistency_sd": (0.0, 0.1),
     "learning_rate": (0.0, 1.0),
     "compliance": (0.0, 1.0),
     "instruction_latency_s": (0.1, 3.0),
     "instruction_gain": (0.0, 3.0),
     "retention": (0.0, 1.0),
+    "throttle_late_sd_m": (0.0, 40.0),
 }
 
 
@@ -132,21 +136,28 @@ class DriverProfile:
       pedal_lag_s: time constant of its pedal work.
       grip_fraction: share of the racing line's cornering grip (lateral acceleration) it dares to
         use at first.
-      grip_ceiling: the share practice can bring it to.
+      grip_ceiling: the share it thinks it may reach: its first uncertainty about its grip share
+        is the gap to it (plus ``UNSURE_GRIP``).
       brake_decel_mps2: the deceleration it dares to brake with.
-      brake_point_sd_m: spread of its braking-point error per corner (positive: late).
-      turn_in_sd_m: spread of its turn-in error per corner (positive: early).
+      brake_point_sd_m: spread of its braking point per corner (a novice's early: always
+        early, by this spread).
+      turn_in_sd_m: spread of its turn-in per corner (always early, by this spread).
       line_bias_sd_m: spread of its lateral bias from the racing line per corner (positive: left).
       slow_in: how much of its slowing for a corner it does before turning in (1: all of it, the
         apex speed from turn-in on; 0: the line's trail braking).
       track_use: share of the racing line's offset from the centre line that its own line takes
         (below 1: it keeps away from the edges).
-      consistency_sd: lap-to-lap spread of the grip share it uses.
-      learning_rate: share of the gap to its ceiling (and of its errors) it closes per lap.
-      compliance: probability that it acts on an instruction it hears.
+      learning_rate: the share of its uncertainty about a corner that a clean pass takes away
+        (familiarity: how fast it grows sure, and so how fast its trials narrow).
+      compliance: probability that it acts on an instruction it hears, and its first trust in
+        the coach.
       instruction_latency_s: time from hearing an instruction to acting on it.
-      instruction_gain: size of its response to an instruction (1: the nominal response).
-      retention: share of an instruction's change it keeps at the end of the lap.
+      instruction_gain: how far an instruction moves the dimension it names, in units of its
+        uncertainty about it, at full trust.
+      retention: share of an instruction's change it keeps for good (the rest fades lap by
+        lap).
+      throttle_late_sd_m: spread of how long past the apex it waits before it accelerates (a
+        novice's late throttle: always late, by its own spread per corner).
     """
 
     name: str = "custom"
@@ -164,12 +175,12 @@ class DriverProfile:
     line_bias_sd_m: float = 0.8
     track_use: float = 0.85
     slow_in: float = 0.6
-    consistency_sd: float = 0.02
     learning_rate: float = 0.15
     compliance: float = 0.8
     instruction_latency_s: float = 0.6
     instruction_gain: float = 1.0
     retention: float = 0.7
+    throttle_late_sd_m: float = 8.0
 
     def validate(self) -> DriverProfile:
         """The profile itself; a value out of range is a ``ProfileError`` naming it."""
@@ -189,20 +200,20 @@ PROFILES: dict[str, DriverProfile] = {
         name="novice", reaction_s=0.22, steer_noise_rad=0.003, pedal_noise=0.03,
         steer_lag_s=0.05, pedal_lag_s=0.07, grip_fraction=0.88, grip_ceiling=0.94,
         brake_decel_mps2=8.0, brake_point_sd_m=8.0, turn_in_sd_m=4.0, line_bias_sd_m=0.7,
-        track_use=0.9, slow_in=0.45, consistency_sd=0.02, learning_rate=0.12,
-        compliance=0.75, instruction_latency_s=0.8),
+        track_use=0.9, slow_in=0.45, learning_rate=0.12,
+        compliance=0.75, instruction_latency_s=0.8, throttle_late_sd_m=15.0),
     "intermediate": DriverProfile(
         name="intermediate", reaction_s=0.18, steer_noise_rad=0.002, pedal_noise=0.02,
         steer_lag_s=0.04, pedal_lag_s=0.06, grip_fraction=0.94, grip_ceiling=0.97,
         brake_decel_mps2=9.0, brake_point_sd_m=3.0, turn_in_sd_m=2.0, line_bias_sd_m=0.3,
-        track_use=0.97, slow_in=0.3, consistency_sd=0.01, learning_rate=0.15, compliance=0.8,
-        instruction_latency_s=0.6),
+        track_use=0.97, slow_in=0.3, learning_rate=0.15, compliance=0.8,
+        instruction_latency_s=0.6, throttle_late_sd_m=5.0),
     "advanced": DriverProfile(
         name="advanced", reaction_s=0.15, steer_noise_rad=0.001, pedal_noise=0.01,
         steer_lag_s=0.03, pedal_lag_s=0.05, grip_fraction=0.97, grip_ceiling=1.0,
         brake_decel_mps2=9.5, brake_point_sd_m=1.5, turn_in_sd_m=1.0, line_bias_sd_m=0.15,
-        track_use=1.0, slow_in=0.1, consistency_sd=0.005, learning_rate=0.2, compliance=0.85,
-        instruction_latency_s=0.5),
+        track_use=1.0, slow_in=0.1, learning_rate=0.2, compliance=0.85,
+        instruction_latency_s=0.5, throttle_late_sd_m=2.0),
 }
 
 
@@ -265,12 +276,14 @@ class Memory:
       grip: share of the line's cornering grip it uses.
       brake_late_m: how much later than its own braking curve it brakes (negative: earlier).
       turn_early_m: how much earlier than the racing line it turns in (negative: later).
+      throttle_late_m: how far past the apex it waits before it accelerates.
     """
 
     bias_m: np.ndarray
     grip: np.ndarray
     brake_late_m: np.ndarray
     turn_early_m: np.ndarray
+    throttle_late_m: np.ndarray
 
 
 @dataclass
@@ -351,6 +364,7 @@ class HumanDriver(Student):
         # where in each section the braking zone is (from the braking point to the apex)
         to_apex = self.corners.ahead_m(self._s, self.corners.apex_s_m)
         self._braking_zone = to_apex >= 0.0
+        self._past_apex_m = np.where(self._braking_zone, np.inf, -to_apex)  # inf: not past it
         # the corner each station's braking is for: its own from the braking point to the apex,
         # the next one over the approach to that one's braking point (-1: none)
         nxt = (self._section + 1) % self.corners.count
@@ -374,17 +388,20 @@ class HumanDriver(Student):
         # personal errors per corner, within two spreads (a 4-sigma bias is not a style)
         # what each student knows (drivers.learning), from its habits; what it drives each lap
         # is that plus its own trial
-        draws = np.clip(np.array([r.standard_normal((3, k)) for r in self._lap_rng]), -2, 2)
+        draws = np.clip(np.array([r.standard_normal((4, k)) for r in self._lap_rng]), -2, 2)
         fast = np.array([r.uniform(size=k) < FAST_ENTRY_SHARE for r in self._lap_rng])
         p = self.p
         technique = np.stack([
             -np.abs(draws[:, 0]) * p["brake_point_sd_m"][:, None],  # early braking
             p["grip_fraction"][:, None] + fast * FAST_ENTRY_GRIP,
             np.abs(draws[:, 1]) * p["turn_in_sd_m"][:, None],  # early turn-in
-            draws[:, 2] * p["line_bias_sd_m"][:, None]], axis=2)  # [cars, corners, dims]
+            draws[:, 2] * p["line_bias_sd_m"][:, None],
+            np.abs(draws[:, 3]) * p["throttle_late_sd_m"][:, None]],  # late throttle
+            axis=2)  # [cars, corners, dims]
         sd = np.repeat(np.stack([p["brake_point_sd_m"],
                                  p["grip_ceiling"] - p["grip_fraction"] + UNSURE_GRIP,
-                                 p["turn_in_sd_m"], p["line_bias_sd_m"]], axis=1)[:, None],
+                                 p["turn_in_sd_m"], p["line_bias_sd_m"],
+                                 p["throttle_late_sd_m"]], axis=1)[:, None],
                        k, axis=1)
         self.params = [LearningParams(familiarity=float(p["learning_rate"][i]),
                                       told_step=float(p["instruction_gain"][i]),
@@ -396,7 +413,7 @@ class HumanDriver(Student):
                           for i in range(self.n)]
         self._tried = np.array([explore(self.knowledge[i], self.params[i], self._lap_rng[i])
                                 for i in range(self.n)])
-        self.memory = Memory(*(np.zeros((self.n, k)) for _ in range(4)))
+        self.memory = Memory(*(np.zeros((self.n, k)) for _ in range(5)))
         for car in range(self.n):
             self._drive_as_known(car)
         # the motor program: one preview controller per student on one compiled solver
@@ -520,11 +537,14 @@ class HumanDriver(Student):
         # forward pass: out of a slower corner the car gathers speed no faster than it does on
         # the racing line (where that accelerates, the powertrain's most), then the backward
         # pass at the deceleration the student dares (each twice round: the lap is closed)
-        two_ds_up = 2.0 * self._ds * self._accel_line
+        # its throttle point: it holds its speed from the apex until ``throttle_late_m`` past
+        # it before it accelerates
+        waiting = self._past_apex_m[None, :] < self.memory.throttle_late_m[cars][:, sec]
+        two_ds_up = np.where(waiting, 0.0, 2.0 * self._ds * self._accel_line[None, :])
         for _ in range(2):
             prev = v[:, -1].copy()
             for i in range(self._s.size):
-                v[:, i] = np.minimum(v[:, i], np.sqrt(prev * prev + two_ds_up[i - 1]))
+                v[:, i] = np.minimum(v[:, i], np.sqrt(prev * prev + two_ds_up[:, i - 1]))
                 prev = v[:, i]
         two_ds_a = 2.0 * self._ds * decel
         for _ in range(2):

@@ -35,22 +35,26 @@ import numpy as np
 
 # the technique's dimensions per corner, in the units their names carry; their order is the last
 # axis of every [corners, dims] array
-TECHNIQUE: tuple[str, ...] = ("brake_late_m", "grip", "turn_early_m", "bias_m")
+TECHNIQUE: tuple[str, ...] = ("brake_late_m", "grip", "turn_early_m", "bias_m", "throttle_late_m")
 DIM = {name: i for i, name in enumerate(TECHNIQUE)}
 # toward caution, per dimension, by where in the corner it went off (what driving instruction
 # teaches of an off): under braking (before its turn-in), an earlier braking point and less
-# grip; once turned in (running wide), less grip and a later turn-in. Not its line's side: a
+# grip; once turned in (running wide), less grip, a later turn-in and a later throttle. Not its line's side: a
 # student that spun under braking into Thunderhill's corner 6 left the road to the left, moved
 # its line right, swerved more under braking and spun again, lap after lap (the side of an off
 # after a spin says nothing about the line)
-CAUTION_ENTRY = np.array([-1.0, -1.0, 0.0, 0.0])
-CAUTION_EXIT = np.array([0.0, -1.0, -1.0, 0.0])
-# where it stayed on, what it dares more of: a later braking point, more grip
-DARE = np.array([1.0, 1.0, 0.0, 0.0])
+CAUTION_ENTRY = np.array([-1.0, -1.0, 0.0, 0.0, 0.0])
+CAUTION_EXIT = np.array([0.0, -1.0, -1.0, 0.0, 1.0])
+# where it stayed on, what it dares more of: a later braking point, more grip, the throttle
+# sooner
+DARE = np.array([1.0, 1.0, 0.0, 0.0, -1.0])
 # what each word says: the dimension it names and the direction it asks for
 MEANING: dict[str, tuple[str, float]] = {
     "brake": ("brake_late_m", -1.0),  # brake earlier
-    "accelerate": ("grip", 1.0),  # carry more speed, get on the power
+    # get on the power (sooner): the oracle says it past the apex when slower than the line and
+    # not at full throttle. Not "more grip": told it about a dozen times a lap, students pushed
+    # their grip share to the line's and went off (the line's grip is the car's, not theirs)
+    "accelerate": ("throttle_late_m", -1.0),
     "stay_left": ("bias_m", 1.0),
     "stay_right": ("bias_m", -1.0),
     "turn": ("turn_early_m", 1.0),  # turn in (earlier)

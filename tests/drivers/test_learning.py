@@ -14,8 +14,8 @@ P = LearningParams()
 
 def _knowledge(**kw) -> Knowledge:
     base = dict(technique=np.zeros((CORNERS, len(TECHNIQUE))),
-                sd=np.tile([4.0, 0.03, 2.0, 0.5], (CORNERS, 1)),
-                floor_sd=np.tile([1.0, 0.005, 0.5, 0.1], (CORNERS, 1)),
+                sd=np.tile([4.0, 0.03, 2.0, 0.5, 6.0], (CORNERS, 1)),
+                floor_sd=np.tile([1.0, 0.005, 0.5, 0.1, 1.5], (CORNERS, 1)),
                 explicit=np.zeros((CORNERS, len(TECHNIQUE))), trust=0.6, baseline_s=100.0)
     base.update(kw)
     return Knowledge(**base)
@@ -47,7 +47,7 @@ def test_a_faster_lap_keeps_what_it_tried_and_a_slower_one_takes_it_back() -> No
 
 
 def test_an_off_is_blamed_by_uncertainty_toward_caution() -> None:
-    sd = np.tile([4.0, 0.03, 2.0, 0.5], (CORNERS, 1))
+    sd = np.tile([4.0, 0.03, 2.0, 0.5, 6.0], (CORNERS, 1))
     sd[2, DIM["brake_late_m"]] = 8.0  # least sure of its braking point in corner 2
     after = learn(_knowledge(sd=sd), _seen(off_side=(0, 0, 1), passed=(True,) * 3),
                   LearningParams(dare_step=0.0), _rng())
@@ -93,7 +93,8 @@ def test_an_instruction_moves_what_its_word_names_by_uncertainty_and_trust() -> 
     assert hear(sure, Heard(1, "brake"), P).technique[1, d] == \
         pytest.approx(told.technique[1, d] / 4)
     for word, (name, sign) in (("stay_left", ("bias_m", 1)), ("stay_right", ("bias_m", -1)),
-                               ("accelerate", ("grip", 1)), ("turn", ("turn_early_m", 1))):
+                               ("accelerate", ("throttle_late_m", -1)),
+                               ("turn", ("turn_early_m", 1))):
         moved = hear(k, Heard(0, word), P).technique[0, DIM[name]]
         assert np.sign(moved) == sign, word
 
