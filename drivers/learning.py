@@ -17,8 +17,9 @@ less). After the lap it knows what it tried, and it perceives:
   dares a little more (more grip, a later braking point), which is how an uncoached student gets
   faster until an off pushes it back;
 - what it was told (``Heard``): the word names a dimension and a direction, the place it was
-  heard names the corner. The student moves that dimension by its own uncertainty times its
-  trust in the coach (a sure student moves less, a distrustful one barely), grows surer of it,
+  heard names the corner. The student updates its belief about that dimension as being told
+  which side its best value lies on by a coach it believes right with probability its trust
+  (``told_update``: a sure student moves less, one at even odds not at all), grows surer of it,
   and keeps a consolidated share for good while the rest fades lap by lap. Trust follows how
   the laps with advice went, as the student perceives them (noisily).
 
@@ -74,10 +75,8 @@ class LearningParams:
       caution_step: how far an off moves the blamed dimensions, in units of their uncertainty.
       dare_step: how far a clean pass moves what it dares, in units of its uncertainty.
       familiarity: the share of its uncertainty a clean pass takes away.
-      told_step: how far an instruction moves the named dimension, in units of its uncertainty,
-        at full trust.
-      told_sure: the share of its uncertainty about the named dimension an instruction takes
-        away.
+      told_step: the size of its response to an instruction against the belief update it
+        warrants (1: the update itself, ``hear``).
       consolidated: the share of an instruction's change it keeps for good.
       fade: the share of the rest that is still there after a lap.
       trust_rate: how far one lap with advice moves its trust, per unit of perceived credit.
@@ -92,7 +91,6 @@ class LearningParams:
     dare_step: float = 0.1
     familiarity: float = 0.1
     told_step: float = 1.0
-    told_sure: float = 0.3
     consolidated: float = 0.5
     fade: float = 0.5
     trust_rate: float = 0.1
@@ -159,17 +157,31 @@ def explore(knowledge: Knowledge, params: LearningParams, rng: np.random.Generat
     return params.explore * knowledge.sd * rng.standard_normal(knowledge.sd.shape)
 
 
+def told_update(trust: float) -> tuple[float, float]:
+    """What being told which side its best value lies on does to a student's normal belief about
+    it (mean its technique, spread its uncertainty), from a coach it believes right with
+    probability ``trust``: the step of its mean and the factor of its spread, in units of its
+    spread. The belief after it is the prior weighted ``trust`` on the side named and
+    ``1 - trust`` on the other; its mean moves ``(2 trust - 1) sqrt(2/pi)`` spreads, its variance
+    loses ``(2 trust - 1)^2 2/pi`` of itself. Below even odds it ignores the coach (a person who
+    distrusts advice does not do its opposite)."""
+    sure = max(2.0 * float(trust) - 1.0, 0.0)
+    return sure * float(np.sqrt(2.0 / np.pi)), float(np.sqrt(1.0 - sure * sure * 2.0 / np.pi))
+
+
 def hear(knowledge: Knowledge, heard: Heard, params: LearningParams) -> Knowledge:
     """An instruction acted on: the dimension and direction its word names, at the corner where
-    it was heard, moved by the student's uncertainty times its trust; it grows surer there."""
+    it was heard, updated as being told which side its best value lies on (``told_update``: by
+    its uncertainty and its trust in the coach); it grows surer there."""
     name, direction = MEANING[heard.category]
     k, d = heard.corner, DIM[name]
     technique, explicit, sd = (a.copy() for a in (knowledge.technique, knowledge.explicit,
                                                    knowledge.sd))
-    step = direction * knowledge.trust * params.told_step * sd[k, d]
+    step_sd, narrowed = told_update(knowledge.trust)
+    step = direction * params.told_step * step_sd * sd[k, d]
     technique[k, d] += step
     explicit[k, d] += step
-    sd[k, d] = max(sd[k, d] * (1.0 - params.told_sure), knowledge.floor_sd[k, d])
+    sd[k, d] = max(sd[k, d] * narrowed, knowledge.floor_sd[k, d])
     return replace(knowledge, technique=technique, explicit=explicit, sd=sd)
 
 

@@ -11,7 +11,8 @@ import pytest
 from coach.instructions import Instruction
 from drivers.human import (ATTENTION_S, PROFILES, DriverProfile, HumanDriver, ProfileError,
                            profile, sample_population)
-from drivers.learning import DIM, MEANING, Perception, learn
+from drivers.learning import DIM, MEANING, Heard, Perception, learn
+from drivers.learning import hear as heed
 from tracks.racing_line import read_raceline_csv, shipped_path
 from sim.driver import Driver
 from sim.run import drive
@@ -112,13 +113,16 @@ def test_stay_left_moves_its_line_left_and_brake_makes_it_brake_earlier(setup) -
     after = (t > 8.0) & (t < 14.0)
     shift = np.mean(left["n"][after, 0] - quiet["n"][after, 0])
     assert shift > 0.2  # left is positive
-    braked, _ = _run(setup, 30.0, {6.0: "brake"})
+    # told brake, it moves its braking point earlier by its uncertainty about it (times its
+    # trust, 1 here): a student unsure of it by 8 m
+    unsure, braked = (_run(setup, 30.0, script, brake_point_sd_m=8.0)[0]
+                      for script in ({}, {6.0: "brake"}))
 
     def first_braking(samples):
         on = np.flatnonzero((samples["brake"][:, 0] > 0.05) & (samples["t"][:, 0] > 6.0))
         return float(samples["s"][on[0], 0]) if on.size else np.inf
 
-    assert first_braking(braked) < first_braking(quiet) - 2.0
+    assert first_braking(braked) < first_braking(unsure) - 2.0
 
 
 @pytest.mark.slow
@@ -229,7 +233,10 @@ def test_an_instruction_moves_what_its_word_names_where_it_was_heard(setup) -> N
         name, sign = MEANING[category]
         d = DIM[name]
         change = after.technique - known.technique
-        assert change[corner, d] == pytest.approx(sign * known.trust * known.sd[corner, d])
+        expected = heed(known, Heard(corner, category), student.params[0])
+        assert change[corner, d] == pytest.approx(
+            expected.technique[corner, d] - known.technique[corner, d])
+        assert np.sign(change[corner, d]) == sign
         change[corner, d] = 0.0
         assert not change.any(), category
         assert after.sd[corner, d] < known.sd[corner, d]

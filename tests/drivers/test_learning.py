@@ -85,10 +85,18 @@ def test_an_instruction_moves_what_its_word_names_by_uncertainty_and_trust() -> 
     k = _knowledge()
     told = hear(k, Heard(1, "brake"), P)
     d = DIM["brake_late_m"]
-    assert told.technique[1, d] == pytest.approx(-P.told_step * k.trust * k.sd[1, d])
-    assert told.sd[1, d] == pytest.approx(k.sd[1, d] * (1 - P.told_sure))
+    # the belief update, sampled: the best value drawn from the student's belief, weighted by how
+    # likely the coach says "earlier" (right with probability trust) given it
+    rng = np.random.default_rng(0)
+    best = k.sd[1, d] * rng.standard_normal(400_000)
+    weight = np.where(best < 0.0, k.trust, 1.0 - k.trust)
+    mean = np.average(best, weights=weight)
+    spread = np.sqrt(np.average((best - mean) ** 2, weights=weight))
+    assert told.technique[1, d] == pytest.approx(mean, rel=0.02)
+    assert told.sd[1, d] == pytest.approx(spread, rel=0.01)
     assert np.count_nonzero(told.technique) == 1
-    assert hear(_knowledge(trust=0.0), Heard(1, "brake"), P).technique[1, d] == 0.0
+    for trust in (0.5, 0.3):  # at even odds or below, it ignores the coach
+        assert hear(_knowledge(trust=trust), Heard(1, "brake"), P).technique[1, d] == 0.0
     sure = _knowledge(sd=k.sd / 4)  # a sure student moves a quarter as far
     assert hear(sure, Heard(1, "brake"), P).technique[1, d] == \
         pytest.approx(told.technique[1, d] / 4)
