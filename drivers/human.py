@@ -39,7 +39,10 @@ program plans one car at a time, on one compiled solver shared by the batch.
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 
@@ -85,8 +88,6 @@ PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
 # sampled student's laps came out within 0.5 s and a plan cost 2.35 or 3.40 ms instead of 5.45,
 # but a student told stay_left moved its line 0.13 or 0.18 m in the 6 s after instead of more
 # than 0.2 (tests/drivers/test_human.py): the motor program followed its own changed line less
-FIELD_SKILL_SD = 0.25  # a sampled student's spread, field by field, about its own skill
-FIELD_SKILL_RANGE = (-0.4, 1.2)  # the skills a sampled field may take (0 novice, 1 intermediate)
 
 
 def _ease(x):
@@ -195,35 +196,118 @@ class DriverProfile:
         return self
 
 
-PROFILES: dict[str, DriverProfile] = {
-    "novice": DriverProfile(
-        name="novice", reaction_s=0.22, steer_noise_rad=0.003, pedal_noise=0.03,
-        steer_lag_s=0.05, pedal_lag_s=0.07, grip_fraction=0.88, grip_ceiling=0.94,
-        brake_decel_mps2=8.0, brake_point_sd_m=8.0, turn_in_sd_m=4.0, line_bias_sd_m=0.7,
-        track_use=0.9, slow_in=0.45, learning_rate=0.12,
-        compliance=0.75, instruction_latency_s=0.8, throttle_late_sd_m=15.0),
-    "intermediate": DriverProfile(
-        name="intermediate", reaction_s=0.18, steer_noise_rad=0.002, pedal_noise=0.02,
-        steer_lag_s=0.04, pedal_lag_s=0.06, grip_fraction=0.94, grip_ceiling=0.97,
-        brake_decel_mps2=9.0, brake_point_sd_m=3.0, turn_in_sd_m=2.0, line_bias_sd_m=0.3,
-        track_use=0.97, slow_in=0.3, learning_rate=0.15, compliance=0.8,
-        instruction_latency_s=0.6, throttle_late_sd_m=5.0),
-    "advanced": DriverProfile(
-        name="advanced", reaction_s=0.15, steer_noise_rad=0.001, pedal_noise=0.01,
-        steer_lag_s=0.03, pedal_lag_s=0.05, grip_fraction=0.97, grip_ceiling=1.0,
-        brake_decel_mps2=9.5, brake_point_sd_m=1.5, turn_in_sd_m=1.0, line_bias_sd_m=0.15,
-        track_use=1.0, slow_in=0.1, learning_rate=0.2, compliance=0.85,
-        instruction_latency_s=0.5, throttle_late_sd_m=2.0),
-}
+PROFILES_FILE = Path(str(resources.files("assets"))) / "drivers" / "profiles.toml"
+_POPULATION_KEYS = ("field_skill_sd", "field_skill_low", "field_skill_high")
+
+
+def _value(path: Path, key: str, entry) -> float:
+    value = entry.get("value") if isinstance(entry, dict) else entry
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ProfileError(f"{path}: {key}: not a number")
+    return float(value)
+
+
+def _profile_of(path: Path, where: str, table: dict, base: DriverProfile | None,
+                name: str) -> DriverProfile:
+    """One profile from a TOML table: its fields (``{ value, note }`` or a bare number), over
+    ``base``'s where it names one (every field otherwise)."""
+    fields = [f.name for f in dataclasses.fields(DriverProfile) if f.name != "name"]
+    for key in table:
+        if key not in fields:
+            raise ProfileError(f"{path}: {where}{key}: unknown field")
+    values = {}
+    for key in fields:
+        if key in table:
+            values[key] = _value(path, where + key, table[key])
+            lo, hi = _RANGES[key]
+            if not lo <= values[key] <= hi:
+                raise ProfileError(f"{path}: {where}{key} = {values[key]:g} is outside "
+                                   f"[{lo:g}, {hi:g}]")
+        elif base is not None:
+            values[key] = getattr(base, key)
+        else:
+            raise ProfileError(f"{path}: {where}{key}: missing field")
+    made = DriverProfile(name=name, **values)
+    if made.grip_ceiling < made.grip_fraction:
+        raise ProfileError(f"{path}: {where}grip_ceiling {made.grip_ceiling:g} is below "
+                           f"grip_fraction {made.grip_fraction:g}")
+    return made
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ProfileError(f"{path}: file not found") from None
+    except OSError as exc:
+        raise ProfileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ProfileError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_profiles(path: Path = PROFILES_FILE) -> tuple[dict[str, DriverProfile],
+                                                        dict[str, float]]:
+    """The named profiles (``[profiles.NAME]`` tables, every field given) and the population's
+    settings (``[population]``) of a profiles file; anything unknown, missing or out of range
+    is a ``ProfileError`` naming the file and field."""
+    path = Path(path)
+    doc = _read_toml(path)
+    for key in doc:
+        if key not in ("profiles", "population"):
+            raise ProfileError(f"{path}: {key}: unknown table")
+    tables = doc.get("profiles")
+    if not isinstance(tables, dict) or not tables:
+        raise ProfileError(f"{path}: profiles: missing table")
+    named = {name: _profile_of(path, f"profiles.{name}.", table, None, name)
+             for name, table in tables.items()}
+    population = doc.get("population", {})
+    for key in population:
+        if key not in _POPULATION_KEYS:
+            raise ProfileError(f"{path}: population.{key}: unknown field")
+    settings = {}
+    for key in _POPULATION_KEYS:
+        if key not in population:
+            raise ProfileError(f"{path}: population.{key}: missing field")
+        settings[key] = _value(path, f"population.{key}", population[key])
+    if not 0.0 <= settings["field_skill_sd"] <= 1.0:
+        raise ProfileError(f"{path}: population.field_skill_sd = "
+                           f"{settings['field_skill_sd']:g} is outside [0, 1]")
+    if settings["field_skill_low"] >= settings["field_skill_high"]:
+        raise ProfileError(f"{path}: population.field_skill_low is not below field_skill_high")
+    return named, settings
+
+
+def load_profile_file(path: Path) -> DriverProfile:
+    """One student's profile from a TOML file: ``name``, optionally ``base`` (a bundled
+    profile's name, whose fields it keeps where it names none), and its fields."""
+    path = Path(path)
+    doc = dict(_read_toml(path))
+    name = doc.pop("name", path.stem)
+    base_name = doc.pop("base", None)
+    if not isinstance(name, str):
+        raise ProfileError(f"{path}: name: not a string")
+    base = None
+    if base_name is not None:
+        if base_name not in PROFILES:
+            raise ProfileError(f"{path}: base: unknown profile {base_name!r}; known: "
+                               f"{', '.join(PROFILES)}")
+        base = PROFILES[base_name]
+    return _profile_of(path, "", doc, base, name)
+
+
+PROFILES, POPULATION = load_profiles()
 
 
 def profile(name: str) -> DriverProfile:
-    """A named profile; an unknown name is a ``ProfileError`` listing the known ones."""
+    """A named profile, or one read from a ``.toml`` file (``load_profile_file``); an unknown
+    name is a ``ProfileError`` listing the known ones."""
+    if str(name).endswith(".toml"):
+        return load_profile_file(Path(name))
     try:
         return PROFILES[name]
     except KeyError:
         raise ProfileError(f"unknown driver profile {name!r}; known: "
-                           f"{', '.join(PROFILES)}") from None
+                           f"{', '.join(PROFILES)} (or a .toml profile file)") from None
 
 
 def sample_population(n: int, seed: int, skill_range: tuple[float, float] = (0.0, 1.0),
@@ -231,14 +315,16 @@ def sample_population(n: int, seed: int, skill_range: tuple[float, float] = (0.0
     """``n`` students from novice (skill 0) to intermediate (skill 1), the paper's students.
 
     Each student has a skill; each of its fields is the novice-to-intermediate interpolation at
-    that skill moved by its own draw (a spread of ``FIELD_SKILL_SD`` in skill), so a student is
-    better at some things than others. The field's skill stays within ``FIELD_SKILL_RANGE``: a
+    that skill moved by its own draw (a spread of the profiles file's ``field_skill_sd`` in skill), so a student is
+    better at some things than others. The field's skill stays within ``field_skill_low`` to ``field_skill_high``: a
     student of the population never dares more of the car's grip than a little beyond the
     intermediate (a spread in proportion to the grip share itself put some above the racing
     line's, who then crashed once a lap). ``stratified`` draws one skill in each of ``n`` equal
     slices of the range, lowest first."""
     rng = np.random.default_rng([seed, 7])
     lo, hi = PROFILES["novice"], PROFILES["intermediate"]
+    spread = POPULATION["field_skill_sd"]
+    skill_range_of_field = (POPULATION["field_skill_low"], POPULATION["field_skill_high"])
     skills = rng.uniform(*skill_range, size=n)
     if stratified:
         # one skill in each of n equal slices of the range, lowest first (a paired study's
@@ -252,7 +338,7 @@ def sample_population(n: int, seed: int, skill_range: tuple[float, float] = (0.0
             if f.name == "name":
                 continue
             a, b = getattr(lo, f.name), getattr(hi, f.name)
-            at = float(np.clip(skill + FIELD_SKILL_SD * rng.standard_normal(), *FIELD_SKILL_RANGE))
+            at = float(np.clip(skill + spread * rng.standard_normal(), *skill_range_of_field))
             r_lo, r_hi = _RANGES[f.name]
             values[f.name] = float(np.clip(a + at * (b - a), r_lo, r_hi))
         values["grip_ceiling"] = max(values["grip_ceiling"], values["grip_fraction"])

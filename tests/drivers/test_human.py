@@ -4,13 +4,14 @@ way twice, instructions changing its own state the way they say, and its practic
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
 
 from coach.instructions import Instruction
-from drivers.human import (ATTENTION_S, PROFILES, DriverProfile, HumanDriver, ProfileError,
-                           profile, sample_population)
+from drivers.human import (ATTENTION_S, PROFILES, PROFILES_FILE, DriverProfile, HumanDriver,
+                           ProfileError, load_profiles, profile, sample_population)
 from drivers.learning import DIM, MEANING, Heard, Perception, learn
 from drivers.learning import hear as heed
 from tracks.racing_line import read_raceline_csv, shipped_path
@@ -37,6 +38,38 @@ def test_profiles_out_of_range_or_unknown_are_named() -> None:
         profile("pro")
     for p in PROFILES.values():
         p.validate()
+
+
+def test_the_profiles_file_gives_every_field_its_reasoning_and_a_bad_one_is_named(
+        tmp_path) -> None:
+    import tomllib
+
+    doc = tomllib.loads(PROFILES_FILE.read_text())
+    for name, table in doc["profiles"].items():
+        for key, entry in table.items():
+            assert entry["note"].strip(), f"{name}.{key} has no source or reasoning"
+    assert set(PROFILES) == {"novice", "intermediate", "advanced"}
+    good = tmp_path / "mine.toml"
+    good.write_text('name = "mine"\nbase = "novice"\nreaction_s = 0.3\n')
+    mine = profile(str(good))
+    assert mine.name == "mine" and mine.reaction_s == 0.3
+    assert mine.grip_fraction == PROFILES["novice"].grip_fraction
+    for text, message in [('base = "novice"\nreaktion_s = 0.3\n', "reaktion_s: unknown field"),
+                          ('base = "novice"\nreaction_s = 3.0\n',
+                           "reaction_s = 3 is outside [0.05, 0.6]"),
+                          ("reaction_s = 0.3\n", "missing field"),
+                          ('base = "pro"\n', "base: unknown profile"),
+                          ("reaction_s = [\n", "not valid TOML")]:
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        with pytest.raises(ProfileError, match=re.escape(message)) as error:
+            profile(str(bad))
+        assert str(bad) in str(error.value) and "\n" not in str(error.value)
+    broken = tmp_path / "profiles.toml"
+    broken.write_text(PROFILES_FILE.read_text().replace("track_use = { value = 0.9,",
+                                                        "track_use = { value = 1.9,"))
+    with pytest.raises(ProfileError, match=r"profiles.novice.track_use = 1.9 is outside"):
+        load_profiles(broken)
 
 
 def test_the_population_is_seeded_and_spans_novice_to_intermediate() -> None:
@@ -152,6 +185,7 @@ def test_a_coached_drive_logs_the_teachers_instructions(tmp_path, coach, source)
 @pytest.mark.parametrize("flag, value, message", [
     ("--profile", "pro", "unknown driver profile"), ("--coach", "shouty", "unknown coach"),
     ("--accuracy", "1.5", "accuracy = 1.5 is outside [0, 1]"),
+    ("--profile", "nowhere.toml", "nowhere.toml: file not found"),
     pytest.param("--coach", "model:nowhere", "not a coach checkpoint",
                  marks=pytest.mark.slow)])  # torch imported to look: the slow tier's
 def test_a_bad_profile_or_coach_is_named_and_writes_nothing(tmp_path, flag, value, message) -> None:
