@@ -692,7 +692,16 @@ class HumanDriver(Student):
         # the corner an instruction is about: this one until its apex, then the next (except
         # accelerate, which is about getting out of this one)
         k = (k_now + 1) % self.corners.count if past_apex and category != "accelerate" else k_now
-        told = Heard(k, category)
+        direction = None
+        if category == "turn":
+            # "turn" is "turn in here": later than it does if it heard it past its own turn-in
+            # point (its technique, which it knows), earlier if before it
+            where = s_m if heard_s_m is None or not np.isfinite(heard_s_m) else heard_s_m
+            own = self.corners.turn_in_s_m[k] - self.memory.turn_early_m[car, k]
+            half = self.track.length_m / 2
+            past = np.mod(where - own + half, self.track.length_m) - half
+            direction = -1.0 if past > 0.0 else 1.0
+        told = Heard(k, category, direction)
         self.knowledge[car] = heed(self.knowledge[car], told, self.params[car])
         self._lap_told[car].append(told)
         self._lap_heard[car, k_now] += 1

@@ -58,7 +58,8 @@ MEANING: dict[str, tuple[str, float]] = {
     "accelerate": ("throttle_late_m", -1.0),
     "stay_left": ("bias_m", 1.0),
     "stay_right": ("bias_m", -1.0),
-    "turn": ("turn_early_m", 1.0),  # turn in (earlier)
+    # turn in here: earlier or later by where it was heard against its own turn-in (Heard)
+    "turn": ("turn_early_m", 1.0),
 }
 
 
@@ -120,11 +121,14 @@ class Knowledge:
 
 @dataclass(frozen=True)
 class Heard:
-    """One instruction as the student took it: the corner it names (from where it was heard) and
-    the word."""
+    """One instruction as the student took it: the corner it names (from where it was heard),
+    the word, and the direction where the word's meaning leaves it to the place (``turn``: turn
+    in here, so earlier if heard before its own turn-in and later if after; None: the word's own
+    direction, ``MEANING``)."""
 
     corner: int
     category: str
+    direction: float | None = None
 
 
 @dataclass(frozen=True)
@@ -174,6 +178,8 @@ def hear(knowledge: Knowledge, heard: Heard, params: LearningParams) -> Knowledg
     it was heard, updated as being told which side its best value lies on (``told_update``: by
     its uncertainty and its trust in the coach); it grows surer there."""
     name, direction = MEANING[heard.category]
+    if heard.direction is not None:
+        direction = heard.direction
     k, d = heard.corner, DIM[name]
     technique, explicit, sd = (a.copy() for a in (knowledge.technique, knowledge.explicit,
                                                    knowledge.sd))

@@ -280,6 +280,27 @@ def test_an_instruction_moves_what_its_word_names_where_it_was_heard(setup) -> N
             assert driven == pytest.approx(after.technique[corner, d] + student._tried[0][corner, d])
 
 
+def test_turn_is_turn_in_here_earlier_or_later_by_where_it_was_heard(setup) -> None:
+    """Heard before its own turn-in point a student turns in earlier, heard past it later."""
+    track, params, line = setup
+    p = dataclasses.replace(profile("novice"), compliance=1.0)
+    for k in range(4):
+        student = HumanDriver(track, line, params, [p], seed=0)
+        c = student.corners
+        own = float(c.turn_in_s_m[k] - student.memory.turn_early_m[0, k])
+        if not c.brake_s_m[k] + 3.0 < own < c.apex_s_m[k] - 3.0:
+            continue
+        before = student.knowledge[0].technique[k, DIM["turn_early_m"]]
+        student._act_on(0, "turn", own + 2.0, 1.0, heard_s_m=own - 2.0)
+        assert student.knowledge[0].technique[k, DIM["turn_early_m"]] > before
+        student = HumanDriver(track, line, params, [p], seed=0)
+        student._act_on(0, "turn", own + 2.5, 1.0, heard_s_m=own + 2.0)
+        assert student.knowledge[0].technique[k, DIM["turn_early_m"]] < before
+        break
+    else:
+        pytest.fail("no corner whose own turn-in lies well inside its braking zone")
+
+
 def test_a_student_far_off_its_own_line_takes_nothing_from_stay_left(setup) -> None:
     """Sliding or off the road, where it is says nothing about where its line should be."""
     track, params, line = setup
