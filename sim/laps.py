@@ -70,6 +70,7 @@ class LapTimer:
     samples: np.ndarray = field(init=False)
     samples_out: np.ndarray = field(init=False)
     t_prev: np.ndarray = field(init=False)
+    furthest: np.ndarray = field(init=False)
     started: bool = field(init=False, default=False)
 
     def __post_init__(self) -> None:
@@ -81,6 +82,10 @@ class LapTimer:
         self.samples = np.zeros(n, dtype=np.int64)
         self.samples_out = np.zeros(n, dtype=np.int64)
         self.t_prev = np.zeros(n)
+        # the most laps' worth of distance each car has covered: a line crossed again after
+        # going back over it is not a lap (a student spun at Thunderhill's last corner, slid
+        # backwards over the line and drove on: a lap of 9.8 s)
+        self.furthest = np.zeros(n, dtype=np.int64)
 
     def update(self, t_s: np.ndarray, xy: np.ndarray, patch_xy: np.ndarray,
                valid: np.ndarray) -> tuple[TrackPosition, list[LapEvent]]:
@@ -109,8 +114,10 @@ class LapTimer:
             before = self.distance
             self.distance = before + step
             events = []
-            crossing = np.floor(self.distance / length) > np.floor(before / length)
-            crossing &= np.floor(self.distance / length) >= 1  # not the start line behind us
+            reached = np.floor(self.distance / length).astype(np.int64)
+            crossing = reached > np.maximum(self.furthest, np.floor(before / length))
+            crossing &= reached >= 1  # not the start line behind us
+            self.furthest = np.maximum(self.furthest, reached)
             for car in np.flatnonzero(crossing):  # a lap ends rarely: once per car per lap
                 line = np.floor(self.distance[car] / length) * length
                 frac = (line - before[car]) / max(self.distance[car] - before[car], 1e-9)

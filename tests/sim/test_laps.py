@@ -43,6 +43,24 @@ def test_no_lap_when_rolling_back_over_the_line() -> None:
     assert events == []
 
 
+def test_a_line_crossed_again_after_going_back_over_it_is_not_another_lap() -> None:
+    track = skidpad(60.0)
+    timer = LapTimer(track, 1)
+    events = []
+    length = track.length_m
+    # a lap, then back over the line (a spin), then on over it again, then a second lap
+    path = list(np.arange(0.0, length + 5.0, 2.0)) + [length + 2.0, length - 3.0, length - 6.0,
+                                                         length - 1.0, length + 4.0]
+    path += list(np.arange(length + 6.0, 2 * length + 3.0, 2.0))
+    for k, d in enumerate(path):
+        xy = track.to_xy(np.array([d % length]), np.zeros(1))
+        _, ev = timer.update(np.full(1, 0.1 * k), xy, np.repeat(xy[:, None], 4, axis=1),
+                             np.ones(1, bool))
+        events += ev
+    assert [e.lap for e in events] == [0, 1]
+    assert events[1].lap_time > 0.1 * length / 2.0 - 1.0
+
+
 def test_wheels_off_counts_patches_outside_the_edges() -> None:
     track = skidpad(60.0, width_m=12.0)
     timer = LapTimer(track, 1)
