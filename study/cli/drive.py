@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     load_vehicle(args.vehicle)  # a bad parameter file is named before anything is built
     extra = {}
     if args.driver == "human":
-        from drivers.human import ProfileError, profile
+        from drivers.profiles import ProfileError, profile
 
         try:
             student = profile(args.profile)

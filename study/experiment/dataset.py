@@ -82,7 +82,7 @@ def build_shard(cfg: DatasetConfig, index: int, directory: str | Path, line: str
     """Drive shard ``index``'s session (and, in shard 0 of a non-interactive set, the
     expert's), cut its windows and write the shard; returns its manifest entry. Deterministic
     per (cfg.seed, index)."""
-    from drivers.human import sample_population
+    from drivers.profiles import sample_population
     from sim.logs.reader import read_log
     from tracks.catalog import load_track
     from tracks.racing_line import read_raceline_csv

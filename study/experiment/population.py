@@ -1,6 +1,6 @@
 """Sampled student populations: their sessions driven and logged, one MCAP log per student.
 
-A population run samples ``students`` proxies (``drivers.human.sample_population``) with a seed,
+A population run samples ``students`` proxies (``drivers.profiles.sample_population``) with a seed,
 drives them on one track for ``laps`` laps from a standing start, taught by the oracle or by
 nobody, and logs each student's session as its own MCAP file (``logs/student_NNN.mcap``, its
 ``trackcoach.run`` metadata naming the student and its profile). The students are split over
@@ -80,7 +80,7 @@ POPULATION_CLAIM = Claim(record=CONFIG, key="", outputs=f"{LOGS}/*", what="popul
 def session_of(cfg: PopulationConfig, ids: list[int], directory: str | Path, line: str) -> Session:
     """The session of students ``ids`` of the population, driven together, each logged with its
     number and profile."""
-    from drivers.human import sample_population
+    from drivers.profiles import sample_population
 
     everyone = sample_population(cfg.students, cfg.seed, (cfg.skill_low, cfg.skill_high))
     profiles = [everyone[i] for i in ids]

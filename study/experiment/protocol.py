@@ -371,7 +371,7 @@ class Subject:
     id: int
     group: str
     condition: str
-    profile: object  # drivers.human.DriverProfile
+    profile: object  # drivers.profiles.DriverProfile
 
 
 def subjects(cfg: StudyConfig) -> list[Subject]:
@@ -379,7 +379,7 @@ def subjects(cfg: StudyConfig) -> list[Subject]:
     the study's seed and assigned to the groups by a random permutation (subject ``k`` is the
     ``k``-th sampled). Paired: sampled with stratified skills, each subject once per group (in
     the groups' order), the same profile in each."""
-    from drivers.human import sample_population
+    from drivers.profiles import sample_population
 
     skills = (cfg.skill_low, cfg.skill_high)
     if cfg.paired:

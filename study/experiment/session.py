@@ -36,7 +36,7 @@ from vehicles import DEFAULT_VEHICLE
 
 if TYPE_CHECKING:
     from coach.instructions import Teacher
-    from drivers.human import DriverProfile
+    from drivers.profiles import DriverProfile
     from sim.cars import Controls
     from sim.run import RunResult
     from tracks.geometry import Track

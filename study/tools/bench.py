@@ -260,7 +260,7 @@ def bench_students(students: int = 2, laps: int = 2, seed: int = 0) -> str:
     the laps completed."""
     import tempfile
 
-    from drivers.human import sample_population
+    from drivers.profiles import sample_population
     from study.experiment.session import Session, drive_session, resolve_line
 
     line = str(resolve_line(DEFAULT_TRACK, DEFAULT_VEHICLE))

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from coach.instructions import Instruction
-from drivers.human import (ATTENTION_S, PROFILES, PROFILES_FILE, DriverProfile, HumanDriver,
-                           ProfileError, load_profiles, profile, sample_population)
+from drivers.human import ATTENTION_S, HumanDriver
+from drivers.profiles import (PROFILES, PROFILES_FILE, DriverProfile, ProfileError,
+                              load_profiles, profile, sample_population)
 from drivers.learning import DIM, MEANING, Heard, Perception, learn
 from drivers.learning import hear as heed
 from tracks.racing_line import read_raceline_csv, shipped_path

@@ -94,7 +94,8 @@ def _beyond_edge_m(track, s) -> np.ndarray:
 def test_a_car_off_the_road_rejoins_and_drives_on(track, who, n_beyond_m, yaw_offset_rad,
                                                   speed_mps) -> None:
     from drivers.expert import ExpertDriver
-    from drivers.human import HumanDriver, profile
+    from drivers.human import HumanDriver
+    from drivers.profiles import profile
     from tracks.racing_line import read_raceline_csv, shipped_path
     from vehicles.params import load_vehicle
 

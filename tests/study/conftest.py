@@ -47,7 +47,7 @@ def tiny(tmp_path_factory):
 def short_logs(tmp_path_factory) -> list[Path]:
     """Two students' first 10 s from a standing start, taught by the oracle: logs as a study
     writes them, short enough for the quick tier."""
-    from drivers.human import profile
+    from drivers.profiles import profile
     from study.experiment.session import Session, drive_session, profile_metadata
 
     out = tmp_path_factory.mktemp("short")

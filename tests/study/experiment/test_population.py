@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drivers.human import sample_population
+from drivers.profiles import sample_population
 from sim.logs.reader import read_log
 from study.cli import main
 from study.analysis.population_summary import LapTable, histogram_lines, practice_curve

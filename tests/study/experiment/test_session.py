@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from drivers.human import profile
+from drivers.profiles import profile
 from sim.logs.reader import read_log
 from sim.logs.schema import TOPIC_LAP
 from study.experiment.session import (LAP_ALLOWANCE_S, Session, SessionError, drive_session,
