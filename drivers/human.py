@@ -25,10 +25,10 @@ its own hidden best technique.
 
 An instruction it hears (``coach.instructions``) is acted on after a latency, with a probability
 (compliance): the word names a dimension of its technique and a direction, the place names the
-corner (``drivers.learning.hear``); the change is its uncertainty times its trust in the coach, a
-fast explicit part that fades lap by lap and a consolidated share that stays. A corner ahead is
-driven the new way at once, the corner it is in from the next lap; no pedal or steering is
-overridden. Listening costs a moment's attention (it sees the car a little later for a second),
+corner (``drivers.learning.hear``); the change is a belief update, by its uncertainty and its
+trust in the coach, a fast explicit part that fades lap by lap and a consolidated share that
+stays. It drives the new way from just ahead of the car (its line and speed ease into it over
+``CHANGE_AHEAD_M``); no pedal or steering is overridden. Listening costs a moment's attention (it sees the car a little later for a second),
 whatever was said. The student does not know whether it is coached: any effect of coaching comes
 out of this mechanism alone.
 
@@ -82,6 +82,7 @@ BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the lin
 ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
 TURN_IN_RAMP_OUT_M = 30.0  # a turn-in error fades out over this much past the apex
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
+CHANGE_AHEAD_M = 30.0  # what it acts on eases into its line and speed over this far ahead
 # each re-plan runs the expert's solver iterations: with two or three (real-time iteration) a
 # sampled student's laps came out within 0.5 s and a plan cost 2.35 or 3.40 ms instead of 5.45,
 # but a student told stay_left moved its line 0.13 or 0.18 m in the 6 s after instead of more
@@ -333,10 +334,14 @@ class HumanDriver(Student):
         pad = np.concatenate([rows[:, -width:], rows, rows[:, :width]], axis=1)
         return np.array([np.convolve(r, kernel, mode="same") for r in pad])[:, width:-width]
 
-    def _plan(self, cars: np.ndarray) -> None:
-        """Each student's intended line and speed target along the lap from its memory."""
+    def _plan(self, cars: np.ndarray, from_s_m: np.ndarray | None = None) -> None:
+        """Each student's intended line and speed target along the lap from its memory; with
+        ``from_s_m`` (each car's station) the change eases in over ``CHANGE_AHEAD_M`` ahead of
+        the car (its line and speed do not jump where it is)."""
         if cars.size == 0:
             return
+        if from_s_m is not None:
+            old_n, old_v = self._intended[cars].copy(), self._v_target[cars].copy()
         sec = self._section
         b = self.memory.bias_m[cars]
         bias = b[:, sec] + self._lane_weight * (b[:, (sec + 1) % self.corners.count] - b[:, sec])
@@ -390,6 +395,12 @@ class HumanDriver(Student):
         shifted = np.mod(self._s[None, :] - late, self.track.length_m)
         idx = np.clip(np.round(shifted / self._ds).astype(int), 0, self._s.size - 1)
         self._v_target[cars] = np.take_along_axis(v, idx, axis=1)
+        if from_s_m is not None:
+            ahead = np.mod(self._s[None, :] - np.asarray(from_s_m)[:, None], self.track.length_m)
+            w = _ease(ahead / CHANGE_AHEAD_M)
+            self._intended[cars] = old_n + w * (self._intended[cars] - old_n)
+            self._v_target[cars] = old_v + w * (self._v_target[cars] - old_v)
+            curvature = self._path_curvature(self._intended[cars])
         # what its preview controller tracks: its line, the heading along it (less the racing
         # line's sideslip: the body points off the path by that), its speed, its rotation
         n = self._intended[cars]
@@ -453,11 +464,8 @@ class HumanDriver(Student):
         self._lap_heard[car, k_now] += 1
         self.acted.append((t_s, car, category))
         self._drive_as_known(car)
-        # a corner ahead is driven the new way now; in the corner it is in, the student cannot
-        # re-plan under its wheels (its line and speed would jump where it is): it drives that
-        # corner the new way from the next lap
-        if k != k_now:
-            self._plan(np.array([car]))
+        # driven the new way from just ahead of the car (its line and speed ease into it)
+        self._plan(np.array([car]), np.array([s_m]))
 
     # ------------------------------------------------------------------ learning
     def _learn(self, car: int, lap: int, lap_time_s: float) -> None:
