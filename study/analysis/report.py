@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from study.analysis.outcomes import LABELS, OUTCOMES, Trials
-from study.analysis.statistics import (POWER_CAP, Slope, compare, effect_slope, mean_interval,
-                                      paired_compare)
+from study.analysis.statistics import (POWER_CAP, Ordering, Slope, compare, effect_slope,
+                                      mean_interval, paired_compare, rank_correlation)
 from study.experiment.protocol import COACHED_PHASE, PHASES, StudyConfig
 from tracks.files import atomic_output, atomic_write_text
 
@@ -105,6 +105,27 @@ def slopes(cfg: StudyConfig, trials: Trials) -> dict[str, Slope]:
             d = _pick(training, _paired_rows(cfg, trials, g.name)) - _pick(training, control)
             out[g.name] = effect_slope(d, pace, seed=cfg.seed * 1000 + 7 * k)
     return out
+
+
+# how much a teacher's categories say of the student, for the ordering by accuracy: the oracle's
+# share kept, and nothing for a placebo at random moments
+PLACEBO_ACCURACY = 0.0
+
+
+def accuracy_order(cfg: StudyConfig, trials: Trials) -> tuple[list[str], list[float], Ordering]:
+    """Paired studies with three or more oracle accuracies and placebos: the groups, their
+    accuracies, and the rank correlation of accuracy with the training effect on the
+    normalised lap time (negative: the more accurate, the faster)."""
+    chosen = [(g.name, g.accuracy if g.condition == "oracle" else PLACEBO_ACCURACY)
+              for g in cfg.groups if g.name != cfg.control and g.gamma == 0.0
+              and g.condition in ("oracle", "random")]
+    control = _paired_rows(cfg, trials, cfg.control)
+    training = trials.window_means("lap_time", COACHED_PHASE)
+    effects = np.column_stack([_pick(training, _paired_rows(cfg, trials, name))
+                               - _pick(training, control) for name, _ in chosen]) \
+        if chosen else np.zeros((control.size, 0))
+    levels = np.array([a for _, a in chosen])
+    return [n for n, _ in chosen], list(levels), rank_correlation(effects, levels, cfg.seed)
 
 
 def figure(cfg: StudyConfig, trials: Trials, outcome: str, path: Path) -> None:
@@ -235,6 +256,18 @@ def _paired_tables(cfg: StudyConfig, trials: Trials, results: dict) -> list[Bloc
         "Each subject's paired difference in normalised lap time over training against its "
         "mean practice lap time under the control (s): a negative slope means the condition "
         "helps slower subjects more."))]
+    names, levels, order = accuracy_order(cfg, trials)
+    if len(set(levels)) >= 3:
+        out.append(Block("h2", "The training effect ordered by accuracy"))
+        out.append(Block("table", [
+            ["conditions (accuracy)", "subjects", "Spearman rho", "95% CI"],
+            [", ".join(f"{n} ({a:g})" for n, a in zip(names, levels)), str(order.n),
+             _num(order.rho, 2), f"[{_num(order.ci_low, 2)}, {_num(order.ci_high, 2)}]"]]))
+        out.append(Block("p", (
+            "Rank correlation of each condition's accuracy (the share of the oracle's categories "
+            f"kept; a placebo at random moments {PLACEBO_ACCURACY:g}) with its mean paired "
+            "difference in normalised lap time over training, bootstrapped over subjects: -1 "
+            "when every step up in accuracy makes the subjects faster.")))
     return out
 
 

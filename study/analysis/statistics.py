@@ -187,6 +187,48 @@ def effect_slope(difference: np.ndarray, pace_s: np.ndarray, seed: int = 0) -> S
     return Slope(int(d.size), float(_slope(x, d)), float(ci.low), float(ci.high))
 
 
+@dataclass(frozen=True)
+class Ordering:
+    """How conditions' paired effects follow a property of the conditions (their accuracy).
+
+    Attributes:
+      n: subjects with a value under every condition.
+      rho: Spearman's rank correlation of the property with the conditions' mean effects.
+      ci_low, ci_high: bootstrap 95% interval over subjects.
+    """
+
+    n: int
+    rho: float
+    ci_low: float
+    ci_high: float
+
+
+def rank_correlation(effects: np.ndarray, levels: np.ndarray, seed: int = 0) -> Ordering:
+    """Spearman's rank correlation between conditions' ``levels`` [conditions] and their mean
+    paired effects over subjects (``effects`` [subjects, conditions], NaN: missing; a subject
+    without every condition is left out), with a bootstrap interval over subjects."""
+    from scipy.stats import rankdata
+
+    effects = np.asarray(effects, dtype=float)
+    levels = np.asarray(levels, dtype=float)
+    e = effects[np.isfinite(effects).all(axis=1)]
+    if e.shape[0] < 3 or levels.size < 3 or np.ptp(levels) == 0.0:
+        return Ordering(int(e.shape[0]), math.nan, math.nan, math.nan)
+
+    def rho(means: np.ndarray) -> np.ndarray:  # means [draws, conditions]
+        a = rankdata(levels) - (levels.size + 1) / 2
+        r = rankdata(means, axis=1) - (levels.size + 1) / 2
+        spread = np.sqrt((r * r).sum(axis=1) * (a * a).sum())
+        return np.where(spread > 0, (r * a).sum(axis=1) / np.maximum(spread, 1e-300), np.nan)
+
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(0, e.shape[0], (BOOTSTRAP_RESAMPLES, e.shape[0]))
+    boot = rho(e[draws].mean(axis=1))
+    low, high = np.nanpercentile(boot, [100 * (1 - CONFIDENCE) / 2, 100 * (1 + CONFIDENCE) / 2])
+    return Ordering(int(e.shape[0]), float(rho(e.mean(axis=0)[None])[0]), float(low),
+                    float(high))
+
+
 def _difference(x, y, axis=-1):
     return np.mean(x, axis=axis) - np.mean(y, axis=axis)
 

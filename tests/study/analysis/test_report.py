@@ -144,6 +144,24 @@ def _paired_lap_s(subject: int, group: str, phase: str, lap: int) -> float:
     return pace * {"none": 1.0, "told": 1.0 - 0.01 - 0.005 * subject, "reversed": 1.02}[group]
 
 
+def _write_paired_logs(cfg, folder: Path, lap_s) -> list[Path]:
+    """One log per subject and condition, as the runner writes them, its laps ``lap_s``."""
+    logs = []
+    for s in subjects(cfg):
+        path = log_path(folder, s.id, s.group)
+        meta = {"track": "thunderhill_west", "vehicle": "lc500", "driver": "human",
+                "coach": s.condition, "seed": str(cfg.seed), "software_version": "test",
+                "subject": str(s.id), "group": s.group, "condition": s.condition,
+                "study_digest": cfg.digest(), "driver_profile": s.profile.name}
+        with LogWriter(path, meta) as log:
+            for lap, phase in enumerate(cfg.phase_of_lap()):
+                log.write(TOPIC_LAP, int((lap + 1) * 1e11), {
+                    "lap": lap, "lap_time": lap_s(s.id, s.group, phase, lap),
+                    "out_of_bounds_fraction": 0.0, "valid": True, "phase": phase})
+        logs.append(path)
+    return logs
+
+
 def test_a_paired_study_compares_each_subject_with_itself(tmp_path: Path) -> None:
     (tmp_path / "twins.toml").write_text(PAIRED)
     cfg = load_study(tmp_path / "twins.toml")
@@ -152,20 +170,7 @@ def test_a_paired_study_compares_each_subject_with_itself(tmp_path: Path) -> Non
     assert [(s.id, s.group) for s in people[:3]] == [(0, "none"), (0, "told"), (0, "reversed")]
     skills = [float(s.profile.name.rsplit("_", 1)[1]) for s in people[::3]]
     assert all(k / 8 <= x <= (k + 1) / 8 for k, x in enumerate(skills))  # one a stratum
-    logs = []
-    for s in people:
-        path = log_path(tmp_path, s.id, s.group)
-        meta = {"track": "thunderhill_west", "vehicle": "lc500", "driver": "human",
-                "coach": s.condition, "seed": str(cfg.seed), "software_version": "test",
-                "subject": str(s.id), "group": s.group, "condition": s.condition,
-                "study_digest": cfg.digest(), "driver_profile": s.profile.name}
-        with LogWriter(path, meta) as log:
-            for lap, phase in enumerate(cfg.phase_of_lap()):
-                log.write(TOPIC_LAP, int((lap + 1) * 1e11), {
-                    "lap": lap, "lap_time": _paired_lap_s(s.id, s.group, phase, lap),
-                    "out_of_bounds_fraction": 0.0, "valid": True, "phase": phase})
-        logs.append(path)
-    trials = read_trials(cfg, logs)
+    trials = read_trials(cfg, _write_paired_logs(cfg, tmp_path, _paired_lap_s))
     assert list(trials.subject[:3]) == [0, 0, 0] and list(trials.group[:3]) == \
         ["none", "told", "reversed"]
     md, results = write_report(cfg, trials, tmp_path / "report", software_version())
@@ -189,6 +194,40 @@ def test_a_paired_study_compares_each_subject_with_itself(tmp_path: Path) -> Non
     # 0.5% a number, about 1 s a number (the practice laps' noise moves each pace 0.3 s)
     assert slope.slope == pytest.approx(-0.005, rel=0.15)
     assert abs(slopes(cfg, trials)["reversed"].slope) < 0.01 * abs(slope.slope)  # alike
+
+
+ACCURACIES = PAIRED.split("[[groups]]")[0] + "".join(
+    f'[[groups]]\nname = "{name}"\ncondition = "{condition}"\n{extra}\n'
+    for name, condition, extra in [("none", "none", ""), ("oracle", "oracle", ""),
+                                   ("oracle75", "oracle", "accuracy = 0.75"),
+                                   ("oracle50", "oracle", "accuracy = 0.5"),
+                                   ("random", "random", "")])
+
+
+def test_the_report_orders_the_training_effect_by_accuracy(tmp_path: Path) -> None:
+    """Subjects 2% faster in training per unit of the oracle's accuracy (a placebo at random
+    moments: none), each with noise of its own per condition: the rank correlation is -1 and
+    its interval below 0."""
+    from study.analysis.report import accuracy_order
+
+    (tmp_path / "accuracy.toml").write_text(ACCURACIES)
+    cfg = load_study(tmp_path / "accuracy.toml")
+    accuracy = {"none": 0.0, "oracle": 1.0, "oracle75": 0.75, "oracle50": 0.5, "random": 0.0}
+
+    def lap_s(subject, group, phase, lap):
+        pace = BASE_S * (1.0 + 0.01 * subject)
+        if phase != "training":
+            return pace
+        noise = 0.002 * np.sin(3.0 * subject + 5.0 * len(group) + lap)
+        return pace * (1.0 - 0.02 * accuracy[group] + (noise if group != "none" else 0.0))
+
+    trials = read_trials(cfg, _write_paired_logs(cfg, tmp_path, lap_s))
+    names, levels, order = accuracy_order(cfg, trials)
+    assert names == ["oracle", "oracle75", "oracle50", "random"]
+    assert levels == [1.0, 0.75, 0.5, 0.0]
+    assert order.n == 8 and order.rho == pytest.approx(-1.0) and order.ci_high < 0
+    md, _ = write_report(cfg, trials, tmp_path / "report", software_version())
+    assert "The training effect ordered by accuracy" in md.read_text()
 
 
 @pytest.mark.parametrize("text, named", [

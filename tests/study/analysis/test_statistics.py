@@ -30,3 +30,24 @@ def test_statistics_against_known_values() -> None:
     trials = offsets[:, None] + rng.normal(0, 0.01, (16, 6)) + np.repeat([0.2, 0.0], 8)[:, None]
     effect, p = mixed_effects(trials, np.repeat([1.0, 0.0], 8))
     assert effect == pytest.approx(0.2, abs=0.06) and p < 0.01
+
+
+def test_the_rank_correlation_of_accuracy_with_the_effect_and_its_interval() -> None:
+    from study.analysis.statistics import rank_correlation
+
+    rng = np.random.default_rng(3)
+    levels = np.array([1.0, 0.75, 0.5, 0.0])
+    # every step up in accuracy a second faster, subject noise of 0.3 s: rho -1, sure of it
+    ordered = -levels[None, :] * 3.0 + 0.3 * rng.standard_normal((16, 4))
+    got = rank_correlation(ordered, levels, seed=1)
+    assert got.n == 16 and got.rho == pytest.approx(-1.0)
+    assert got.ci_high < 0.0
+    # no effect of accuracy at all: the interval holds 0
+    flat = rng.standard_normal((16, 4))
+    got = rank_correlation(flat, levels, seed=1)
+    assert got.ci_low < 0.0 < got.ci_high
+    # a subject missing a condition is left out; too few subjects or levels: no figure
+    ordered[0, 2] = np.nan
+    assert rank_correlation(ordered, levels).n == 15
+    assert np.isnan(rank_correlation(ordered[:2], levels).rho)
+    assert np.isnan(rank_correlation(ordered[:, :2], levels[:2]).rho)
