@@ -101,11 +101,12 @@ def _arrays(profiles: list[DriverProfile]) -> dict[str, np.ndarray]:
 
 @dataclass
 class Memory:
-    """What each student has chosen per corner, arrays [cars, corners].
+    """What each student drives this lap per corner, arrays [cars, corners]: its technique
+    (``drivers.learning.Knowledge``) plus its trial.
 
     Attributes:
       bias_m: its own lateral offset of its intended line from the racing line (positive
-        left; what it was told to move is ``HumanDriver.shift_m``, station by station).
+        left).
       grip: share of the line's cornering grip it uses.
       brake_late_m: how much later than its own braking curve it brakes (negative: earlier).
       turn_early_m: how much earlier than the racing line it turns in (negative: later).
