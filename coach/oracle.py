@@ -8,12 +8,14 @@ the vocabulary gets a score, about 1 for a clear error:
 - ``brake``: faster than the line from the braking point to the apex, or off the brake where the
   line brakes hard;
 - ``accelerate``: slower than the line past the apex or on a straight, and not at full throttle;
+  or slower than the line and on the brake where the line is not braking hard yet (braking
+  early);
 - ``stay_left`` / ``stay_right``: right / left of the line by more than a dead band, more so
   where the line matters (from the braking point through the apex);
 - ``turn``: at turn-in, turning less than the line does (the curvature of its path, yaw rate
   over speed: a student slower than the line rotates less on the line's own path, and is not
-  turning in late for it) while off the line, still where the line was (one on the line's
-  path that turns less is lagging it, not late).
+  turning in late for it) while outside the line, still where the line was (one on the line's
+  path that turns less is lagging it, not late; one inside it is not late either).
 
 The teacher also keeps a running estimate of each student's habitual errors (the same scores,
 averaged over about half a minute). ``gamma`` weighs that skill estimate against the immediate
@@ -49,7 +51,10 @@ CURVATURE_ERROR_PM = 0.003  # a path curvature short of the line's by this much 
 LATE_OFF_LINE_M = 0.25  # at turn-in, this far off the line makes a short curvature a late turn-in
 LINE_BRAKES_MPS2 = -3.0  # the line brakes hard below this deceleration
 APPROACH_S = 1.5  # the approach to a braking point, in time at the student's speed
-TURN_IN_WINDOW_S = (0.8, 0.4)  # turn-in: from this long before it to this long after
+# "turn" is "turn in here": said from the line's turn-in to this long after it, never before it
+# (said up to 0.8 s before it, students who had turned in early heard "turn in here" ahead of
+# their own turn-in and turned in earlier still, lap after lap)
+TURN_IN_WINDOW_S = (0.0, 0.4)
 BAR_LIMITS = (0.05, 20.0)  # the speaking bar stays within these scores
 
 
@@ -146,10 +151,14 @@ class OracleTeacher(Teacher):
         # turning less than the line (reversed: more)
         short = np.maximum(sign * (np.abs(kappa_line_all) - kappa_all * np.sign(kappa_line_all)),
                            0.0).mean(axis=0)
-        # how far off the line: a car that turns in late is still where the line was, off it
-        # (one on the line's path that turns less only lags it, and turning in earlier would
-        # move its whole corner off the line)
-        off_line = np.abs(n_all - self._at(self._n_line, s_all)).mean(axis=0)
+        # how far outside the line: a car that turns in late is still where the line was, on the
+        # corner's outside of it (one on the line's path that turns less only lags it; one
+        # inside it that turns less keeps away from the edge, and its line is a lateral matter:
+        # told "turn" there, students who turned in early and used too little of the road heard
+        # "turn in here" before their own turn-in, turned in earlier still, and lost 1.3 s a lap
+        # over five laps where they learnt nothing else)
+        outside = -np.sign(kappa_line_all) * (n_all - self._at(self._n_line, s_all))
+        off_line = np.maximum(sign * outside, 0.0).mean(axis=0)
         s, speed = s_all[-1], speed_all[-1]
         c = self.corners
         k = c.section(s)
@@ -169,8 +178,12 @@ class OracleTeacher(Teacher):
         out[INDEX["brake"]] = (braking_zone | approach) * (
             np.maximum(e_v, 0.0) / SPEED_ERROR_MPS
             + 0.5 * idle)
-        out[INDEX["accelerate"]] = (past_apex & ~approach) * (throttle.mean(axis=0) < 0.8) * \
-            np.maximum(-e_v, 0.0) / SPEED_ERROR_MPS
+        # on the brake, slower than the line, where the line is not braking hard yet: braking
+        # early (reversed: off the brake and faster than the line where the line brakes hard)
+        early = (braking_zone | approach) & (
+            (line_brakes & off_brake) if sign < 0 else (~line_brakes & ~off_brake)).all(axis=0)
+        out[INDEX["accelerate"]] = ((past_apex & ~approach) * (throttle.mean(axis=0) < 0.8)
+                                    + early) * np.maximum(-e_v, 0.0) / SPEED_ERROR_MPS
         where = np.where(braking_zone, 1.0, 0.5)  # the line matters most into a corner
         out[INDEX["stay_left"]] = where * np.maximum(-e_n - LATERAL_DEAD_BAND_M, 0.0) / \
             LATERAL_ERROR_M

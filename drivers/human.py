@@ -68,9 +68,13 @@ CURVATURE_SMOOTH_M = 10.0  # a line's curvature is judged over this length
 GRIP_FLOOR = 0.5
 RECOVERING_M = 1.5  # this far off its own line, a student is getting back to it, not placing it
 # each instruction costs attention, whatever it says: for this long the student sees the car
-# this much later (a second task: listening and deciding)
-ATTENTION_S = 1.0
-ATTENTION_DELAY_S = 0.1
+# this much later (a second task: listening and deciding). The psychological refractory period
+# measured in simulated driving (Levy, Pashler and Boer, Psychological Science 17(3), 2006):
+# brake reactions 174 ms slower with a concurrent auditory task at the same moment than 350 ms
+# apart. Held at its full size over the whole 350 ms (the measured slowing falls to nothing over
+# them): an upper bound of the cost
+ATTENTION_S = 0.35
+ATTENTION_DELAY_S = 0.174
 # a novice's habits, as driving instruction describes them: it brakes early and turns in early
 # (by its own spread, always that side), and now and then enters a corner too fast (a share of
 # its corners at this much more grip than it means to use: how offs happen)
@@ -82,6 +86,7 @@ BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the lin
 ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
 TURN_IN_RAMP_OUT_M = 30.0  # a turn-in error fades out over this much past the apex
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
+ON_BRAKE = 0.02  # its foot is on the brake above this pedal
 CHANGE_AHEAD_M = 30.0  # what it acts on eases into its line and speed over this far ahead
 # each re-plan runs the expert's solver iterations: with two or three (real-time iteration) a
 # sampled student's laps came out within 0.5 s and a plan cost 2.35 or 3.40 ms instead of 5.45,
@@ -126,6 +131,7 @@ class _Pending:
     car: int
     category: str
     heard_s_m: float  # the station where the student heard it
+    braking: bool = False  # its foot was on the brake when it heard it
 
 
 @dataclass
@@ -423,7 +429,8 @@ class HumanDriver(Student):
             if self._hear_rng[ins.car].uniform() < self.p["compliance"][ins.car]:
                 t = ins.t_s + self.p["instruction_latency_s"][ins.car]
                 where = float(self._seen[-1].position.s[ins.car]) if self._seen else np.nan
-                self._pending.append(_Pending(t, ins.car, ins.category, where))
+                self._pending.append(_Pending(t, ins.car, ins.category, where,
+                                              bool(self._brake[ins.car] > ON_BRAKE)))
 
     def _drive_as_known(self, car: int) -> None:
         """What student ``car`` drives: its technique plus its trial, within what a car allows
@@ -434,10 +441,12 @@ class HumanDriver(Student):
         self.memory.grip[car] = np.clip(self.memory.grip[car], GRIP_FLOOR, 1.05)
 
     def _act_on(self, car: int, category: str, s_m: float, t_s: float,
-                heard_s_m: float | None = None, n_m: float | None = None) -> None:
-        """Student ``car`` acts on an instruction at station ``s_m`` and offset ``n_m``: the
-        word names a dimension of its technique and a direction, where it is names the corner
-        (``drivers.learning.hear``). It costs a moment's attention whatever it says."""
+                heard_s_m: float | None = None, n_m: float | None = None,
+                braking: bool = False) -> None:
+        """Student ``car`` acts on an instruction at station ``s_m`` and offset ``n_m``, heard
+        at ``heard_s_m`` with its foot on the brake or not: the word names a dimension of its
+        technique and a direction, where it is names the corner (``drivers.learning.hear``). It
+        costs a moment's attention whatever it says."""
         self._attention_until[car] = t_s + ATTENTION_S
         if category in ("stay_left", "stay_right") and n_m is not None:
             # far off its own line it is busy getting back to it (off the road, or sliding):
@@ -450,6 +459,11 @@ class HumanDriver(Student):
         # the corner an instruction is about: this one until its apex, then the next (except
         # accelerate, which is about getting out of this one)
         k = (k_now + 1) % self.corners.count if past_apex and category != "accelerate" else k_now
+        if braking:
+            # on the brake it is about the corner it is braking for
+            where = s_m if heard_s_m is None or not np.isfinite(heard_s_m) else heard_s_m
+            i = int(np.mod(where, self.track.length_m) / self._ds) % self._s.size
+            k = int(self._braking_for[i]) if self._braking_for[i] >= 0 else k
         direction = None
         if category == "turn":
             # "turn" is "turn in here": later than it does if it heard it past its own turn-in
@@ -459,7 +473,7 @@ class HumanDriver(Student):
             half = self.track.length_m / 2
             past = np.mod(where - own + half, self.track.length_m) - half
             direction = -1.0 if past > 0.0 else 1.0
-        told = Heard(k, category, direction)
+        told = Heard(k, category, direction, braking)
         self.knowledge[car] = heed(self.knowledge[car], told, self.params[car])
         self._lap_told[car].append(told)
         self._lap_heard[car, k_now] += 1
@@ -565,7 +579,7 @@ class HumanDriver(Student):
         self._pending = [q for q in self._pending if q.t_s > t + 1e-9]
         for q in due:
             self._act_on(q.car, q.category, float(pos.s[q.car]), t, q.heard_s_m,
-                         float(pos.n[q.car]))
+                         float(pos.n[q.car]), q.braking)
 
         steer_cmd = np.zeros(self.n)
         throttle_cmd = np.zeros(self.n)
@@ -587,7 +601,7 @@ class HumanDriver(Student):
         self._brake += a_p * (brake_cmd - self._brake)
         steer = np.clip(self._steer + noise[0], -self.max_steer_rad, self.max_steer_rad)
         # a foot off a pedal does not tremble on it; one foot: on the brake, off the throttle
-        on_brake = self._brake > 0.02
+        on_brake = self._brake > ON_BRAKE
         throttle = np.where(on_brake | (self._throttle < 0.01), 0.0,
                             np.clip(self._throttle + noise[1], 0.0, 1.0))
         brake = np.where(on_brake, np.clip(self._brake + noise[2], 0.0, 1.0), 0.0)

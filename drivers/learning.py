@@ -54,13 +54,17 @@ MEANING: dict[str, tuple[str, float]] = {
     "brake": ("brake_late_m", -1.0),  # brake earlier
     # get on the power (sooner): the oracle says it past the apex when slower than the line and
     # not at full throttle. Not "more grip": told it about a dozen times a lap, students pushed
-    # their grip share to the line's and went off (the line's grip is the car's, not theirs)
+    # their grip share to the line's and went off (the line's grip is the car's, not theirs).
+    # Heard with its foot on the brake it means brake later (``ON_THE_BRAKE``)
     "accelerate": ("throttle_late_m", -1.0),
     "stay_left": ("bias_m", 1.0),
     "stay_right": ("bias_m", -1.0),
     # turn in here: earlier or later by where it was heard against its own turn-in (Heard)
     "turn": ("turn_early_m", 1.0),
 }
+
+# what a word means when the student heard it with its foot on the brake (it knows its own feet)
+ON_THE_BRAKE: dict[str, tuple[str, float]] = {"accelerate": ("brake_late_m", 1.0)}
 
 
 @dataclass(frozen=True)
@@ -122,13 +126,22 @@ class Knowledge:
 @dataclass(frozen=True)
 class Heard:
     """One instruction as the student took it: the corner it names (from where it was heard),
-    the word, and the direction where the word's meaning leaves it to the place (``turn``: turn
+    the word, the direction where the word's meaning leaves it to the place (``turn``: turn
     in here, so earlier if heard before its own turn-in and later if after; None: the word's own
-    direction, ``MEANING``)."""
+    direction, ``MEANING``), and whether it was on the brake when it heard it (``ON_THE_BRAKE``:
+    "accelerate" while braking is "brake later")."""
 
     corner: int
     category: str
     direction: float | None = None
+    braking: bool = False
+
+    @property
+    def meaning(self) -> tuple[str, float]:
+        """The dimension it names and the direction it asks for."""
+        name, direction = ON_THE_BRAKE.get(self.category, MEANING[self.category]) \
+            if self.braking else MEANING[self.category]
+        return name, direction if self.direction is None else self.direction
 
 
 @dataclass(frozen=True)
@@ -177,9 +190,7 @@ def hear(knowledge: Knowledge, heard: Heard, params: LearningParams) -> Knowledg
     """An instruction acted on: the dimension and direction its word names, at the corner where
     it was heard, updated as being told which side its best value lies on (``told_update``: by
     its uncertainty and its trust in the coach); it grows surer there."""
-    name, direction = MEANING[heard.category]
-    if heard.direction is not None:
-        direction = heard.direction
+    name, direction = heard.meaning
     k, d = heard.corner, DIM[name]
     technique, explicit, sd = (a.copy() for a in (knowledge.technique, knowledge.explicit,
                                                    knowledge.sd))

@@ -74,6 +74,35 @@ def test_a_student_too_fast_into_one_corner_is_told_to_brake_there(line) -> None
         assert into <= np.mod(apex_s - brake_s, length) or into >= length - 60.0
 
 
+def test_a_student_braking_early_is_told_to_accelerate_and_not_to_brake(line) -> None:
+    """On the brake and slower than the line where the line is not braking hard yet: the
+    oracle says accelerate there (for the student, "brake later"); the mirror says brake."""
+    from coach.controls import MirrorTeacher
+    from coach.instructions import INDEX
+
+    length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
+    oracle = OracleTeacher(line, length, 1)
+    mirror = MirrorTeacher(line, length, 1)
+    c = oracle.corners
+    told = []
+    for k in range(c.count):
+        brake_s = float(c.brake_s_m[k])
+        v_line = float(np.interp(brake_s, line.s_m, line.vx_mps, period=length))
+        # the half second up to 10 m before the line's braking point, braking, 4 m/s slower
+        s = np.mod(brake_s - 10.0 + np.arange(-int(JUDGE_S / DT), 1) * DT * v_line, length)
+        if np.any(np.interp(s, line.s_m, line.ax_mps2, period=length) < -3.0):
+            continue  # the line already brakes hard there
+        v = np.interp(s, line.s_m, line.vx_mps, period=length) - 4.0
+        n = np.interp(s, line.s_m, line.n_m, period=length)
+        r = v * np.interp(s, line.s_m, line.r_radps / line.vx_mps, period=length)
+        stretch = np.stack([s, n, v, r, np.zeros_like(s), np.full_like(s, 0.5)])[:, None, :]
+        scores = oracle.scores(stretch.transpose(2, 0, 1))[:, 0]
+        told.append(scores[INDEX["accelerate"]])
+        assert scores[INDEX["brake"]] == 0.0
+        assert int(np.argmax(mirror.scores(stretch.transpose(2, 0, 1))[:, 0])) == INDEX["brake"]
+    assert len(told) >= 4 and min(told) > 1.0
+
+
 @pytest.mark.slow
 def test_a_student_slow_out_of_the_corners_is_told_to_accelerate(line) -> None:
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
@@ -90,8 +119,10 @@ def test_a_student_slow_out_of_the_corners_is_told_to_accelerate(line) -> None:
 
 def test_turn_is_about_the_path_not_the_yaw_rate_of_a_slower_car(line) -> None:
     """At every turn-in, a student 15% slower on the line's own path rotates 15% less but is
-    not turning in late: its turn score is nil. One on the line's path 25 m late scores high;
-    one where the line is but turning as it did 25 m back only lags it, and scores nil."""
+    not turning in late: its turn score is nil. One a metre outside the line turning as the line
+    did 25 m back is late and scores high; the same a metre inside it keeps away from the edge
+    (a lateral matter, not its turn-in) and scores nil; one where the line is but turning as it
+    did 25 m back only lags it, and scores nil."""
     from coach.instructions import INDEX
 
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
@@ -118,14 +149,17 @@ def test_turn_is_about_the_path_not_the_yaw_rate_of_a_slower_car(line) -> None:
         s = np.mod(turn_in + 8.0 + np.arange(-int(JUDGE_S / DT), 1) * DT * v_line, length)
         v = np.interp(s, line.s_m, line.vx_mps, period=length)
         kappa_late = np.interp(s - 25.0, line.s_m, curvature, period=length)
-        n_late = np.interp(s - 25.0, line.s_m, line.n_m, period=length)  # still out wide
         n_on = np.interp(s, line.s_m, line.n_m, period=length)
-        stretch = np.stack([np.stack([s, s]), np.stack([n_late, n_on]), np.stack([v, v]),
-                            np.stack([v * kappa_late] * 2), np.full((2, s.size), 0.5),
-                            np.zeros((2, s.size))])
-        turn = teacher.scores(stretch.transpose(2, 0, 1))[INDEX["turn"]]
+        outward = -np.sign(np.interp(s, line.s_m, curvature, period=length))
+        stretch = np.stack([np.stack([s, s, s]),
+                            np.stack([n_on + outward, n_on - outward, n_on]),
+                            np.stack([v, v, v]), np.stack([v * kappa_late] * 3),
+                            np.full((3, s.size), 0.5), np.zeros((3, s.size))])
+        teacher3 = OracleTeacher(line, length, 3)
+        turn = teacher3.scores(stretch.transpose(2, 0, 1))[INDEX["turn"]]
         late_scores.append(turn[0])
         assert turn[1] < 0.1
+        assert turn[2] < 0.1
     assert np.median(late_scores) > 1.0
 
 

@@ -281,6 +281,32 @@ def test_an_instruction_moves_what_its_word_names_where_it_was_heard(setup) -> N
             assert driven == pytest.approx(after.technique[corner, d] + student._tried[0][corner, d])
 
 
+def test_accelerate_heard_on_the_brake_is_brake_later_for_the_corner_it_brakes_for(setup
+                                                                                    ) -> None:
+    """"Accelerate" heard with its foot on the brake moves its braking point later for the
+    corner it is braking for (on the approach: the next one); heard off the brake, it is the
+    throttle point of the corner it is leaving."""
+    track, params, line = setup
+    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
+    student = HumanDriver(track, line, params, [p], seed=0)
+    c = student.corners
+    k = 3
+    approach = float(c.brake_s_m[k + 1]) - 20.0  # on the straight before corner k + 1
+    late, throttle = DIM["brake_late_m"], DIM["throttle_late_m"]
+    known = student.knowledge[0]
+    student._act_on(0, "accelerate", approach + 10.0, 1.0, heard_s_m=approach, braking=True)
+    change = student.knowledge[0].technique - known.technique
+    assert change[k + 1, late] > 0.0
+    change[k + 1, late] = 0.0
+    assert not change.any()
+    student = HumanDriver(track, line, params, [p], seed=0)
+    student._act_on(0, "accelerate", approach + 10.0, 1.0, heard_s_m=approach, braking=False)
+    change = student.knowledge[0].technique - known.technique
+    assert change[k, throttle] < 0.0
+    change[k, throttle] = 0.0
+    assert not change.any()
+
+
 def test_turn_is_turn_in_here_earlier_or_later_by_where_it_was_heard(setup) -> None:
     """Heard before its own turn-in point a student turns in earlier, heard past it later."""
     track, params, line = setup
