@@ -30,13 +30,21 @@ class CoachError(ValueError):
 class CoachedDriver(Driver):
     """Students (a ``Student``, one per car) with a ``Teacher`` (or None: the students alone)."""
 
-    def __init__(self, students: Student, teacher: Teacher | None = None) -> None:
-        self.students, self.teacher = students, teacher
+    def __init__(self, students: Student, teacher: Teacher | None = None,
+                 informant: Teacher | None = None) -> None:
+        """``informant``: the ablation's source of what a coach would say, handed to the
+        students as knowledge of their errors' signs (their ``know``), never spoken nor
+        logged."""
+        self.students, self.teacher, self.informant = students, teacher, informant
         self.name = students.name
         self._said: list = []
 
     def act(self, obs: Observation) -> Controls:
         controls = self.students.act(obs)
+        if self.informant is not None:
+            known = self.informant.watch(obs, controls.throttle, controls.brake)
+            if known:
+                self.students.know(known)
         if self.teacher is not None:
             # the teacher sees the sample as the log holds it (state and the pedals applied with
             # it), so the online coach's windows are the offline ones; what it says is heard now

@@ -165,8 +165,10 @@ class HumanDriver(Student):
     def __init__(self, track: Track, line: RacingLine, params: VehicleParams,
                  profiles: list[DriverProfile], seed: int = 0, control_dt_s: float = 0.02,
                  planner: ExpertDriver | None = None,
-                 student_ids: list[int] | None = None) -> None:
-        """``line`` is the racing line; ``planner`` an
+                 student_ids: list[int] | None = None, knows_signs: bool = False) -> None:
+        """``line`` is the racing line; ``knows_signs`` makes them the ablation's students,
+        handed the sign of their errors (``know``) so that nothing a coach says is news to them;
+        ``planner`` an
         expert planning every ``PLAN_PERIOD_S`` whose compiled solver the students share (built,
         or loaded from the cache, when not given); ``student_ids`` each student's number in its
         population (its random streams come from ``(seed, id)``; by default its place in this
@@ -174,6 +176,7 @@ class HumanDriver(Student):
         if not profiles:
             raise ProfileError("a human-proxy batch needs at least one profile")
         self.profiles = [p.validate() for p in profiles]
+        self.knows_signs = bool(knows_signs)
         self.track, self.line, self.params = track, line, params
         self.n = len(profiles)
         self.dt = control_dt_s
@@ -426,11 +429,35 @@ class HumanDriver(Student):
             if not 0 <= ins.car < self.n:
                 raise ValueError(f"instruction for car {ins.car}, batch of {self.n}")
             self.heard.append(ins)
+            if self.knows_signs:
+                # it knows what the coach would say (``know``): listening costs it attention,
+                # what it hears tells it nothing (nor does it believe a coach that says
+                # otherwise)
+                self._attention_until[ins.car] = ins.t_s + ATTENTION_S
+                continue
             if self._hear_rng[ins.car].uniform() < self.p["compliance"][ins.car]:
                 t = ins.t_s + self.p["instruction_latency_s"][ins.car]
                 where = float(self._seen[-1].position.s[ins.car]) if self._seen else np.nan
                 self._pending.append(_Pending(t, ins.car, ins.category, where,
                                               bool(self._brake[ins.car] > ON_BRAKE)))
+
+    def know(self, judgements: list[Instruction]) -> None:
+        """The ablation (``knows_signs``): what a coach would say, handed to the students as
+        knowledge of their own errors' signs, taken at once and for certain (the belief update
+        of a sign known for sure, ``drivers.learning.told_update(1)``), at no cost of attention
+        and whatever the coach heard says. Students that know this have nothing to learn from
+        a coach: the ablation shows that a coach's effect is its information."""
+        if not self.knows_signs:
+            raise ValueError("know: these students are not the ablation's (knows_signs)")
+        if not self._seen:
+            return
+        pos = self._seen[-1].position
+        for ins in judgements:
+            if not 0 <= ins.car < self.n:
+                raise ValueError(f"judgement for car {ins.car}, batch of {self.n}")
+            car = ins.car
+            self._act_on(car, ins.category, float(pos.s[car]), ins.t_s, float(pos.s[car]),
+                         float(pos.n[car]), bool(self._brake[car] > ON_BRAKE), known=True)
 
     def _drive_as_known(self, car: int) -> None:
         """What student ``car`` drives: its technique plus its trial, within what a car allows
@@ -442,12 +469,14 @@ class HumanDriver(Student):
 
     def _act_on(self, car: int, category: str, s_m: float, t_s: float,
                 heard_s_m: float | None = None, n_m: float | None = None,
-                braking: bool = False) -> None:
+                braking: bool = False, known: bool = False) -> None:
         """Student ``car`` acts on an instruction at station ``s_m`` and offset ``n_m``, heard
         at ``heard_s_m`` with its foot on the brake or not: the word names a dimension of its
         technique and a direction, where it is names the corner (``drivers.learning.hear``). It
-        costs a moment's attention whatever it says."""
-        self._attention_until[car] = t_s + ATTENTION_S
+        costs a moment's attention whatever it says; ``known``: a sign it knows (``know``), at
+        no cost and for certain."""
+        if not known:
+            self._attention_until[car] = t_s + ATTENTION_S
         if category in ("stay_left", "stay_right") and n_m is not None:
             # far off its own line it is busy getting back to it (off the road, or sliding):
             # where it is then says nothing about where its line should go
@@ -474,10 +503,12 @@ class HumanDriver(Student):
             past = np.mod(where - own + half, self.track.length_m) - half
             direction = -1.0 if past > 0.0 else 1.0
         told = Heard(k, category, direction, braking)
-        self.knowledge[car] = heed(self.knowledge[car], told, self.params[car])
-        self._lap_told[car].append(told)
-        self._lap_heard[car, k_now] += 1
-        self.acted.append((t_s, car, category))
+        self.knowledge[car] = heed(self.knowledge[car], told, self.params[car],
+                                   1.0 if known else None)
+        if not known:  # what it knows is not advice: its trust does not follow it
+            self._lap_told[car].append(told)
+            self._lap_heard[car, k_now] += 1
+            self.acted.append((t_s, car, category))
         self._drive_as_known(car)
         # driven the new way from just ahead of the car (its line and speed ease into it)
         self._plan(np.array([car]), np.array([s_m]))

@@ -186,15 +186,17 @@ def told_update(trust: float) -> tuple[float, float]:
     return sure * float(np.sqrt(2.0 / np.pi)), float(np.sqrt(1.0 - sure * sure * 2.0 / np.pi))
 
 
-def hear(knowledge: Knowledge, heard: Heard, params: LearningParams) -> Knowledge:
+def hear(knowledge: Knowledge, heard: Heard, params: LearningParams,
+         trust: float | None = None) -> Knowledge:
     """An instruction acted on: the dimension and direction its word names, at the corner where
     it was heard, updated as being told which side its best value lies on (``told_update``: by
-    its uncertainty and its trust in the coach); it grows surer there."""
+    its uncertainty and its trust in the coach, or ``trust`` where given: 1 for a sign it knows
+    for certain); it grows surer there."""
     name, direction = heard.meaning
     k, d = heard.corner, DIM[name]
     technique, explicit, sd = (a.copy() for a in (knowledge.technique, knowledge.explicit,
                                                    knowledge.sd))
-    step_sd, narrowed = told_update(knowledge.trust)
+    step_sd, narrowed = told_update(knowledge.trust if trust is None else trust)
     step = direction * params.told_step * step_sd * sd[k, d]
     technique[k, d] += step
     explicit[k, d] += step

@@ -79,10 +79,11 @@ def comparisons(cfg: StudyConfig, trials: Trials) -> dict[tuple[str, str, str], 
 
 def _paired_comparisons(cfg: StudyConfig, trials: Trials) -> dict:
     out = {}
-    control = _paired_rows(cfg, trials, cfg.control)
     for k, g in enumerate(cfg.groups):
         if g.name == cfg.control:
             continue
+        # each against its own control (an ablation's coached group against its uncoached one)
+        control = _paired_rows(cfg, trials, cfg.control_of(g))
         mine = _paired_rows(cfg, trials, g.name)
         for i, outcome in enumerate(OUTCOMES):
             for j, window in enumerate(windows(cfg)):
@@ -102,7 +103,8 @@ def slopes(cfg: StudyConfig, trials: Trials) -> dict[str, Slope]:
     out = {}
     for k, g in enumerate(cfg.groups):
         if g.name != cfg.control:
-            d = _pick(training, _paired_rows(cfg, trials, g.name)) - _pick(training, control)
+            d = _pick(training, _paired_rows(cfg, trials, g.name)) - \
+                _pick(training, _paired_rows(cfg, trials, cfg.control_of(g)))
             out[g.name] = effect_slope(d, pace, seed=cfg.seed * 1000 + 7 * k)
     return out
 
@@ -118,7 +120,8 @@ def accuracy_order(cfg: StudyConfig, trials: Trials) -> tuple[list[str], list[fl
     normalised lap time (negative: the more accurate, the faster)."""
     chosen = [(g.name, g.accuracy if g.condition == "oracle" else PLACEBO_ACCURACY)
               for g in cfg.groups if g.name != cfg.control and g.gamma == 0.0
-              and g.condition in ("oracle", "random")]
+              and g.condition in ("oracle", "random") and not g.knows_signs
+              and cfg.control_of(g) == cfg.control]
     control = _paired_rows(cfg, trials, cfg.control)
     training = trials.window_means("lap_time", COACHED_PHASE)
     effects = np.column_stack([_pick(training, _paired_rows(cfg, trials, name))
@@ -204,7 +207,12 @@ def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
         f"{who} Track {cfg.track}, vehicle {cfg.vehicle}. Phases: "
         f"practice {_laps(cfg.practice)}, training {_laps(cfg.training)} (the coach speaks), "
         f"retention {_laps(cfg.retention)} (nobody speaks). Each trial is one lap; trial 1 starts from rest. "
-        f"Every group is compared with the control group {cfg.control!r}.")),
+        f"Every group is compared with the control group {cfg.control!r}" + "".join(
+            f"; {g.name} with {g.control!r}" for g in cfg.groups if g.control) + "." + (
+            " Groups marked knows_signs are the ablation: their students are handed what the "
+            "oracle would say as knowledge of their errors' signs, in every lap, so that no "
+            "coach can tell them anything new." if any(g.knows_signs for g in cfg.groups)
+            else ""))),
         Block("list", [
             f"trackcoach {version}; study digest {cfg.digest()}; written "
             f"{datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}"
@@ -235,14 +243,14 @@ def _paired_tables(cfg: StudyConfig, trials: Trials, results: dict) -> list[Bloc
     out = []
     for outcome in OUTCOMES:
         out.append(Block("h2", f"Within subjects: {LABELS[outcome]}"))
-        rows = [["laps", "condition", "subjects", "condition mean", "control mean",
-                 "paired difference", "95% CI", "Cohen d_z", "sign-flip p"]]
+        rows = [["laps", "condition", "against", "subjects", "condition mean",
+                 "control mean", "paired difference", "95% CI", "Cohen d_z", "sign-flip p"]]
         for g in cfg.groups:
             if g.name == cfg.control:
                 continue
             for window in windows(cfg):
                 c = results[(g.name, outcome, window)]
-                rows.append([window, g.name, str(c.n), _num(c.mean_treated),
+                rows.append([window, g.name, cfg.control_of(g), str(c.n), _num(c.mean_treated),
                              _num(c.mean_control), _num(c.difference),
                              f"[{_num(c.ci_low)}, {_num(c.ci_high)}]", _num(c.cohen_dz, 2),
                              _p(c.sign_flip_p)])

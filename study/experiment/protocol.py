@@ -22,7 +22,9 @@ The conditions:
 - ``mirror``: the oracle judging every error with its sign reversed (``coach.controls``).
 
 An ``oracle`` group may set ``accuracy`` (0 to 1): each category the oracle says is kept with
-that probability, else replaced by another drawn at random.
+that probability, else replaced by another drawn at random. Any group may set ``knows_signs =
+true``: the ablation, whose students are handed what the oracle would say as knowledge of their
+errors' signs (in every lap, never spoken), so that a coach can tell them nothing new.
 
 Every subject drives the phases in order, one lap a trial: ``practice``, ``training`` (the only
 phase in which the group's coach speaks) and ``retention``. Lap 0, the first practice trial,
@@ -99,6 +101,10 @@ class Group:
       gamma: the oracle's weight of habit against the moment (``oracle``, ``mirror``).
       accuracy: the share of the oracle's categories kept (``oracle``; the rest replaced by
         others drawn at random).
+      knows_signs: the ablation: its students know what the oracle would say
+        (``study.experiment.session.Session.knows_signs``).
+      control: the group it is compared with ('': the study's control); an ablation's coached
+        group is compared with the ablation's uncoached one.
     """
 
     name: str
@@ -107,6 +113,8 @@ class Group:
     checkpoint: str = ""
     gamma: float = 0.0
     accuracy: float = 1.0
+    knows_signs: bool = False
+    control: str = ""
 
 
 @dataclass(frozen=True)
@@ -170,6 +178,10 @@ class StudyConfig:
     def group(self, name: str) -> Group:
         return next(g for g in self.groups if g.name == name)
 
+    def control_of(self, group: Group) -> str:
+        """The group ``group`` is compared with (itself for the study's control)."""
+        return group.control or self.control
+
     def digest(self) -> str:
         """What identifies the study's runs (everything but the file's own text)."""
         held = asdict(self)
@@ -181,12 +193,17 @@ class StudyConfig:
         for g in held["groups"]:
             if g["accuracy"] == 1.0:
                 g.pop("accuracy")
+            if not g["knows_signs"]:
+                g.pop("knows_signs")
+            if not g["control"]:
+                g.pop("control")
         return hashlib.sha256(json.dumps(held, sort_keys=True).encode()).hexdigest()[:16]
 
 
 _TOP = {"name", "seed", "track", "vehicle", "control", "phases", "population", "groups", "design",
         "subjects"}
-_GROUP = {"name", "condition", "subjects", "checkpoint", "gamma", "accuracy"}
+_GROUP = {"name", "condition", "subjects", "checkpoint", "gamma", "accuracy", "knows_signs",
+          "control"}
 
 
 def _typed(path, field, value, kind, lo=None, hi=None):
@@ -283,7 +300,10 @@ def parse_study(raw: dict, path: Path, text: str = "") -> StudyConfig:
         elif "checkpoint" in g:
             raise StudyError(f"{path}: {where}.checkpoint: condition {condition!r} has no coach "
                              "checkpoint")
-        groups.append(Group(name, condition, subjects, checkpoint, gamma, accuracy))
+        knows = _typed(path, f"{where}.knows_signs", g.get("knows_signs", False), bool)
+        against = _typed(path, f"{where}.control", g.get("control", ""), str)
+        groups.append(Group(name, condition, subjects, checkpoint, gamma, accuracy, knows,
+                            against))
     names = [g.name for g in groups]
     if len(set(names)) != len(names):
         raise StudyError(f"{path}: groups: the name {next(n for n in names if names.count(n) > 1)!r}"
@@ -296,6 +316,10 @@ def parse_study(raw: dict, path: Path, text: str = "") -> StudyConfig:
     if control not in names:
         raise StudyError(f"{path}: control = {control!r} is not a group; groups: "
                          f"{', '.join(names)}")
+    for k, g in enumerate(groups):
+        if g.control and (g.control not in names or g.control == g.name):
+            raise StudyError(f"{path}: groups[{k}].control = {g.control!r} is not another "
+                             f"group; groups: {', '.join(names)}")
     cfg = StudyConfig(
         name=_typed(path, "name", raw.get("name", path.stem), str),
         seed=_typed(path, "seed", raw.get("seed", 0), int, 0, 2 ** 31 - 1),

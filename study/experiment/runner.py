@@ -102,6 +102,8 @@ def session_of(cfg: StudyConfig, chunk: Chunk, directory: str | Path, line: str)
         meta["checkpoint"] = group.checkpoint
     if group.accuracy < 1.0:
         meta["accuracy"] = f"{group.accuracy:g}"
+    if group.knows_signs:
+        meta["knows_signs"] = "true"
     return Session(
         track=cfg.track, vehicle=cfg.vehicle, line=line, driver="human",
         profiles=tuple(people[i].profile for i in chunk.ids), student_ids=chunk.ids,
@@ -115,7 +117,7 @@ def session_of(cfg: StudyConfig, chunk: Chunk, directory: str | Path, line: str)
                             "condition": chunk.condition, **profile_metadata(people[i].profile)}
                            for i in chunk.ids),
         # a worker a core: the network's second thread would take the other worker's core
-        torch_threads=1)
+        torch_threads=1, knows_signs=group.knows_signs)
 
 
 def drive_chunk(job, queue=None) -> tuple[int, ...]:

@@ -83,6 +83,9 @@ class Session:
       speed_mps: the scripted drivers' speed (path follower cap, braking entry, step steer).
       torch_threads: torch's threads for a model teacher (None: torch's default); a worker
         process takes one, so that workers do not share a core.
+      knows_signs: the ablation: the students are handed what the oracle would say, at every
+        lap, as knowledge of their errors' signs (``HumanDriver.know``), so that no coach tells
+        them anything new.
     """
 
     track: str = DEFAULT_TRACK
@@ -105,6 +108,7 @@ class Session:
     car_metadata: tuple[dict[str, str], ...] = ()
     speed_mps: float = 25.0
     torch_threads: int | None = None
+    knows_signs: bool = False
 
     __hash__ = None  # it holds dicts: a description to drive, never a key
 
@@ -119,6 +123,7 @@ class Session:
             "profiles": (len(self.profiles) >= 1) == (self.driver == "human"),
             "student_ids": not self.student_ids or len(self.student_ids) == len(self.profiles),
             "coach": self.coach == "none" or self.driver == "human",
+            "knows_signs": not self.knows_signs or self.driver == "human",
             "laps": self.laps is None or self.laps >= 1,
             "duration_s": (self.duration_s is None and self.laps is not None)
             or (self.duration_s is not None and self.duration_s > 0),
@@ -197,8 +202,14 @@ def drive_session(session: Session, on_lap: Callable[[int], None] | None = None,
 
         students = HumanDriver(track, line, params, list(session.profiles), seed=session.seed,
                                control_dt_s=world.config.control_dt_s,
-                               student_ids=list(session.student_ids) or None)
-        driver: Driver = CoachedDriver(students, teacher)
+                               student_ids=list(session.student_ids) or None,
+                               knows_signs=session.knows_signs)
+        informant = None
+        if session.knows_signs:
+            from coach.oracle import OracleTeacher
+
+            informant = OracleTeacher(line, track.length_m, session.cars)
+        driver: Driver = CoachedDriver(students, teacher, informant)
     elif session.driver == "expert":
         from drivers.expert import ExpertDriver
 

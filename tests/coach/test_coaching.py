@@ -39,3 +39,40 @@ def test_the_coach_is_heard_only_in_the_coached_laps() -> None:
     gate = PhaseGate(Everyone(), 2, 5)
     obs = SimpleNamespace(position=SimpleNamespace(lap=np.array([0, 2, 4, 5])))
     assert [i.car for i in gate.watch(obs, None, None)] == [1, 2]
+
+
+def test_the_ablations_informant_is_known_never_heard_nor_logged() -> None:
+    """What the informant judges goes to the students' ``know`` each sample, what the teacher
+    says to their ``hear``; only the teacher's words are logged."""
+    from coach.coaching import CoachedDriver
+    from sim.cars import Controls
+
+    class Students:
+        name = "human"
+
+        def __init__(self):
+            self.heard, self.known = [], []
+
+        def act(self, obs):
+            return Controls(np.zeros(1), np.zeros(1), np.zeros(1))
+
+        def hear(self, instructions):
+            self.heard += instructions
+
+        def know(self, judgements):
+            self.known += judgements
+
+    class Says:
+        def __init__(self, category, source):
+            self.category, self.source = category, source
+
+        def watch(self, obs, throttle, brake):
+            return [Instruction(0.0, 0, self.category, self.source)]
+
+    students = Students()
+    driver = CoachedDriver(students, Says("brake", "oracle"), Says("turn", "oracle"))
+    for _ in range(3):
+        driver.act(None)
+    assert [i.category for i in students.heard] == ["brake"] * 3
+    assert [i.category for i in students.known] == ["turn"] * 3
+    assert [m[3]["category"] for m in driver.messages()] == ["brake"] * 3

@@ -307,6 +307,36 @@ def test_accelerate_heard_on_the_brake_is_brake_later_for_the_corner_it_brakes_f
     assert not change.any()
 
 
+def test_the_ablations_students_know_the_signs_and_a_coach_tells_them_nothing(setup) -> None:
+    """Handed a judgement (``know``), an ablation student moves as a sign known for certain
+    warrants (``told_update(1)``), at no cost of attention and whatever its trust; what a coach
+    then says costs it attention and changes nothing it knows. A student that is not the
+    ablation's refuses to be handed anything."""
+    from coach.instructions import Instruction
+
+    track, params, line = setup
+    p = dataclasses.replace(profile("novice"), compliance=0.6, instruction_gain=1.0)
+    student = HumanDriver(track, line, params, [p], seed=0, knows_signs=True)
+    c = student.corners
+    k = 3
+    s_m = float(c.brake_s_m[k]) + 1.0
+    known = student.knowledge[0]
+    student._act_on(0, "stay_left", s_m, 1.0, known=True)
+    after = student.knowledge[0]
+    d = DIM["bias_m"]
+    expected = heed(known, Heard(k, "stay_left"), student.params[0], trust=1.0)
+    np.testing.assert_allclose(after.technique, expected.technique)
+    assert after.technique[k, d] - known.technique[k, d] == pytest.approx(
+        np.sqrt(2 / np.pi) * known.sd[k, d])
+    assert student._attention_until[0] == -np.inf and not student.acted
+    student.hear([Instruction(t_s=2.0, car=0, category="stay_right", source="oracle")])
+    assert student._attention_until[0] == pytest.approx(2.0 + ATTENTION_S)
+    assert not student._pending
+    np.testing.assert_array_equal(student.knowledge[0].technique, after.technique)
+    with pytest.raises(ValueError, match="knows_signs"):
+        HumanDriver(track, line, params, [p], seed=0).know([])
+
+
 def test_turn_is_turn_in_here_earlier_or_later_by_where_it_was_heard(setup) -> None:
     """Heard before its own turn-in point a student turns in earlier, heard past it later."""
     track, params, line = setup

@@ -36,6 +36,10 @@ from tests.study.conftest import TINY, _file
      "groups[0].accuracy = 1.5 is out of range [0.0, 1.0]"),
     ('[[groups]]\nname = "a"\ncondition = "mirror"\nsubjects = 2\naccuracy = 0.5\n',
      "groups[0].accuracy: only an oracle group has an accuracy"),
+    ('[[groups]]\nname = "a"\ncondition = "none"\nsubjects = 2\nknows_signs = "yes"\n',
+     "groups[0].knows_signs = 'yes' is not a bool"),
+    ('[[groups]]\nname = "a"\ncondition = "none"\nsubjects = 2\ncontrol = "c"\n',
+     "groups[0].control = 'c' is not another group"),
 ])
 def test_a_bad_study_file_is_one_line_naming_file_and_field_before_any_run(
         tmp_path: Path, capsys, text: str, named: str) -> None:
@@ -64,10 +68,14 @@ def test_the_default_study_is_the_papers_and_subjects_are_assigned_at_random() -
     assert [s.id for s in subjects(cfg)] == [s.id for s in people]  # the seed decides
     assert set(bundled_studies()) >= {"paper", "demo", "arms", "mechanism"}
     mechanism = load_study("mechanism")
-    assert mechanism.paired and (mechanism.subjects, mechanism.runs) == (16, 96)
-    assert [(g.condition, g.accuracy) for g in mechanism.groups] == [
-        ("none", 1.0), ("oracle", 1.0), ("oracle", 0.75), ("oracle", 0.5), ("random", 1.0),
-        ("mirror", 1.0)]
+    assert mechanism.paired and (mechanism.subjects, mechanism.runs) == (16, 128)
+    assert [(g.condition, g.accuracy, g.knows_signs) for g in mechanism.groups] == [
+        ("none", 1.0, False), ("oracle", 1.0, False), ("oracle", 0.75, False),
+        ("oracle", 0.5, False), ("random", 1.0, False), ("mirror", 1.0, False),
+        ("none", 1.0, True), ("oracle", 1.0, True)]
+    # the ablation's coached group is compared with its own uncoached one
+    assert mechanism.control_of(mechanism.group("ablation_oracle")) == "ablation_none"
+    assert mechanism.control_of(mechanism.group("ablation_none")) == "none"
     for name in bundled_studies():
         load_study(name)
     # two cores: one batch per group (the model's seven, the uncoached eight)
