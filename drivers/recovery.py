@@ -5,7 +5,8 @@ angle some way ahead, rejoin and drive on. A recovering car aims at a point in t
 the road ahead of its own station, far enough ahead that it crosses back at about
 ``REJOIN_ANGLE_RAD``; it brakes gently down to ``CRAWL_MPS`` and holds that with light
 throttle. A car pointing away from its aim (a spin, or facing the grass) brakes in a straight
-line to ``TURN_MPS`` and then turns at full lock toward it. It has rejoined once it is inside
+line to ``TURN_MPS`` and then turns at full lock toward it; one sliding backwards brakes
+fully with the wheel straight until it stops. It has rejoined once it is inside
 the road by ``REJOINED_INSIDE_M`` with its heading within ``REJOINED_HEADING_RAD`` of the
 road's: then its plan resumes.
 
@@ -30,6 +31,11 @@ BRAKE_MAX = 0.4  # at most (hard braking on grass locks wheels and spins the car
 THROTTLE_GAIN = 0.05  # throttle per m/s below the target, on top of
 THROTTLE_HOLD = 0.12  # what holds a crawl
 THROTTLE_MAX = 0.35
+# a car sliding backwards (spun, still carrying its speed): both feet in, the wheel straight,
+# until it stops. Without it, a student spun at Thunderhill's hairpin rolled backwards on free
+# wheels under the crawl's throttle, 66 m across the grass, and fell off the terrain
+BACKWARD_MPS = 1.0  # sliding backwards faster than this
+SPIN_BRAKE = 1.0
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
@@ -83,4 +89,6 @@ def controls(track: Track, s_m, n_m, x_m, y_m, yaw_rad, vx_mps, wheelbase_m: flo
     brake = np.where(fast, np.clip(BRAKE_GAIN * (v - target), 0.05, BRAKE_MAX), 0.0)
     throttle = np.where(fast, 0.0, np.clip(THROTTLE_HOLD + THROTTLE_GAIN * (target - v), 0.0,
                                            THROTTLE_MAX))
-    return steer, throttle, brake
+    backward = v < -BACKWARD_MPS
+    return (np.where(backward, 0.0, steer), np.where(backward, 0.0, throttle),
+            np.where(backward, SPIN_BRAKE, brake))

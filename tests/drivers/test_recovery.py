@@ -60,6 +60,13 @@ def test_a_car_facing_away_turns_at_full_lock_toward_the_road(track) -> None:
     assert abs(steer[0]) == pytest.approx(MAX_STEER_RAD) and brake[0] == 0.0
 
 
+def test_a_car_sliding_backwards_brakes_fully_with_the_wheel_straight(track) -> None:
+    wl, _ = track.widths(np.array([300.0]))
+    for n, yaw in [(0.0, np.pi), (wl[0] + 6.0, 0.5), (0.0, 0.0)]:
+        steer, throttle, brake = _controls(track, 300.0, n, yaw, -15.0)
+        assert steer[0] == 0.0 and throttle[0] == 0.0 and brake[0] == recovery.SPIN_BRAKE
+
+
 def test_rejoined_means_inside_the_road_and_pointing_along_it(track) -> None:
     s = np.full(4, 300.0)
     wl, _ = track.widths(s)
@@ -90,6 +97,7 @@ def _beyond_edge_m(track, s) -> np.ndarray:
     ("expert", 12.0, 0.6, 20.0),  # beside the road, heading further away, fast
     ("expert", 0.0, np.pi - 0.3, 12.0),  # spun on the road, facing back
     ("novice", 12.0, 0.6, 20.0),  # a student, seeing the car a reaction time late
+    ("novice", 3.0, np.pi - 0.3, -19.0),  # spun off: still going its old way, backwards
 ])
 def test_a_car_off_the_road_rejoins_and_drives_on(track, who, n_beyond_m, yaw_offset_rad,
                                                   speed_mps) -> None:
