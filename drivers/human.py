@@ -99,6 +99,16 @@ def _ease(x):
     return 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))
 
 
+def _reachable(w: np.ndarray, step: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """One pass of a speed profile in squared speed, rows over cars: ``w[i] = min(w[i],
+    w[i - 1] + step[i])`` in order from ``start`` (the value before the first), as a running
+    minimum of ``w - cumsum(step)`` (a min-plus scan, one numpy call instead of a Python loop
+    over the stations)."""
+    climb = np.cumsum(step, axis=1)
+    lowest = np.minimum.accumulate(w - climb, axis=1)
+    return climb + np.minimum(lowest, start[:, None])
+
+
 def _arrays(profiles: list[DriverProfile]) -> dict[str, np.ndarray]:
     return {f.name: np.array([getattr(p, f.name) for p in profiles], dtype=float)
             for f in dataclasses.fields(DriverProfile) if f.name != "name"}
@@ -388,17 +398,16 @@ class HumanDriver(Student):
         # it before it accelerates
         waiting = self._past_apex_m[None, :] < self.memory.throttle_late_m[cars][:, sec]
         two_ds_up = np.where(waiting, 0.0, 2.0 * self._ds * self._accel_line[None, :])
+        # in squared speed each pass is a running minimum (``_reachable``), round the closed
+        # lap twice; into station i the car gathers what it may over the step from i - 1
+        w = v * v
+        rise = np.roll(two_ds_up, 1, axis=1)
         for _ in range(2):
-            prev = v[:, -1].copy()
-            for i in range(self._s.size):
-                v[:, i] = np.minimum(v[:, i], np.sqrt(prev * prev + two_ds_up[:, i - 1]))
-                prev = v[:, i]
-        two_ds_a = 2.0 * self._ds * decel
+            w = _reachable(w, rise, w[:, -1])
+        fall = np.broadcast_to((2.0 * self._ds * decel)[:, None], w.shape)
         for _ in range(2):
-            nxt = v[:, 0].copy()
-            for i in range(self._s.size - 1, -1, -1):
-                v[:, i] = np.minimum(v[:, i], np.sqrt(nxt * nxt + two_ds_a))
-                nxt = v[:, i]
+            w = _reachable(w[:, ::-1], fall, w[:, 0])[:, ::-1]
+        v = np.sqrt(w)
         # its braking-point error: in a braking zone it aims for the speed of a station
         # ``brake_late_m`` behind it (late: faster than its own curve)
         late = self.memory.brake_late_m[cars][:, self._braking_for] * (self._braking_for >= 0)

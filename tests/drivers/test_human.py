@@ -370,3 +370,20 @@ def test_a_student_far_off_its_own_line_takes_nothing_from_stay_left(setup) -> N
     np.testing.assert_array_equal(student.knowledge[0].technique, known)
     student._act_on(0, "stay_left", s_m, 12.0, n_m=on_line)
     assert (student.knowledge[0].technique[:, DIM["bias_m"]] > known[:, DIM["bias_m"]]).any()
+
+
+def test_a_speed_pass_is_the_station_by_station_recursion() -> None:
+    """``_reachable`` (a min-plus scan) is ``w[i] = min(w[i], w[i - 1] + step[i])`` from the
+    value before the first, station by station."""
+    from drivers.human import _reachable
+
+    rng = np.random.default_rng(1)
+    w = rng.uniform(100.0, 3600.0, (3, 400))
+    step = rng.uniform(0.0, 40.0, (3, 400)) * (rng.uniform(size=(3, 400)) > 0.3)
+    start = rng.uniform(0.0, 3600.0, 3)
+    expected = w.copy()
+    prev = start.copy()
+    for i in range(w.shape[1]):
+        expected[:, i] = np.minimum(expected[:, i], prev + step[:, i])
+        prev = expected[:, i]
+    np.testing.assert_allclose(_reachable(w, step, start), expected, rtol=1e-12, atol=1e-9)
