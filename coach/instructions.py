@@ -89,10 +89,3 @@ class Student(Driver, Protocol):
     naming the car it was spoken to."""
 
     def hear(self, instructions: list[Instruction]) -> None: ...
-
-
-class KnowingStudent(Student, Protocol):
-    """A student of the ablation that is handed what a coach would say as knowledge of its own
-    errors' signs: ``know`` passes it those judgements (never spoken) as they are made."""
-
-    def know(self, judgements: list[Instruction]) -> None: ...
