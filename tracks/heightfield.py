@@ -31,7 +31,10 @@ class HeightfieldConfig:
     """
 
     cell_m: float = 1.0
-    margin_m: float = 40.0
+    # room for a car that leaves the road to stop on the grass: recovering cars crossed the edge
+    # at 20 to 25 m/s and slowed at about 3.6 m/s^2 (the mechanism study's logs at 79d56ae), so
+    # 30 m/s needs 125 m; at 40 m, four of its sessions slid off the terrain's edge and ended
+    margin_m: float = 130.0
     shoulder_m: float = 1.5
     blend_m: float = 20.0
     terrain_smoothing_m: float = 15.0

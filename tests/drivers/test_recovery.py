@@ -93,13 +93,16 @@ def _beyond_edge_m(track, s) -> np.ndarray:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("who, n_beyond_m, yaw_offset_rad, speed_mps", [
-    ("expert", 12.0, 0.6, 20.0),  # beside the road, heading further away, fast
-    ("expert", 0.0, np.pi - 0.3, 12.0),  # spun on the road, facing back
-    ("novice", 12.0, 0.6, 20.0),  # a student, seeing the car a reaction time late
-    ("novice", 3.0, np.pi - 0.3, -19.0),  # spun off: still going its old way, backwards
+@pytest.mark.parametrize("who, s0, n_beyond_m, yaw_offset_rad, speed_mps", [
+    ("expert", 300.0, 12.0, 0.6, 20.0),  # beside the road, heading further away, fast
+    ("expert", 300.0, 0.0, np.pi - 0.3, 12.0),  # spun on the road, facing back
+    ("novice", 300.0, 12.0, 0.6, 20.0),  # a student, seeing the car a reaction time late
+    ("novice", 300.0, 3.0, np.pi - 0.3, -19.0),  # spun off: still going its old way, backwards
+    # off the hairpin's outside, heading straight out across the grass: where the mechanism
+    # study's cars slid to the terrain's edge (40 m beyond the track then) and fell off it
+    ("novice", 1030.0, -3.0, -1.2, 28.0),
 ])
-def test_a_car_off_the_road_rejoins_and_drives_on(track, who, n_beyond_m, yaw_offset_rad,
+def test_a_car_off_the_road_rejoins_and_drives_on(track, who, s0, n_beyond_m, yaw_offset_rad,
                                                   speed_mps) -> None:
     from drivers.expert import ExpertDriver
     from drivers.human import HumanDriver
@@ -109,9 +112,9 @@ def test_a_car_off_the_road_rejoins_and_drives_on(track, who, n_beyond_m, yaw_of
 
     params = load_vehicle()
     line = read_raceline_csv(shipped_path("thunderhill_west", "lc500"))
-    s0 = 300.0
-    wl, _ = track.widths(np.array([s0]))
-    n0 = float(wl[0]) + n_beyond_m if n_beyond_m else 0.0
+    wl, wr = track.widths(np.array([s0]))
+    n0 = float(wl[0]) + n_beyond_m if n_beyond_m > 0 else \
+        -float(wr[0]) + n_beyond_m if n_beyond_m < 0 else 0.0
     driver = ExpertDriver(track, line, params) if who == "expert" else \
         HumanDriver(track, line, params, [profile(who)])
     result = _drive_from(track, params, driver, s0, n0, yaw_offset_rad, speed_mps, 45.0)
@@ -122,9 +125,9 @@ def test_a_car_off_the_road_rejoins_and_drives_on(track, who, n_beyond_m, yaw_of
     # it does not wander off across the grass: no further out than braking in a straight line
     # at the grass's grip would carry it, heading away as it started, and one turning circle
     carried_m = speed_mps ** 2 / (2.0 * track.mu_offtrack * 9.81) * \
-        max(np.sin(yaw_offset_rad), 0.2)
+        max(abs(np.sin(yaw_offset_rad)), 0.2)
     circle_m = 2.0 * params.chassis.wheelbase_m / np.tan(params.steering.max_angle_rad)
-    assert beyond.max() < n_beyond_m + carried_m + circle_m
+    assert beyond.max() < abs(n_beyond_m) + carried_m + circle_m
     back = np.flatnonzero(s["wheels_off"][:, 0] == 0)
     assert back.size and s["t"][back[0], 0] < 25.0  # on the road again within 25 s
     # and then driving its lap again: on the road, at speed, going forward

@@ -76,3 +76,17 @@ def test_surface_map(world) -> None:
     assert np.all(surface.friction(inside) == track.mu_track)
     assert np.all(surface.friction(outside, s) == track.mu_offtrack)
     assert track.mu_offtrack < track.mu_track
+
+
+def test_the_terrain_runs_on_far_enough_beyond_every_edge_for_a_car_to_stop_on_the_grass(world) -> None:
+    # a recovering car crosses the edge at up to about 30 m/s and slows at about 3.6 m/s^2 on
+    # the grass (the mechanism study's offs): it needs 125 m before the terrain ends
+    track, field, _, _ = world
+    needed_m = 30.0 ** 2 / (2 * 3.6)
+    x0, x1, y0, y1 = field.extent_m
+    s = np.linspace(0.0, track.length_m, 2000, endpoint=False)
+    wl, wr = track.widths(s)
+    for side, width in ((1.0, wl), (-1.0, wr)):
+        xy = track.to_xy(s, side * (width + needed_m))
+        assert (xy[:, 0] > x0).all() and (xy[:, 0] < x1).all()
+        assert (xy[:, 1] > y0).all() and (xy[:, 1] < y1).all()
