@@ -21,7 +21,13 @@ less). After the lap it knows what it tried, and it perceives:
   which side its best value lies on by a coach it believes right with probability its trust
   (``told_update``: a sure student moves less, one at even odds not at all), grows surer of it,
   and keeps a consolidated share for good while the rest fades lap by lap. Trust follows how
-  the laps with advice went, as the student perceives them (noisily).
+  the laps with advice went, as the student perceives them (noisily);
+- an off where the coach's words had made it bolder (what it still holds of what it was told
+  at that corner points away from caution: a later braking point, more grip, an earlier
+  turn-in, the throttle sooner): it knows what it changed there and why, so it blames that
+  change, takes back what it still holds of it, and counts the off against the coach (a lap a
+  unit of credit worse, to its trust). A wrong coach loses its student's trust by the offs it
+  causes as well as by the laps; a right one can lose it to an off its advice did not cause.
 
 ``learn`` is a pure function of the student's knowledge, its perceptions and its parameters: it
 is given neither the racing line, nor the expert, nor the student's hidden best technique, nor
@@ -226,17 +232,24 @@ def learn(knowledge: Knowledge, seen: Perception, params: LearningParams,
     unsure = (sd / np.maximum(floor, 1e-12)) ** 2 * (caution != 0)
     share = unsure / np.maximum(unsure.sum(axis=1, keepdims=True), 1e-12)
     technique += np.where(off[:, None], params.caution_step * caution * sd * share, 0.0)
+    # an off where what it was told had made it bolder: that change is taken back
+    bolder = off[:, None] & (caution * knowledge.explicit < 0.0)
+    technique -= np.where(bolder, knowledge.explicit, 0.0)
+    blamed = int(bolder.any(axis=1).sum())
     # a clean pass: surer of the corner, and daring a little more there
     clean = seen.passed & ~off
     technique += np.where(clean[:, None], params.dare_step * DARE * sd, 0.0)
     sd = np.where(clean[:, None], np.maximum(sd * (1.0 - params.familiarity), floor), sd)
     # what it was told: a consolidated share stays, the rest fades
-    explicit = knowledge.explicit
+    explicit = np.where(bolder, 0.0, knowledge.explicit)
     leaving = explicit * (1.0 - params.fade)
     technique -= leaving * (1.0 - params.consolidated)
     explicit = explicit - leaving
-    if seen.heard and finished and np.isfinite(baseline):
-        sensed = credit + params.perception_sd * float(rng.standard_normal())
+    timed = bool(seen.heard) and finished and np.isfinite(baseline)
+    if timed or blamed:
+        # each off it blames on advice counts as a lap a unit of credit worse
+        sensed = (credit if timed else 0.0) - blamed + \
+            params.perception_sd * float(rng.standard_normal())
         trust = float(np.clip(trust + params.trust_rate * np.tanh(sensed), 0.0, 1.0))
     if finished:
         baseline = seen.lap_time_s if not np.isfinite(baseline) else \

@@ -129,6 +129,33 @@ def test_trust_follows_how_the_laps_with_advice_went_as_it_perceives_them() -> N
     assert learn(_knowledge(), _seen(98.5), P, rng).trust == 0.6  # no advice, no change
 
 
+def test_an_off_where_advice_made_it_bolder_takes_that_advice_back_and_costs_the_coach_trust(
+        ) -> None:
+    exact = LearningParams(dare_step=0.0, familiarity=0.0, perception_sd=0.0)
+    d = DIM["brake_late_m"]
+    # told to brake later at corner 1 ("accelerate" heard on the brake), then off there under
+    # braking: it takes back what it still held of the change, and trusts the coach less
+    told = hear(_knowledge(), Heard(1, "accelerate", braking=True), exact)
+    assert told.technique[1, d] > 0.0
+    off = learn(told, _seen(100.0, off_side=(0, 1, 0), heard=(Heard(1, "accelerate",
+                                                                     braking=True),)),
+                exact, _rng())
+    assert off.explicit[1, d] == 0.0
+    assert off.technique[1, d] < 0.0  # the change undone, and the off's caution on top
+    assert off.trust < told.trust
+    # the same off after advice that made it more cautious there (brake earlier) keeps it, and
+    # the lap on time leaves trust as it was
+    careful = hear(_knowledge(), Heard(1, "brake"), exact)
+    kept = learn(careful, _seen(100.0, off_side=(0, 1, 0), heard=(Heard(1, "brake"),)), exact,
+                 _rng())
+    assert kept.explicit[1, d] == pytest.approx(careful.explicit[1, d] * exact.fade)
+    assert kept.trust == careful.trust
+    # an off elsewhere does not touch the advice at corner 1
+    away = learn(told, _seen(100.0, off_side=(1, 0, 0)), exact, _rng())
+    assert away.explicit[1, d] == pytest.approx(told.explicit[1, d] * exact.fade)
+    assert away.trust == told.trust
+
+
 def test_the_more_it_varies_at_once_the_slower_it_learns_from_lap_times() -> None:
     # a world of the test's own: each dimension's error costs time quadratically; the student
     # sees only its lap time. Learning one dimension alone, it closes most of its error; varying
