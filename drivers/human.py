@@ -64,6 +64,11 @@ BLEND_M = 25.0  # the grip the line finds at a station is its peak over this dis
 # changed lanes in 0.6 s at 40 m/s while braking for Thunderhill's corner 6 and spun, lap after lap
 LANE_CHANGE_S = 2.5
 EDGE_KEEP_M = 0.3  # the intended line keeps this far inside the edge (beyond half the car)
+# a student's lateral bias toward an edge saturates smoothly as its line nears that edge (the
+# edge is there to see: it drives up to it, never past it). Clipped at the edge instead, a
+# biased line bent where it met the edge and where it left it, kinks that its own speed plan
+# then slowed for: an intermediate's biases of a few decimetres cost it seconds a lap, several
+# times what missing an apex by as much costs on the geometry of a corner
 CURVATURE_SMOOTH_M = 10.0  # a line's curvature is judged over this length
 GRIP_FLOOR = 0.5
 RECOVERING_M = 1.5  # this far off its own line, a student is getting back to it, not placing it
@@ -372,6 +377,8 @@ class HumanDriver(Student):
         at = np.mod(self._s[None, :] + early, self.track.length_m)
         base = np.array([np.interp(a, self._s, b, period=self.track.length_m)
                          for a, b in zip(at, base)])
+        room = np.maximum(np.where(bias >= 0.0, self._n_hi - base, base - self._n_lo), 1e-3)
+        bias = room * np.tanh(bias / room)  # about the bias with room to spare, the edge without
         self._intended[cars] = np.clip(base + bias, self._n_lo, self._n_hi)
         grip = self.memory.grip[cars][:, sec]
         # as fast as the grip it dares holds on its own path: the share of the lateral
