@@ -40,6 +40,8 @@ class Trials:
       lap_time: [S, L] normalised lap time.
       out_of_bounds: [S, L] normalised time out of bounds.
       instructions: [S] {category: count} heard over the session.
+      diverged: [S] whether the simulation declared the subject's run diverged (an invalid
+        /lap record: the car left the simulation, and every lap from there on is missing).
     """
 
     subject: np.ndarray
@@ -52,6 +54,7 @@ class Trials:
     lap_time: np.ndarray
     out_of_bounds: np.ndarray
     instructions: list[dict[str, int]]
+    diverged: np.ndarray | None = None
 
     def phase_means(self, outcome: str, phase: str) -> np.ndarray:
         """[S] each subject's mean of ``outcome`` over the phase's laps it drove."""
@@ -95,6 +98,7 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         times = np.full(n_laps, np.nan)
         off = np.full(n_laps, np.nan)
         laps = log.topics.get(TOPIC_LAP, {})
+        diverged = not all(bool(v) for v in laps.get("valid", []))
         for k, (lap, t, frac, ok) in enumerate(zip(laps.get("lap", []), laps.get("lap_time", []),
                                                    laps.get("out_of_bounds_fraction", []),
                                                    laps.get("valid", []))):
@@ -107,7 +111,7 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         said = log.topics.get(TOPIC_INSTRUCTION, {}).get("category", np.zeros(0, dtype=object))
         counts = {str(c): int(np.sum(said == c)) for c in np.unique(said)}
         rows.append((int(meta["subject"]), meta["group"], meta["condition"],
-                     meta.get("driver_profile", ""), times, off, counts))
+                     meta.get("driver_profile", ""), times, off, counts, diverged))
     order = {g.name: k for k, g in enumerate(cfg.groups)}
     rows.sort(key=lambda r: (r[0], order.get(r[1], len(order))))
     runs = [(r[0], r[1]) for r in rows]
@@ -124,7 +128,8 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         condition=np.array([r[2] for r in rows], dtype=object),
         profile=np.array([r[3] for r in rows], dtype=object), phase=phase,
         lap_time_s=lap_time_s, out_of_bounds_pct=oob, lap_time=lap_time_s / base_t[:, None],
-        out_of_bounds=oob - base_o[:, None], instructions=[r[6] for r in rows])
+        out_of_bounds=oob - base_o[:, None], instructions=[r[6] for r in rows],
+        diverged=np.array([r[7] for r in rows], dtype=bool))
 
 
 def _row_mean(values: np.ndarray) -> np.ndarray:

@@ -232,6 +232,11 @@ def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
         out += _paired_tables(cfg, trials, results)
     else:
         out += _between_tables(cfg, results)
+    out += [Block("h2", "Laps not finished"), Block("table", _missing_rows(cfg, trials)),
+            Block("p", "Per group: the laps its subjects did not finish in the simulation, the "
+                       "runs the simulation declared diverged (the car left it: every lap from "
+                       "there on is missing), and the laps missing from runs it did not (a log "
+                       "cut short).")]
     out += [Block("h2", "Subjects"), Block("table", _subject_rows(cfg, trials)),
             Block("p", "Lap times in seconds, trial 1 first; * a lap not finished in the "
                        "simulation; the last column counts the instructions heard.")]
@@ -298,6 +303,18 @@ def _between_tables(cfg: StudyConfig, results: dict) -> list[Block]:
                              _num(c.subjects_for_power, 0)])
         out.append(Block("table", rows))
     return out
+
+
+def _missing_rows(cfg: StudyConfig, trials: Trials) -> list[list[str]]:
+    rows = [["group", "laps", "laps not finished", "runs diverged", "laps missing otherwise"]]
+    diverged = np.zeros(trials.subject.size, bool) if trials.diverged is None else trials.diverged
+    for g in cfg.groups:
+        mine = trials.group == g.name
+        missing = np.isnan(trials.lap_time_s[mine]).sum(axis=1)
+        rows.append([g.name, str(g.subjects * cfg.laps),
+                     str(int(missing.sum() + (g.subjects - mine.sum()) * cfg.laps)),
+                     str(int(diverged[mine].sum())), str(int(missing[~diverged[mine]].sum()))])
+    return rows
 
 
 def _subject_rows(cfg: StudyConfig, trials: Trials) -> list[list[str]]:

@@ -103,6 +103,39 @@ def test_the_report_compares_the_groups_per_phase_and_writes_every_file(study) -
         == []  # nothing half-written left beside them
 
 
+def test_the_report_counts_the_laps_not_finished_and_the_runs_that_diverged(
+        tmp_path: Path) -> None:
+    (tmp_path / "s.toml").write_text(STUDY)
+    cfg = load_study(tmp_path / "s.toml")
+    logs = write_logs(cfg, tmp_path)  # subject 0's last lap: invalid (its run diverged)
+    # subject 1's log cut short after practice, every lap in it valid
+    cut = next(s for s in subjects(cfg) if s.id == 1)
+    meta = {"track": "thunderhill_west", "vehicle": "lc500", "driver": "human",
+            "coach": cut.condition, "seed": str(cfg.seed), "software_version": "test",
+            "subject": "1", "group": cut.group, "condition": cut.condition,
+            "study_digest": cfg.digest(), "driver_profile": "novice"}
+    with LogWriter(log_path(tmp_path, 1), meta) as log:
+        for lap in range(cfg.practice):
+            log.write(TOPIC_LAP, int((lap + 1) * 1e11), {
+                "lap": lap, "lap_time": BASE_S, "out_of_bounds_fraction": 0.0, "valid": True,
+                "phase": "practice"})
+    trials = read_trials(cfg, logs)
+    assert list(trials.subject[trials.diverged]) == [0]
+    md, _ = write_report(cfg, trials, tmp_path / "report", software_version())
+    table = md.read_text().split("## Laps not finished")[1].split("\n\n")[1]
+    rows = {r.split("|")[1].strip(): [c.strip() for c in r.split("|")[2:-1]]
+            for r in table.splitlines()[2:]}
+    first, second = (next(s.group for s in subjects(cfg) if s.id == i) for i in (0, 1))
+    laps = str(4 * cfg.laps)
+    if first == second:
+        assert rows[first] == [laps, str(1 + cfg.laps - cfg.practice), "1",
+                               str(cfg.laps - cfg.practice)]
+    else:
+        assert rows[first] == [laps, "1", "1", "0"]
+        assert rows[second] == [laps, str(cfg.laps - cfg.practice), "0",
+                                str(cfg.laps - cfg.practice)]
+
+
 def test_a_log_of_another_study_is_named(study, tmp_path: Path) -> None:
     cfg, _, logs = study
     (tmp_path / "s.toml").write_text(STUDY.replace("seed = 3", "seed = 4"))
