@@ -180,10 +180,12 @@ class HumanDriver(Student):
     def __init__(self, track: Track, line: RacingLine, params: VehicleParams,
                  profiles: list[DriverProfile], seed: int = 0, control_dt_s: float = 0.02,
                  planner: ExpertDriver | None = None,
-                 student_ids: list[int] | None = None, knows_signs: bool = False) -> None:
+                 student_ids: list[int] | None = None, knows_signs: bool = False,
+                 sector_times: int = 0) -> None:
         """``line`` is the racing line; ``knows_signs`` makes them the ablation's students,
         handed the sign of their errors (``know``) so that nothing a coach says is news to them;
-        ``planner`` an
+        ``sector_times`` the sectors of a lap-timer display they see (equal lengths of the lap
+        from the line; 0: the lap time alone); ``planner`` an
         expert planning every ``PLAN_PERIOD_S`` whose compiled solver the students share (built,
         or loaded from the cache, when not given); ``student_ids`` each student's number in its
         population (its random streams come from ``(seed, id)``; by default its place in this
@@ -298,6 +300,16 @@ class HumanDriver(Student):
         self._lap_off_exit = np.zeros((self.n, k), dtype=bool)
         self._lap_heard = np.zeros((self.n, k))
         self._lap_told: list[list[Heard]] = [[] for _ in range(self.n)]
+        if sector_times < 0 or sector_times != int(sector_times):
+            raise ValueError(f"sector_times {sector_times!r}: a count of sectors, 0 for none")
+        self.sector_times = int(sector_times)
+        # the display's timing lines split the lap into equal lengths; a corner is in the sector
+        # of its braking point, where most of what it does there begins (Thunderhill's last
+        # corner brakes before the line and has its apex after it)
+        self._sector_m = track.length_m / max(self.sector_times, 1)
+        self._sector_of = np.minimum((self.corners.brake_s_m // self._sector_m).astype(int),
+                                     max(self.sector_times, 1) - 1)
+        self._lap_sector_s = np.zeros((self.n, max(self.sector_times, 1)))
         self.outcomes: list[LapOutcome] = []
         self.heard: list[Instruction] = []
         self.acted: list[tuple[float, int, str]] = []
@@ -541,12 +553,15 @@ class HumanDriver(Student):
         seen = Perception(lap_time_s=lap_time_s, trial=self._tried[car],
                           off_side=self._lap_off_side[car].copy(),
                           passed=self._lap_time[car] > 0.0, heard=tuple(self._lap_told[car]),
-                          off_exit=self._lap_off_exit[car].copy())
+                          off_exit=self._lap_off_exit[car].copy(),
+                          sector_s=self._lap_sector_s[car].copy() if self.sector_times else None,
+                          sector_of=self._sector_of if self.sector_times else None)
         rng = self._lap_rng[car]
         self.knowledge[car] = learn(self.knowledge[car], seen, self.params[car], rng)
         self._tried[car] = explore(self.knowledge[car], self.params[car], rng)
         self._drive_as_known(car)
         self._lap_time[car] = 0.0
+        self._lap_sector_s[car] = 0.0
         self._lap_off[car] = 0.0
         self._lap_off_side[car] = 0.0
         self._lap_off_exit[car] = False
@@ -603,6 +618,9 @@ class HumanDriver(Student):
         sec_now = self.corners.section(pos.s)
         cars = np.arange(self.n)
         self._lap_time[cars, sec_now] += self.dt
+        if self.sector_times:
+            shown = np.minimum((pos.s // self._sector_m).astype(int), self.sector_times - 1)
+            self._lap_sector_s[cars, shown] += self.dt
         off = pos.wheels_off >= 2
         self._lap_off[cars, sec_now] += off
         first = off & (self._lap_off_side[cars, sec_now] == 0)

@@ -8,7 +8,10 @@ less). After the lap it knows what it tried, and it perceives:
 - its lap time at the line (``Perception.lap_time_s``), against what it expects of itself
   (``Knowledge.baseline_s``, a running mean of its own laps): a faster lap credits every trial
   it made, a slower one debits them, all alike. It cannot tell which corner made the difference,
-  so the more it varies at once the noisier each dimension's credit: the problem a coach solves;
+  so the more it varies at once the noisier each dimension's credit: the problem a coach solves.
+  Where a lap timer shows sector times (``Perception.sector_s``, a study's display), each
+  sector's time against what it expects of that sector credits the trials of the corners in
+  it alone: finer perception, the same rule;
 - its offs, per corner, side and part of the corner: a local event whose cause it cannot see.
   The blame is shared among the corner's dimensions by its uncertainty about each, relative to
   the least practice leaves it (the one it is least sure of takes most), each moved toward
@@ -119,6 +122,8 @@ class Knowledge:
       explicit: the part of ``technique`` that instructions put there and that is still fading.
       trust: its trust in the coach, 0 to 1.
       baseline_s: the lap time it expects of itself (NaN before its first lap).
+      sector_baseline_s: [sectors] the time it expects of each sector of a lap-timer display
+        (None until it has seen one).
     """
 
     technique: np.ndarray
@@ -127,6 +132,7 @@ class Knowledge:
     explicit: np.ndarray
     trust: float
     baseline_s: float = float("nan")
+    sector_baseline_s: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -164,6 +170,9 @@ class Perception:
         braking.
       passed: [corners] the corners it drove through on the lap.
       heard: the instructions it acted on during the lap.
+      sector_s: [sectors] the sector times a lap-timer display showed it (None: no display;
+        NaN: a lap it does not compare, as its lap time).
+      sector_of: [corners] the display's sector each corner lies in (with ``sector_s``).
     """
 
     lap_time_s: float
@@ -172,6 +181,8 @@ class Perception:
     passed: np.ndarray
     heard: tuple[Heard, ...] = ()
     off_exit: np.ndarray | None = None
+    sector_s: np.ndarray | None = None
+    sector_of: np.ndarray | None = None
 
 
 def explore(knowledge: Knowledge, params: LearningParams, rng: np.random.Generator
@@ -219,10 +230,23 @@ def learn(knowledge: Knowledge, seen: Perception, params: LearningParams,
     baseline, trust = knowledge.baseline_s, knowledge.trust
     finished = np.isfinite(seen.lap_time_s)
     credit = 0.0
+    sectors = knowledge.sector_baseline_s
+    shown = seen.sector_s is not None and finished
     if finished and np.isfinite(baseline):
         credit = float(np.clip((baseline - seen.lap_time_s) / params.time_scale_s, -2.0, 2.0))
-        # every trial credited alike: it cannot tell which corner made the lap
-        technique += params.credit_rate * credit * seen.trial
+        if not shown:
+            # every trial credited alike: it cannot tell which corner made the lap
+            technique += params.credit_rate * credit * seen.trial
+    if shown:
+        now = np.asarray(seen.sector_s, dtype=float)
+        if sectors is not None and np.all(np.isfinite(sectors)):
+            # each sector's time credits the trials of its own corners
+            per = np.clip((sectors - now) / params.time_scale_s, -2.0, 2.0)
+            technique += params.credit_rate * per[np.asarray(seen.sector_of)][:, None] * \
+                seen.trial
+            sectors = sectors + params.baseline_rate * (now - sectors)
+        else:
+            sectors = now.copy()
     off = seen.off_side != 0
     # an off: blame shared by uncertainty over the corner's dimensions, toward caution
     exit_ = np.zeros(off.shape, bool) if seen.off_exit is None else np.asarray(seen.off_exit)
@@ -255,4 +279,4 @@ def learn(knowledge: Knowledge, seen: Perception, params: LearningParams,
         baseline = seen.lap_time_s if not np.isfinite(baseline) else \
             baseline + params.baseline_rate * (seen.lap_time_s - baseline)
     return replace(knowledge, technique=technique, sd=sd, explicit=explicit, trust=trust,
-                   baseline_s=baseline)
+                   baseline_s=baseline, sector_baseline_s=sectors)

@@ -24,7 +24,10 @@ The conditions:
 An ``oracle`` group may set ``accuracy`` (0 to 1): each category the oracle says is kept with
 that probability, else replaced by another drawn at random. Any group may set ``knows_signs =
 true``: the ablation, whose students are handed what the oracle would say as knowledge of their
-errors' signs (in every lap, never spoken), so that a coach can tell them nothing new.
+errors' signs (in every lap, never spoken), so that a coach can tell them nothing new. A study
+may set ``sector_times`` (a count, 0 by default): a lap-timer display that shows every subject
+the times of that many equal sectors of its lap, which it learns from as it does from its lap
+time (``drivers.learning``).
 
 Every subject drives the phases in order, one lap a trial: ``practice``, ``training`` (the only
 phase in which the group's coach speaks) and ``retention``. Lap 0, the first practice trial,
@@ -132,6 +135,8 @@ class StudyConfig:
       source: the study file's text, as read (for the report).
       design: ``between`` (each subject in one group) or ``paired`` (every subject in every
         group).
+      sector_times: the sectors of the lap-timer display every subject sees (0: none, the lap
+        time alone).
     """
 
     name: str
@@ -147,6 +152,7 @@ class StudyConfig:
     control: str
     source: str = ""
     design: str = "between"
+    sector_times: int = 0
 
     @property
     def laps(self) -> int:
@@ -190,6 +196,8 @@ class StudyConfig:
         # those studies could not, so an earlier study's folder is still its own
         if held["design"] == "between":
             held.pop("design")
+        if not held["sector_times"]:
+            held.pop("sector_times")
         for g in held["groups"]:
             if g["accuracy"] == 1.0:
                 g.pop("accuracy")
@@ -201,7 +209,8 @@ class StudyConfig:
 
 
 _TOP = {"name", "seed", "track", "vehicle", "control", "phases", "population", "groups", "design",
-        "subjects"}
+        "subjects", "sector_times"}
+MAX_SECTORS = 12  # a lap-timer display's sectors, at most
 _GROUP = {"name", "condition", "subjects", "checkpoint", "gamma", "accuracy", "knows_signs",
           "control"}
 
@@ -327,7 +336,9 @@ def parse_study(raw: dict, path: Path, text: str = "") -> StudyConfig:
         vehicle=_typed(path, "vehicle", raw.get("vehicle", DEFAULT_VEHICLE), str),
         practice=laps["practice"], training=laps["training"], retention=laps["retention"],
         skill_low=lo, skill_high=hi, groups=tuple(groups), control=control, source=text,
-        design=design)
+        design=design,
+        sector_times=_typed(path, "sector_times", raw.get("sector_times", 0), int, 0,
+                            MAX_SECTORS))
     _check_world(path, cfg)
     return cfg
 

@@ -104,6 +104,8 @@ def session_of(cfg: StudyConfig, chunk: Chunk, directory: str | Path, line: str)
         meta["accuracy"] = f"{group.accuracy:g}"
     if group.knows_signs:
         meta["knows_signs"] = "true"
+    if cfg.sector_times:
+        meta["sector_times"] = str(cfg.sector_times)
     return Session(
         track=cfg.track, vehicle=cfg.vehicle, line=line, driver="human",
         profiles=tuple(people[i].profile for i in chunk.ids), student_ids=chunk.ids,
@@ -117,7 +119,7 @@ def session_of(cfg: StudyConfig, chunk: Chunk, directory: str | Path, line: str)
                             "condition": chunk.condition, **profile_metadata(people[i].profile)}
                            for i in chunk.ids),
         # a worker a core: the network's second thread would take the other worker's core
-        torch_threads=1, knows_signs=group.knows_signs)
+        torch_threads=1, knows_signs=group.knows_signs, sector_times=cfg.sector_times)
 
 
 def drive_chunk(job, queue=None) -> tuple[int, ...]:

@@ -86,6 +86,7 @@ class Session:
       knows_signs: the ablation: the students are handed what the oracle would say, at every
         lap, as knowledge of their errors' signs (``HumanDriver.know``), so that no coach tells
         them anything new.
+      sector_times: the sectors of the lap-timer display the students see (0: none).
     """
 
     track: str = DEFAULT_TRACK
@@ -109,6 +110,7 @@ class Session:
     speed_mps: float = 25.0
     torch_threads: int | None = None
     knows_signs: bool = False
+    sector_times: int = 0
 
     __hash__ = None  # it holds dicts: a description to drive, never a key
 
@@ -124,6 +126,8 @@ class Session:
             "student_ids": not self.student_ids or len(self.student_ids) == len(self.profiles),
             "coach": self.coach == "none" or self.driver == "human",
             "knows_signs": not self.knows_signs or self.driver == "human",
+            "sector_times": self.sector_times == 0 or (self.driver == "human"
+                                                       and self.sector_times > 0),
             "laps": self.laps is None or self.laps >= 1,
             "duration_s": (self.duration_s is None and self.laps is not None)
             or (self.duration_s is not None and self.duration_s > 0),
@@ -203,7 +207,8 @@ def drive_session(session: Session, on_lap: Callable[[int], None] | None = None,
         students = HumanDriver(track, line, params, list(session.profiles), seed=session.seed,
                                control_dt_s=world.config.control_dt_s,
                                student_ids=list(session.student_ids) or None,
-                               knows_signs=session.knows_signs)
+                               knows_signs=session.knows_signs,
+                               sector_times=session.sector_times)
         informant = None
         if session.knows_signs:
             from coach.oracle import OracleTeacher

@@ -387,3 +387,25 @@ def test_a_speed_pass_is_the_station_by_station_recursion() -> None:
         expected[:, i] = np.minimum(expected[:, i], prev + step[:, i])
         prev = expected[:, i]
     np.testing.assert_allclose(_reachable(w, step, start), expected, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_a_lap_timer_display_shows_the_student_its_sector_times(setup) -> None:
+    """With ``sector_times`` the student times each equal sector of the lap by its own clock
+    (they add up to the time since the line) and learns from them at the lap's end."""
+    track, params, line = setup
+    world = build_world(track, params)
+    student = HumanDriver(track, line, params, [profile("intermediate")], seed=0,
+                          control_dt_s=world.config.control_dt_s, sector_times=3)
+    # each corner is in the sector of its braking point, in order round the lap
+    assert set(student._sector_of) <= {0, 1, 2} and np.all(np.diff(student._sector_of) >= 0)
+    result = drive(world, student, 25.0)
+    t = result.samples["t"][-1, 0]
+    shown = student._lap_sector_s[0].copy()
+    assert shown.sum() == pytest.approx(t, abs=2 * world.config.control_dt_s)
+    reached = result.samples["s"][-1, 0]
+    assert np.all(shown[int(reached // (track.length_m / 3)) + 1:] == 0.0)  # not there yet
+    student._learn(0, 1, 101.0)  # a lap's end: the display's times become what it expects
+    np.testing.assert_array_equal(student.knowledge[0].sector_baseline_s, shown)
+    with pytest.raises(ValueError, match="sector_times"):
+        HumanDriver(track, line, params, [profile("intermediate")], sector_times=-1)

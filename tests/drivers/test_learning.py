@@ -182,3 +182,53 @@ def test_the_more_it_varies_at_once_the_slower_it_learns_from_lap_times() -> Non
 
     alone, together = laps_of(1), laps_of(12)
     assert alone < 0.5 and together > 1.5 * alone
+
+
+def test_sector_times_credit_each_sector_s_own_corners() -> None:
+    trial = np.zeros((CORNERS, len(TECHNIQUE)))
+    d = DIM["turn_early_m"]
+    trial[0, d] = trial[2, d] = 1.0
+    no_dare = LearningParams(dare_step=0.0)
+    k = _knowledge(sector_baseline_s=np.array([50.0, 50.0]))
+    # the first sector (corners 0 and 1) came out faster, the second (corner 2) slower
+    seen = Perception(100.0, trial, np.zeros(CORNERS), np.ones(CORNERS, bool),
+                      sector_s=np.array([49.5, 50.5]), sector_of=np.array([0, 0, 1]))
+    after = learn(k, seen, no_dare, _rng())
+    assert after.technique[0, d] > 0.0 > after.technique[2, d]
+    # the lap alone (the same time as expected) would have credited nothing
+    alone = learn(k, _seen(100.0, trial), no_dare, _rng())
+    assert np.all(alone.technique == 0.0)
+    # its expectation of each sector follows what it saw; a first display sets it
+    assert after.sector_baseline_s[0] < 50.0 < after.sector_baseline_s[1]
+    first = learn(_knowledge(), seen, no_dare, _rng())
+    np.testing.assert_array_equal(first.sector_baseline_s, [49.5, 50.5])
+
+
+def test_a_lap_timer_s_sector_times_make_it_learn_faster_alone() -> None:
+    # the world of the test above, twelve corners in four sectors of three: with the sector
+    # times shown, each dimension's credit is muddied by two other corners, not eleven
+    def left_after(sectors: bool, laps: int = 30, seeds: int = 40) -> float:
+        corners, d = 12, DIM["turn_early_m"]
+        sector_of = np.arange(corners) // 3
+        left = []
+        for seed in range(seeds):
+            rng = np.random.default_rng(seed)
+            sd = np.zeros((corners, len(TECHNIQUE)))
+            sd[:, d] = 1.0
+            k = Knowledge(technique=np.zeros_like(sd), sd=sd, floor_sd=sd,
+                          explicit=np.zeros_like(sd), trust=0.5)
+            best = np.zeros_like(sd)
+            best[:, d] = 1.0  # hidden from the student
+            params = LearningParams(dare_step=0.0, familiarity=0.0, credit_rate=0.5)
+            for _ in range(laps):
+                trial = explore(k, params, rng)
+                cost = ((k.technique + trial - best) ** 2).sum(axis=1)
+                shown = 25.0 + np.bincount(sector_of, weights=cost) if sectors else None
+                k = learn(k, Perception(100.0 + float(cost.sum()), trial, np.zeros(corners),
+                                        np.ones(corners, bool), sector_s=shown,
+                                        sector_of=sector_of if sectors else None), params, rng)
+            left.append(float(np.abs(1.0 - k.technique[:, d]).mean()))
+        return float(np.mean(left))
+
+    with_sectors, without = left_after(True), left_after(False)
+    assert with_sectors < 0.7 * without

@@ -40,6 +40,10 @@ from tests.study.conftest import TINY, _file
      "groups[0].knows_signs = 'yes' is not a bool"),
     ('[[groups]]\nname = "a"\ncondition = "none"\nsubjects = 2\ncontrol = "c"\n',
      "groups[0].control = 'c' is not another group"),
+    ('sector_times = -1\n[[groups]]\nname = "a"\ncondition = "none"\nsubjects = 2\n',
+     "sector_times = -1 is out of range"),
+    ('sector_times = 2.5\n[[groups]]\nname = "a"\ncondition = "none"\nsubjects = 2\n',
+     "sector_times = 2.5 is not a int"),
 ])
 def test_a_bad_study_file_is_one_line_naming_file_and_field_before_any_run(
         tmp_path: Path, capsys, text: str, named: str) -> None:
@@ -82,6 +86,22 @@ def test_the_default_study_is_the_papers_and_subjects_are_assigned_at_random() -
     batches = chunks(cfg, 2)
     assert sorted((c.group, len(c.ids)) for c in batches) == [("model", 7), ("none", 8)]
     assert sorted(i for c in batches for i in c.ids) == list(range(15))
+
+
+def test_a_lap_timer_display_reaches_every_session_and_sets_the_study_apart(
+        tmp_path: Path) -> None:
+    text = '[[groups]]\nname = "a"\ncondition = "none"\nsubjects = 2\n'
+    plain = load_study(_file(tmp_path, text))
+    (tmp_path / "timed").mkdir()
+    timed = load_study(_file(tmp_path / "timed", "sector_times = 3\n" + text))
+    assert (plain.sector_times, timed.sector_times) == (0, 3)
+    assert plain.digest() != timed.digest()
+    from study.experiment.runner import session_of
+
+    for cfg, shown in ((plain, 0), (timed, 3)):
+        session = session_of(cfg, chunks(cfg, 1)[0], tmp_path, "")
+        assert session.sector_times == shown
+        assert session.metadata.get("sector_times") == (str(shown) if shown else None)
 
 
 @pytest.mark.slow
