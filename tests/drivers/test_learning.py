@@ -156,31 +156,37 @@ def test_an_off_where_advice_made_it_bolder_takes_that_advice_back_and_costs_the
     assert away.trust == told.trust
 
 
-def test_the_more_it_varies_at_once_the_slower_it_learns_from_lap_times() -> None:
-    # a world of the test's own: each dimension's error costs time quadratically; the student
-    # sees only its lap time. Learning one dimension alone, it closes most of its error; varying
-    # twelve at once (its whole lap), the same dimension's error closes far less in as many laps
-    def laps_of(corners: int, laps: int = 30, seeds: int = 40) -> float:
-        left = []
-        d = DIM["turn_early_m"]
-        for seed in range(seeds):
-            rng = np.random.default_rng(seed)
-            sd = np.zeros((corners, len(TECHNIQUE)))
-            sd[:, d] = 1.0  # one dimension a corner varied, as sure of each
-            k = Knowledge(technique=np.zeros_like(sd), sd=sd, floor_sd=sd,
-                          explicit=np.zeros_like(sd), trust=0.5)
-            best = np.zeros_like(sd)
-            best[:, d] = 1.0  # hidden from the student
-            params = LearningParams(dare_step=0.0, familiarity=0.0, credit_rate=0.5)
-            for _ in range(laps):
-                trial = explore(k, params, rng)
-                lap_s = 100.0 + float(((k.technique + trial - best) ** 2).sum())
-                k = learn(k, Perception(lap_s, trial, np.zeros(corners),
-                                        np.ones(corners, bool)), params, rng)
-            left.append(abs(1.0 - k.technique[0, d]))
-        return float(np.mean(left))
+def _left_after_learning_alone(corners: int, sector_of=None, laps: int = 30,
+                               seeds: int = 40) -> float:
+    """A world of the tests' own: each corner's turn-in error costs time quadratically and the
+    student perceives only its lap time (and, with ``sector_of``, the sums of its sectors'
+    corners: a lap timer's sector times). The mean error left after ``laps`` laps."""
+    d = DIM["turn_early_m"]
+    left = []
+    for seed in range(seeds):
+        rng = np.random.default_rng(seed)
+        sd = np.zeros((corners, len(TECHNIQUE)))
+        sd[:, d] = 1.0  # one dimension a corner varied, as sure of each
+        k = Knowledge(technique=np.zeros_like(sd), sd=sd, floor_sd=sd,
+                      explicit=np.zeros_like(sd), trust=0.5)
+        best = np.zeros_like(sd)
+        best[:, d] = 1.0  # hidden from the student
+        params = LearningParams(dare_step=0.0, familiarity=0.0, credit_rate=0.5)
+        for _ in range(laps):
+            trial = explore(k, params, rng)
+            cost = ((k.technique + trial - best) ** 2).sum(axis=1)
+            shown = None if sector_of is None else 25.0 + np.bincount(sector_of, weights=cost)
+            k = learn(k, Perception(100.0 + float(cost.sum()), trial, np.zeros(corners),
+                                    np.ones(corners, bool), sector_s=shown,
+                                    sector_of=sector_of), params, rng)
+        left.append(float(np.abs(1.0 - k.technique[:, d]).mean()))
+    return float(np.mean(left))
 
-    alone, together = laps_of(1), laps_of(12)
+
+def test_the_more_it_varies_at_once_the_slower_it_learns_from_lap_times() -> None:
+    # learning one dimension alone, it closes most of its error; varying twelve at once (its
+    # whole lap), each closes far less in as many laps
+    alone, together = _left_after_learning_alone(1), _left_after_learning_alone(12)
     assert alone < 0.5 and together > 1.5 * alone
 
 
@@ -205,30 +211,7 @@ def test_sector_times_credit_each_sector_s_own_corners() -> None:
 
 
 def test_a_lap_timer_s_sector_times_make_it_learn_faster_alone() -> None:
-    # the world of the test above, twelve corners in four sectors of three: with the sector
-    # times shown, each dimension's credit is muddied by two other corners, not eleven
-    def left_after(sectors: bool, laps: int = 30, seeds: int = 40) -> float:
-        corners, d = 12, DIM["turn_early_m"]
-        sector_of = np.arange(corners) // 3
-        left = []
-        for seed in range(seeds):
-            rng = np.random.default_rng(seed)
-            sd = np.zeros((corners, len(TECHNIQUE)))
-            sd[:, d] = 1.0
-            k = Knowledge(technique=np.zeros_like(sd), sd=sd, floor_sd=sd,
-                          explicit=np.zeros_like(sd), trust=0.5)
-            best = np.zeros_like(sd)
-            best[:, d] = 1.0  # hidden from the student
-            params = LearningParams(dare_step=0.0, familiarity=0.0, credit_rate=0.5)
-            for _ in range(laps):
-                trial = explore(k, params, rng)
-                cost = ((k.technique + trial - best) ** 2).sum(axis=1)
-                shown = 25.0 + np.bincount(sector_of, weights=cost) if sectors else None
-                k = learn(k, Perception(100.0 + float(cost.sum()), trial, np.zeros(corners),
-                                        np.ones(corners, bool), sector_s=shown,
-                                        sector_of=sector_of if sectors else None), params, rng)
-            left.append(float(np.abs(1.0 - k.technique[:, d]).mean()))
-        return float(np.mean(left))
-
-    with_sectors, without = left_after(True), left_after(False)
-    assert with_sectors < 0.7 * without
+    # twelve corners in four sectors of three: with the sector times shown, each dimension's
+    # credit is muddied by two other corners, not eleven
+    with_sectors = _left_after_learning_alone(12, sector_of=np.arange(12) // 3)
+    assert with_sectors < 0.7 * _left_after_learning_alone(12)
