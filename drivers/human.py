@@ -1,11 +1,13 @@
 """Human-proxy drivers: students with human limits who drive the simulator's car, hear a coach and learn over laps.
 
 Each car of a batch is one student with its own ``DriverProfile``. What it means to do at each
-corner is its technique (``drivers.learning``: braking point, grip share, turn-in, lateral bias,
-throttle point, each in its own units, with its own uncertainty about each); what it drives on a
+corner is its technique (``drivers.learning``: braking point, grip share, turn-in, lateral
+position at the entry, the apex and the exit, throttle point, each in its own units, with its own
+uncertainty about each); what it drives on a
 lap is that plus a trial of its own. From the technique it plans the line it intends (the racing
 line's shape, closer to the middle of the road by its own share, turned in earlier or later by its
-turn-in, moved sideways by its bias per corner, changing lanes on the straights), the speed it
+turn-in, moved sideways by its lateral positions at each corner's entry, apex and exit,
+changing lanes on the straights), the speed it
 dares (its grip share of the line's cornering grip on its own line's curvature, slowing mostly
 before it turns in, braking at its own braking point, accelerating from its own throttle point).
 How it gets the car there is a preview controller of the road ahead, as driver models since
@@ -58,7 +60,7 @@ from vehicles.params import VehicleParams
 
 CORNERING_MPS2 = 3.0  # the line's lateral acceleration above which a station is cornering
 BLEND_M = 25.0  # the grip the line finds at a station is its peak over this distance
-# a per-corner line bias moves into the next corner's on the straight before its braking point,
+# a corner's exit position moves into the next corner's entry on the straight before its braking point,
 # over this long at the line's speed (at most the whole straight from the apex): at most about
 # 2 m/s^2 sideways for a 2.4 m change. Blended over 25 m about the braking point, a novice
 # changed lanes in 0.6 s at 40 m/s while braking for Thunderhill's corner 6 and spun, lap after lap
@@ -90,6 +92,9 @@ FLOOR_SHARE = 0.25  # practice leaves this share of its first uncertainty
 BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the line's braking point
 ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
 TURN_IN_RAMP_OUT_M = 30.0  # a turn-in error fades out over this much past the apex
+# the exit: its line moves from its apex position to its exit position over the first half of the
+# way from the apex to the next braking point, at most this far (a track-out point)
+EXIT_AFTER_APEX_M = 60.0
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
 ON_BRAKE = 0.02  # its foot is on the brake above this pedal
 CHANGE_AHEAD_M = 30.0  # what it acts on eases into its line and speed over this far ahead
@@ -125,15 +130,18 @@ class Memory:
     (``drivers.learning.Knowledge``) plus its trial.
 
     Attributes:
-      bias_m: its own lateral offset of its intended line from the racing line (positive
-        left).
+      entry_n_m, apex_n_m, exit_n_m: its own lateral offset of its intended line from the
+        racing line's shape (positive left) from the braking point to the turn-in, at the apex
+        and at the exit.
       grip: share of the line's cornering grip it uses.
       brake_late_m: how much later than its own braking curve it brakes (negative: earlier).
       turn_early_m: how much earlier than the racing line it turns in (negative: later).
       throttle_late_m: how far past the apex it waits before it accelerates.
     """
 
-    bias_m: np.ndarray
+    entry_n_m: np.ndarray
+    apex_n_m: np.ndarray
+    exit_n_m: np.ndarray
     grip: np.ndarray
     brake_late_m: np.ndarray
     turn_early_m: np.ndarray
@@ -233,6 +241,7 @@ class HumanDriver(Student):
                                      np.where(self._braking_zone, self._section, -1))
         self._turn_weight = self._turn_in_weight()
         self._lane_weight = self._lane_change_weight()
+        self._apex_weight, self._exit_weight = self._lateral_weights()
         self._turning_zone = (self.corners.ahead_m(self._s, self.corners.turn_in_s_m) <= 5.0) & \
             self._braking_zone
         self.max_steer_rad = params.steering.max_angle_rad
@@ -248,20 +257,23 @@ class HumanDriver(Student):
         # personal errors per corner, within two spreads (a 4-sigma bias is not a style)
         # what each student knows (drivers.learning), from its habits; what it drives each lap
         # is that plus its own trial
-        draws = np.clip(np.array([r.standard_normal((4, k)) for r in self._lap_rng]), -2, 2)
+        draws = np.clip(np.array([r.standard_normal((6, k)) for r in self._lap_rng]), -2, 2)
         fast = np.array([r.uniform(size=k) < FAST_ENTRY_SHARE for r in self._lap_rng])
         p = self.p
         technique = np.stack([
             -np.abs(draws[:, 0]) * p["brake_point_sd_m"][:, None],  # early braking
             p["grip_fraction"][:, None] + fast * FAST_ENTRY_GRIP,
             np.abs(draws[:, 1]) * p["turn_in_sd_m"][:, None],  # early turn-in
-            draws[:, 2] * p["line_bias_sd_m"][:, None],
+            draws[:, 2] * p["line_bias_sd_m"][:, None],  # its lateral position: entry,
+            draws[:, 4] * p["line_bias_sd_m"][:, None],  # apex
+            draws[:, 5] * p["line_bias_sd_m"][:, None],  # and exit
             np.abs(draws[:, 3]) * p["throttle_late_sd_m"][:, None]],  # late throttle
             axis=2)  # [cars, corners, dims]
         sd = np.repeat(np.stack([p["brake_point_sd_m"],
                                  p["grip_ceiling"] - p["grip_fraction"] + UNSURE_GRIP,
-                                 p["turn_in_sd_m"], p["line_bias_sd_m"],
-                                 p["throttle_late_sd_m"]], axis=1)[:, None],
+                                 p["turn_in_sd_m"], p["line_bias_sd_m"], p["line_bias_sd_m"],
+                                 p["line_bias_sd_m"], p["throttle_late_sd_m"]],
+                                axis=1)[:, None],
                        k, axis=1)
         self.params = [LearningParams(familiarity=float(p["learning_rate"][i]),
                                       told_step=float(p["instruction_gain"][i]),
@@ -273,7 +285,7 @@ class HumanDriver(Student):
                           for i in range(self.n)]
         self._tried = np.array([explore(self.knowledge[i], self.params[i], self._lap_rng[i])
                                 for i in range(self.n)])
-        self.memory = Memory(*(np.zeros((self.n, k)) for _ in range(5)))
+        self.memory = Memory(*(np.zeros((self.n, k)) for _ in range(len(TECHNIQUE))))
         for car in range(self.n):
             self._drive_as_known(car)
         # the motor program: one preview controller per student on one compiled solver
@@ -336,6 +348,23 @@ class HumanDriver(Student):
         span = np.maximum(np.minimum(gap, wanted), 1.0)
         return _ease(1.0 - to_brake / span)
 
+    def _lateral_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """How far each station's lateral offset has moved from the corner's entry position to
+        its apex position (0 up to the turn-in, easing to 1 at the apex) and from there to its
+        exit position (0 up to the apex, easing to 1 at the exit: half the way to the next
+        braking point, at most ``EXIT_AFTER_APEX_M``)."""
+        c, length = self.corners, self.track.length_m
+        k = self._section
+        at = np.mod(self._s - c.brake_s_m[k], length)
+        turn_in = np.mod(c.turn_in_s_m[k] - c.brake_s_m[k], length)
+        apex = np.maximum(np.mod(c.apex_s_m[k] - c.brake_s_m[k], length), turn_in + 1.0)
+        end = np.mod(c.brake_s_m[(k + 1) % c.count] - c.brake_s_m[k], length)
+        end = np.where(end <= 0.0, length, end)
+        exit_ = np.minimum(0.5 * (end - apex), EXIT_AFTER_APEX_M)
+        to_apex = _ease((at - turn_in) / (apex - turn_in))
+        to_exit = _ease((at - apex) / np.maximum(exit_, 1.0))
+        return to_apex, to_exit
+
     def _turn_in_weight(self) -> np.ndarray:
         """How much of a corner's turn-in error applies at each station: none at its braking
         point, rising to all of it at the turn-in, all of it to the apex, none again at the
@@ -380,8 +409,10 @@ class HumanDriver(Student):
         if from_s_m is not None:
             old_n, old_v = self._intended[cars].copy(), self._v_target[cars].copy()
         sec = self._section
-        b = self.memory.bias_m[cars]
-        bias = b[:, sec] + self._lane_weight * (b[:, (sec + 1) % self.corners.count] - b[:, sec])
+        m = self.memory
+        entry, apex, out = (a[cars][:, sec] for a in (m.entry_n_m, m.apex_n_m, m.exit_n_m))
+        bias = entry + self._apex_weight * (apex - entry) + self._exit_weight * (out - apex) + \
+            self._lane_weight * (m.entry_n_m[cars][:, (sec + 1) % self.corners.count] - out)
         use = self.p["track_use"][cars][:, None]
         base = self._n_line * use
         # its turn-in: in a braking zone its line is the one ``turn_early_m`` further on
@@ -521,7 +552,19 @@ class HumanDriver(Student):
             where = s_m if heard_s_m is None or not np.isfinite(heard_s_m) else heard_s_m
             i = int(np.mod(where, self.track.length_m) / self._ds) % self._s.size
             k = int(self._braking_for[i]) if self._braking_for[i] >= 0 else k
-        direction = None
+        direction, part = None, None
+        if category in ("stay_left", "stay_right"):
+            # about where it is: the corner's entry before its turn-in, its apex from there,
+            # its exit once past the apex, and past the exit the next corner's entry (the
+            # straight that sets it up)
+            where = s_m if heard_s_m is None or not np.isfinite(heard_s_m) else heard_s_m
+            own = self.corners.turn_in_s_m[k_now] - self.memory.turn_early_m[car, k_now]
+            half = self.track.length_m / 2
+            turned = np.mod(where - own + half, self.track.length_m) - half >= 0.0
+            i = int(np.mod(where, self.track.length_m) / self._ds) % self._s.size
+            out = past_apex and self._exit_weight[i] >= 1.0
+            part = "entry_n_m" if out or not turned else "exit_n_m" if past_apex else "apex_n_m"
+            k = (k_now + 1) % self.corners.count if out else k_now
         if category == "turn":
             # "turn" is "turn in here": later than it does if it heard it past its own turn-in
             # point (its technique, which it knows), earlier if before it
@@ -530,7 +573,7 @@ class HumanDriver(Student):
             half = self.track.length_m / 2
             past = np.mod(where - own + half, self.track.length_m) - half
             direction = -1.0 if past > 0.0 else 1.0
-        told = Heard(k, category, direction, braking)
+        told = Heard(k, category, direction, braking, part)
         self.knowledge[car] = heed(self.knowledge[car], told, self.params[car],
                                    1.0 if known else None)
         if not known:  # what it knows is not advice: its trust does not follow it

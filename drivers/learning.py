@@ -45,7 +45,11 @@ import numpy as np
 
 # the technique's dimensions per corner, in the units their names carry; their order is the last
 # axis of every [corners, dims] array
-TECHNIQUE: tuple[str, ...] = ("brake_late_m", "grip", "turn_early_m", "bias_m", "throttle_late_m")
+# (the lateral position in three parts of the corner: from the braking point to the turn-in, at
+# the apex, at the exit; metres left of its own path, which ``drivers.human`` lays out)
+TECHNIQUE: tuple[str, ...] = ("brake_late_m", "grip", "turn_early_m", "entry_n_m", "apex_n_m",
+                              "exit_n_m", "throttle_late_m")
+LATERAL: tuple[str, ...] = ("entry_n_m", "apex_n_m", "exit_n_m")
 DIM = {name: i for i, name in enumerate(TECHNIQUE)}
 # toward caution, per dimension, by where in the corner it went off (what driving instruction
 # teaches of an off): under braking (before its turn-in), an earlier braking point and less
@@ -53,11 +57,11 @@ DIM = {name: i for i, name in enumerate(TECHNIQUE)}
 # student that spun under braking into Thunderhill's corner 6 left the road to the left, moved
 # its line right, swerved more under braking and spun again, lap after lap (the side of an off
 # after a spin says nothing about the line)
-CAUTION_ENTRY = np.array([-1.0, -1.0, 0.0, 0.0, 0.0])
-CAUTION_EXIT = np.array([0.0, -1.0, -1.0, 0.0, 1.0])
+CAUTION_ENTRY = np.array([-1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+CAUTION_EXIT = np.array([0.0, -1.0, -1.0, 0.0, 0.0, 0.0, 1.0])
 # where it stayed on, what it dares more of: a later braking point, more grip, the throttle
 # sooner
-DARE = np.array([1.0, 1.0, 0.0, 0.0, -1.0])
+DARE = np.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0])
 # what each word says: the dimension it names and the direction it asks for
 MEANING: dict[str, tuple[str, float]] = {
     "brake": ("brake_late_m", -1.0),  # brake earlier
@@ -66,8 +70,10 @@ MEANING: dict[str, tuple[str, float]] = {
     # their grip share to the line's and went off (the line's grip is the car's, not theirs).
     # Heard with its foot on the brake it means brake later (``ON_THE_BRAKE``)
     "accelerate": ("throttle_late_m", -1.0),
-    "stay_left": ("bias_m", 1.0),
-    "stay_right": ("bias_m", -1.0),
+    # further left or right at the part of the corner where it was heard (``Heard.part``; the
+    # apex where no place is given)
+    "stay_left": ("apex_n_m", 1.0),
+    "stay_right": ("apex_n_m", -1.0),
     # turn in here: earlier or later by where it was heard against its own turn-in (Heard)
     "turn": ("turn_early_m", 1.0),
 }
@@ -140,19 +146,23 @@ class Heard:
     """One instruction as the student took it: the corner it names (from where it was heard),
     the word, the direction where the word's meaning leaves it to the place (``turn``: turn
     in here, so earlier if heard before its own turn-in and later if after; None: the word's own
-    direction, ``MEANING``), and whether it was on the brake when it heard it (``ON_THE_BRAKE``:
-    "accelerate" while braking is "brake later")."""
+    direction, ``MEANING``), whether it was on the brake when it heard it (``ON_THE_BRAKE``:
+    "accelerate" while braking is "brake later"), and for a word about its lateral position the
+    part of the corner it was heard in (one of ``LATERAL``; None: the word's own)."""
 
     corner: int
     category: str
     direction: float | None = None
     braking: bool = False
+    part: str | None = None
 
     @property
     def meaning(self) -> tuple[str, float]:
         """The dimension it names and the direction it asks for."""
         name, direction = ON_THE_BRAKE.get(self.category, MEANING[self.category]) \
             if self.braking else MEANING[self.category]
+        if self.part is not None and name in LATERAL:
+            name = self.part
         return name, direction if self.direction is None else self.direction
 
 

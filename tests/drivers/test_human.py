@@ -13,7 +13,7 @@ from coach.instructions import Instruction
 from drivers.human import ATTENTION_S, HumanDriver
 from drivers.profiles import (PROFILES, PROFILES_FILE, DriverProfile, ProfileError,
                               load_profiles, profile, sample_population)
-from drivers.learning import DIM, MEANING, Heard, Perception, learn
+from drivers.learning import DIM, LATERAL, MEANING, Heard, Perception, learn
 from drivers.learning import hear as heed
 from tracks.racing_line import read_raceline_csv, shipped_path
 from sim.driver import Driver
@@ -140,13 +140,17 @@ def test_the_same_student_and_seed_drive_the_same(setup) -> None:
 def test_stay_left_moves_its_line_left_and_brake_makes_it_brake_earlier(setup) -> None:
     track, params, line = setup
     quiet, _ = _run(setup, 30.0)
-    # spoken on the straight before the first corner's braking point (s about 160 m)
-    left, student = _run(setup, 30.0, {6.0: "stay_left"})
+    # spoken on the straight past the last corner's exit, before the first corner's braking
+    # point (s about 160 m): about where it is on the road into the first corner
+    left, student = _run(setup, 30.0, {8.0: "stay_left"})
     assert student.acted and student.acted[0][2] == "stay_left"
+    told = student.knowledge[0].explicit
+    assert np.flatnonzero(told[:, DIM["entry_n_m"]]).tolist() == [0]
     t = quiet["t"][:, 0]
-    after = (t > 8.0) & (t < 14.0)
+    after = (t > 9.0) & (t < 12.0)  # its braking zone and turn-in, s about 160 to 240 m
     shift = np.mean(left["n"][after, 0] - quiet["n"][after, 0])
-    assert shift > 0.2  # left is positive
+    # left is positive; at most the step told (0.24 m), eased in and into its apex position
+    assert shift > 0.12
     # told brake, it moves its braking point earlier by its uncertainty about it (times its
     # trust, 1 here): a student unsure of it by 8 m
     unsure, braked = (_run(setup, 30.0, script, brake_point_sd_m=8.0)[0]
@@ -250,25 +254,32 @@ def test_a_lap_is_learnt_from_what_the_student_perceived_and_not_from_the_line(s
 
 def test_an_instruction_moves_what_its_word_names_where_it_was_heard(setup) -> None:
     """Before a corner's apex a word is about that corner, past it about the next (accelerate:
-    about getting out of this one); the named dimension moves by the student's uncertainty
-    times its trust, and nothing else it knows moves."""
+    about getting out of this one; stay_left and stay_right: about where it is on the road in
+    this one, at its entry, apex or exit); the named dimension moves by the student's
+    uncertainty times its trust, and nothing else it knows moves."""
     track, params, line = setup
     p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
-    c = HumanDriver(track, line, params, [p], seed=0).corners
+    first = HumanDriver(track, line, params, [p], seed=0)
+    c = first.corners
     k = 3
     before_apex = float(c.brake_s_m[k]) + 1.0
     past_apex = float(c.apex_s_m[k]) + 5.0
-    for category, s_m, corner in [("brake", before_apex, k), ("brake", past_apex, k + 1),
-                                  ("accelerate", past_apex, k), ("turn", before_apex, k),
-                                  ("stay_left", before_apex, k), ("stay_right", past_apex, k + 1)]:
+    turned = 0.5 * (float(c.turn_in_s_m[k] - first.memory.turn_early_m[0, k]) + c.apex_s_m[k])
+    assert before_apex < turned < c.apex_s_m[k]
+    for category, s_m, corner, part in [
+            ("brake", before_apex, k, None), ("brake", past_apex, k + 1, None),
+            ("accelerate", past_apex, k, None), ("turn", before_apex, k, None),
+            ("stay_left", before_apex, k, "entry_n_m"), ("stay_left", turned, k, "apex_n_m"),
+            ("stay_right", past_apex, k, "exit_n_m")]:
         student = HumanDriver(track, line, params, [p], seed=0)
         known = student.knowledge[0]
         student._act_on(0, category, s_m, 1.0)
         after = student.knowledge[0]
         name, sign = MEANING[category]
+        name = part or name
         d = DIM[name]
         change = after.technique - known.technique
-        expected = heed(known, Heard(corner, category), student.params[0])
+        expected = heed(known, Heard(corner, category, part=part), student.params[0])
         assert change[corner, d] == pytest.approx(
             expected.technique[corner, d] - known.technique[corner, d])
         assert np.sign(change[corner, d]) == sign
@@ -323,8 +334,8 @@ def test_the_ablations_students_know_the_signs_and_a_coach_tells_them_nothing(se
     known = student.knowledge[0]
     student._act_on(0, "stay_left", s_m, 1.0, known=True)
     after = student.knowledge[0]
-    d = DIM["bias_m"]
-    expected = heed(known, Heard(k, "stay_left"), student.params[0], trust=1.0)
+    d = DIM["entry_n_m"]  # heard before its turn-in: where it is on the road into the corner
+    expected = heed(known, Heard(k, "stay_left", part="entry_n_m"), student.params[0], trust=1.0)
     np.testing.assert_allclose(after.technique, expected.technique)
     assert after.technique[k, d] - known.technique[k, d] == pytest.approx(
         np.sqrt(2 / np.pi) * known.sd[k, d])
@@ -369,7 +380,8 @@ def test_a_student_far_off_its_own_line_takes_nothing_from_stay_left(setup) -> N
     student._act_on(0, "stay_left", s_m, 10.0, n_m=on_line + 3.0)
     np.testing.assert_array_equal(student.knowledge[0].technique, known)
     student._act_on(0, "stay_left", s_m, 12.0, n_m=on_line)
-    assert (student.knowledge[0].technique[:, DIM["bias_m"]] > known[:, DIM["bias_m"]]).any()
+    lateral = [DIM[x] for x in LATERAL]
+    assert (student.knowledge[0].technique[:, lateral] > known[:, lateral]).any()
 
 
 def test_a_speed_pass_is_the_station_by_station_recursion() -> None:
@@ -409,3 +421,33 @@ def test_a_lap_timer_display_shows_the_student_its_sector_times(setup) -> None:
     np.testing.assert_array_equal(student.knowledge[0].sector_baseline_s, shown)
     with pytest.raises(ValueError, match="sector_times"):
         HumanDriver(track, line, params, [profile("intermediate")], sector_times=-1)
+
+
+def test_its_line_sits_at_its_own_entry_apex_and_exit_positions(setup) -> None:
+    """Its lateral positions of a corner place its line: the entry position from the braking
+    point to the turn-in, the apex position at the apex, the exit position at the exit; each
+    away from the edge the racing line uses there (a novice's "too little of the road")."""
+    track, params, line = setup
+    student = HumanDriver(track, line, params, [profile("novice")], seed=0)
+    c = student.corners
+    gaps = np.mod(np.roll(c.brake_s_m, -1) - c.apex_s_m, track.length_m)
+    k = int(np.argmax(gaps))  # the corner with the longest straight after it
+    inward = float(c.direction[k])  # toward the inside (left for a left-hander)
+    m = student.memory
+    for a in (m.entry_n_m, m.apex_n_m, m.exit_n_m):
+        a[0] = 0.0
+    student._plan(np.array([0]))
+    base = student._intended[0].copy()
+    m.entry_n_m[0, k], m.apex_n_m[0, k], m.exit_n_m[0, k] = 0.3 * inward, -0.3 * inward, \
+        0.3 * inward
+    student._plan(np.array([0]))
+    moved = student._intended[0] - base
+    own_turn_in = c.turn_in_s_m[k] - m.turn_early_m[0, k]
+    at = lambda s: moved[int(np.mod(s, track.length_m) / student._ds)]  # noqa: E731
+    exit_s = c.apex_s_m[k] + min(0.5 * gaps[k], 60.0)
+    assert at(0.5 * (c.brake_s_m[k] + own_turn_in)) == pytest.approx(0.3 * inward, abs=0.03)
+    assert at(c.apex_s_m[k]) == pytest.approx(-0.3 * inward, abs=0.03)
+    assert at(exit_s) == pytest.approx(0.3 * inward, abs=0.03)
+    # and nothing moves in the other corners' sections, away from the lane changes
+    other = (k + 3) % c.count
+    assert at(c.apex_s_m[other]) == 0.0

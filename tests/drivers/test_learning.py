@@ -5,17 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from drivers.learning import (DIM, TECHNIQUE, Heard, Knowledge, LearningParams, Perception,
-                              explore, hear, learn)
+from drivers.learning import (DIM, LATERAL, TECHNIQUE, Heard, Knowledge, LearningParams,
+                              Perception, explore, hear, learn)
 
 CORNERS = 3
 P = LearningParams()
+SD = [4.0, 0.03, 2.0, 0.5, 0.5, 0.5, 6.0]  # in TECHNIQUE's order
+FLOOR = [1.0, 0.005, 0.5, 0.1, 0.1, 0.1, 1.5]
 
 
 def _knowledge(**kw) -> Knowledge:
     base = dict(technique=np.zeros((CORNERS, len(TECHNIQUE))),
-                sd=np.tile([4.0, 0.03, 2.0, 0.5, 6.0], (CORNERS, 1)),
-                floor_sd=np.tile([1.0, 0.005, 0.5, 0.1, 1.5], (CORNERS, 1)),
+                sd=np.tile(SD, (CORNERS, 1)), floor_sd=np.tile(FLOOR, (CORNERS, 1)),
                 explicit=np.zeros((CORNERS, len(TECHNIQUE))), trust=0.6, baseline_s=100.0)
     base.update(kw)
     return Knowledge(**base)
@@ -47,13 +48,13 @@ def test_a_faster_lap_keeps_what_it_tried_and_a_slower_one_takes_it_back() -> No
 
 
 def test_an_off_is_blamed_by_uncertainty_toward_caution() -> None:
-    sd = np.tile([4.0, 0.03, 2.0, 0.5, 6.0], (CORNERS, 1))
+    sd = np.tile(SD, (CORNERS, 1))
     sd[2, DIM["brake_late_m"]] = 8.0  # least sure of its braking point in corner 2
     after = learn(_knowledge(sd=sd), _seen(off_side=(0, 0, 1), passed=(True,) * 3),
                   LearningParams(dare_step=0.0), _rng())
     moved = after.technique[2]
     assert moved[DIM["brake_late_m"]] < 0.0 and moved[DIM["grip"]] < 0.0  # earlier, slower
-    assert moved[DIM["bias_m"]] == 0.0  # the side of an off says nothing of the line
+    assert all(moved[DIM[x]] == 0.0 for x in LATERAL)  # its side says nothing of the line
     assert moved[DIM["turn_early_m"]] == 0.0  # under braking the turn-in is not blamed
     # in units of its uncertainty, the braking point takes most of the blame
     share = np.abs(moved) / sd[2]
@@ -78,7 +79,7 @@ def test_clean_passes_make_it_surer_and_bolder_along_a_practice_curve() -> None:
     steps = np.diff(grips)
     assert np.all(steps > 0.0) and steps[0] > 3 * steps[-1]  # bolder, by less and less
     assert k.technique[0, DIM["brake_late_m"]] > 0.0  # braking later
-    assert np.all(k.technique[:, DIM["bias_m"]] == 0.0)  # its line has no bolder side
+    assert all(np.all(k.technique[:, DIM[x]] == 0.0) for x in LATERAL)  # no bolder side
 
 
 def test_an_instruction_moves_what_its_word_names_by_uncertainty_and_trust() -> None:
@@ -100,21 +101,26 @@ def test_an_instruction_moves_what_its_word_names_by_uncertainty_and_trust() -> 
     sure = _knowledge(sd=k.sd / 4)  # a sure student moves a quarter as far
     assert hear(sure, Heard(1, "brake"), P).technique[1, d] == \
         pytest.approx(told.technique[1, d] / 4)
-    for word, (name, sign) in (("stay_left", ("bias_m", 1)), ("stay_right", ("bias_m", -1)),
+    for word, (name, sign) in (("stay_left", ("apex_n_m", 1)), ("stay_right", ("apex_n_m", -1)),
                                ("accelerate", ("throttle_late_m", -1)),
                                ("turn", ("turn_early_m", 1))):
         moved = hear(k, Heard(0, word), P).technique[0, DIM[name]]
         assert np.sign(moved) == sign, word
+    # a word about its lateral position is about the part of the corner it was heard in
+    for part in LATERAL:
+        moved = hear(k, Heard(0, "stay_right", part=part), P).technique[0]
+        assert moved[DIM[part]] < 0.0 and np.count_nonzero(moved) == 1, part
+    assert hear(k, Heard(0, "brake", part="exit_n_m"), P).technique[0, DIM["brake_late_m"]] < 0
 
 
 def test_what_it_was_told_fades_to_its_consolidated_share() -> None:
     params = LearningParams(dare_step=0.0, familiarity=0.0)
     k = hear(_knowledge(), Heard(0, "stay_left"), params)
-    step = k.technique[0, DIM["bias_m"]]
+    step = k.technique[0, DIM["apex_n_m"]]
     kept = []
     for _ in range(30):
         k = learn(k, _seen(), params, _rng())
-        kept.append(k.technique[0, DIM["bias_m"]])
+        kept.append(k.technique[0, DIM["apex_n_m"]])
     assert kept[0] < step and np.all(np.diff(kept) <= 0.0)
     assert kept[-1] == pytest.approx(params.consolidated * step, rel=1e-6)
 
