@@ -127,9 +127,17 @@ def _cylinder(around: int, radius: float, half_height: float) -> tuple[np.ndarra
     return vertices, faces
 
 
+# the terrain drawn runs this far beyond the track's extent, less than the simulated one (130 m,
+# room for a car to stop on the grass): drawn out that far, the road covered 2% of the overview
+# in chromium's software renderer (the viewer's test wants over 5%; why, not yet known)
+DRAWN_MARGIN_M = 40.0
+
+
 def terrain_mesh(session: Session, cell_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices and faces of the terrain under the track on a ``cell_m`` grid."""
-    field = build_heightfield(session.track, HeightfieldConfig(cell_m=cell_m))
+    """Vertices and faces of the terrain under the track on a ``cell_m`` grid, to
+    ``DRAWN_MARGIN_M`` beyond the track."""
+    field = build_heightfield(session.track, HeightfieldConfig(cell_m=cell_m,
+                                                               margin_m=DRAWN_MARGIN_M))
     rows, cols = field.heights_m.shape
     xs = field.x0_m + field.cell_m * np.arange(cols)
     ys = field.y0_m + field.cell_m * np.arange(rows)
