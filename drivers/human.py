@@ -526,6 +526,13 @@ class HumanDriver(Student):
             getattr(self.memory, name)[car] = driven[:, DIM[name]]
         self.memory.grip[car] = np.clip(self.memory.grip[car], GRIP_FLOOR, 1.05)
 
+    def _past_own_turn_in_m(self, car, corner, s_m):
+        """How far station ``s_m`` lies past the student's own turn-in point of ``corner`` (its
+        technique, which it knows; negative before it, within half a lap)."""
+        own = self.corners.turn_in_s_m[corner] - self.memory.turn_early_m[car, corner]
+        half = self.track.length_m / 2
+        return np.mod(np.asarray(s_m) - own + half, self.track.length_m) - half
+
     def _act_on(self, car: int, category: str, s_m: float, t_s: float,
                 heard_s_m: float | None = None, n_m: float | None = None,
                 braking: bool = False, known: bool = False) -> None:
@@ -542,6 +549,7 @@ class HumanDriver(Student):
             i = int(np.mod(s_m, self.track.length_m) / self._ds) % self._s.size
             if abs(n_m - self._intended[car, i]) > RECOVERING_M:
                 return
+        where = s_m if heard_s_m is None or not np.isfinite(heard_s_m) else heard_s_m
         k_now = int(self.corners.section(np.array([s_m]))[0])
         past_apex = float(self.corners.ahead_m(np.array([s_m]), self.corners.apex_s_m)[0]) < 0
         # the corner an instruction is about: this one until its apex, then the next (except
@@ -549,7 +557,6 @@ class HumanDriver(Student):
         k = (k_now + 1) % self.corners.count if past_apex and category != "accelerate" else k_now
         if braking:
             # on the brake it is about the corner it is braking for
-            where = s_m if heard_s_m is None or not np.isfinite(heard_s_m) else heard_s_m
             i = int(np.mod(where, self.track.length_m) / self._ds) % self._s.size
             k = int(self._braking_for[i]) if self._braking_for[i] >= 0 else k
         direction, part = None, None
@@ -557,10 +564,7 @@ class HumanDriver(Student):
             # about where it is: the corner's entry before its turn-in, its apex from there,
             # its exit once past the apex, and past the exit the next corner's entry (the
             # straight that sets it up)
-            where = s_m if heard_s_m is None or not np.isfinite(heard_s_m) else heard_s_m
-            own = self.corners.turn_in_s_m[k_now] - self.memory.turn_early_m[car, k_now]
-            half = self.track.length_m / 2
-            turned = np.mod(where - own + half, self.track.length_m) - half >= 0.0
+            turned = self._past_own_turn_in_m(car, k_now, where) >= 0.0
             i = int(np.mod(where, self.track.length_m) / self._ds) % self._s.size
             out = past_apex and self._exit_weight[i] >= 1.0
             part = "entry_n_m" if out or not turned else "exit_n_m" if past_apex else "apex_n_m"
@@ -568,11 +572,7 @@ class HumanDriver(Student):
         if category == "turn":
             # "turn" is "turn in here": later than it does if it heard it past its own turn-in
             # point (its technique, which it knows), earlier if before it
-            where = s_m if heard_s_m is None or not np.isfinite(heard_s_m) else heard_s_m
-            own = self.corners.turn_in_s_m[k] - self.memory.turn_early_m[car, k]
-            half = self.track.length_m / 2
-            past = np.mod(where - own + half, self.track.length_m) - half
-            direction = -1.0 if past > 0.0 else 1.0
+            direction = -1.0 if self._past_own_turn_in_m(car, k, where) > 0.0 else 1.0
         told = Heard(k, category, direction, braking, part)
         self.knowledge[car] = heed(self.knowledge[car], told, self.params[car],
                                    1.0 if known else None)
@@ -672,10 +672,7 @@ class HumanDriver(Student):
                                                                        -1.0)
             # once turned in: past its own turn-in point (its technique, which it knows)
             c, k = cars[first], sec_now[first]
-            own = self.corners.turn_in_s_m[k] - self.memory.turn_early_m[c, k]
-            length = self.track.length_m
-            past = np.mod(pos.s[first] - own + length / 2, length) - length / 2 >= 0.0
-            self._lap_off_exit[c, k] = past
+            self._lap_off_exit[c, k] = self._past_own_turn_in_m(c, k, pos.s[first]) >= 0.0
         for car in np.flatnonzero(pos.lap > self._lap):
             lap = int(self._lap[car])
             # its own lap time at the line; a lap from rest it does not compare with the others
