@@ -90,3 +90,27 @@ def test_the_terrain_runs_on_far_enough_beyond_every_edge_for_a_car_to_stop_on_t
         xy = track.to_xy(s, side * (width + needed_m))
         assert (xy[:, 0] > x0).all() and (xy[:, 0] < x1).all()
         assert (xy[:, 1] > y0).all() and (xy[:, 1] < y1).all()
+
+
+def test_a_cached_heightfield_is_the_computed_one_and_a_damaged_entry_is_rebuilt(
+        tmp_path, monkeypatch) -> None:
+    from tracks import heightfield
+
+    monkeypatch.setenv("TRACKCOACH_CACHE", str(tmp_path))
+    track = load_track("thunderhill_west")
+    config = heightfield.HeightfieldConfig(margin_m=20.0)  # small: the test is of the cache
+    computed = heightfield._compute_heightfield(track, config)
+    first = build_heightfield(track, config)
+    (entry,) = (tmp_path / "heightfields").iterdir()
+    second = build_heightfield(track, config)
+    entry.write_bytes(entry.read_bytes()[:100])  # a truncated entry
+    third = build_heightfield(track, config)
+    for field in (first, second, third):
+        assert np.array_equal(field.heights_m, computed.heights_m)
+        assert np.array_equal(field.edge_distance_m, computed.edge_distance_m)
+        assert (field.x0_m, field.y0_m, field.cell_m, field.base_m) == \
+            (computed.x0_m, computed.y0_m, computed.cell_m, computed.base_m)
+    assert entry.stat().st_size > 1000  # rewritten whole
+    other = build_heightfield(track, heightfield.HeightfieldConfig(margin_m=21.0))
+    assert other.heights_m.shape != computed.heights_m.shape
+    assert len(list((tmp_path / "heightfields").iterdir())) == 2
