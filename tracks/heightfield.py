@@ -17,7 +17,6 @@ import mujoco
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
-from tracks import geometry, projection
 from tracks.files import atomic_output, cache_root
 from tracks.geometry import Track
 
@@ -143,8 +142,8 @@ def build_heightfield(track: Track, config: HeightfieldConfig = HeightfieldConfi
     """Terrain grid for ``track``: road at the centre line's height, run-off blended outward.
 
     Computed once per track and layout and kept in the cache (``heightfields/``): the grid
-    130 m beyond the track is about a million nodes, each projected onto the centre line, a
-    couple of core-seconds that every session and test building a world would otherwise pay.
+    130 m beyond the track is some 760,000 nodes, each projected onto the centre line, a few
+    core-seconds that every session and test building a world would otherwise pay.
     The key holds the track's values, the layout and the source of this module and of the
     projection, so a changed recipe computes afresh; the entry holds the arrays themselves, the
     same bits as computed.
@@ -162,11 +161,9 @@ def build_heightfield(track: Track, config: HeightfieldConfig = HeightfieldConfi
         except (OSError, KeyError, ValueError, zipfile.BadZipFile):
             path.unlink(missing_ok=True)  # a damaged entry: compute afresh
     field = _compute_heightfield(track, config)
-    with atomic_output(path) as tmp:  # never a half-written entry
-        with open(tmp, "wb") as out:
-            np.savez(out, heights_m=field.heights_m, x0_m=field.x0_m, y0_m=field.y0_m,
-                     cell_m=field.cell_m, base_m=field.base_m,
-                     edge_distance_m=field.edge_distance_m)
+    with atomic_output(path) as tmp:  # never a half-written entry (tmp keeps the .npz suffix)
+        np.savez(tmp, heights_m=field.heights_m, x0_m=field.x0_m, y0_m=field.y0_m,
+                 cell_m=field.cell_m, base_m=field.base_m, edge_distance_m=field.edge_distance_m)
     return field
 
 
@@ -174,9 +171,9 @@ def _cache_key(track: Track, config: HeightfieldConfig) -> str:
     digest = hashlib.sha256(repr((track.name, track.length_m, config)).encode())
     for values in (track.s_m, track.x_m, track.y_m, track.z_m, track.w_left_m, track.w_right_m):
         digest.update(np.ascontiguousarray(values, dtype=float).tobytes())
-    # the recipe: this module and the projection it leans on
-    for module in (__file__, geometry.__file__, projection.__file__):
-        digest.update(Path(module).read_bytes())
+    # the recipe: this module and the projection it leans on (read, not imported)
+    for module in ("heightfield.py", "geometry.py", "projection.py"):
+        digest.update(Path(__file__).with_name(module).read_bytes())
     return digest.hexdigest()[:16]
 
 
