@@ -30,9 +30,11 @@ An instruction it hears (``coach.instructions``) is acted on after a latency, wi
 corner (``drivers.learning.hear``); the change is a belief update, by its uncertainty and its
 trust in the coach, a fast explicit part that fades lap by lap and a consolidated share that
 stays. It drives the new way from just ahead of the car (its line and speed ease into it over
-``CHANGE_AHEAD_M``); no pedal or steering is overridden. Listening costs a moment's attention (it sees the car a little later for a second),
-whatever was said. The student does not know whether it is coached: any effect of coaching comes
-out of this mechanism alone.
+the way it covers in ``CHANGE_AHEAD_S``, no faster there than it dares on the line it then
+drives); no pedal or steering is overridden. Hearing a word costs a moment's attention,
+whatever was said: while the word holds the central stage its view of the car waits
+(``ATTENTION_DELAY_S``). The student does not know whether it is coached: any effect of
+coaching comes out of this mechanism alone.
 
 Planning (intended line and speed target along the lap) is vectorised over the batch; the motor
 program plans one car at a time, on one compiled solver shared by the batch.
@@ -74,13 +76,17 @@ EDGE_KEEP_M = 0.3  # the intended line keeps this far inside the edge (beyond ha
 CURVATURE_SMOOTH_M = 10.0  # a line's curvature is judged over this length
 GRIP_FLOOR = 0.5
 RECOVERING_M = 1.5  # this far off its own line, a student is getting back to it, not placing it
-# each instruction costs attention, whatever it says: for this long the student sees the car
-# this much later (a second task: listening and deciding). The psychological refractory period
-# measured in simulated driving (Levy, Pashler and Boer, Psychological Science 17(3), 2006):
+# each word heard costs attention, whatever it says: the psychological refractory period
+# measured in simulated driving (Levy, Pashler and Boer, Psychological Science 17(3), 2006),
 # brake reactions 174 ms slower with a concurrent auditory task at the same moment than 350 ms
-# apart. Held at its full size over the whole 350 ms (the measured slowing falls to nothing over
-# them): an upper bound of the cost
-ATTENTION_S = 0.35
+# apart, which the authors explain by the central bottleneck: what the driver sees while the
+# word takes the central stage waits for it. So for this long after the word's onset the
+# student's view stays what it saw as the word came (stale by the time since, the most a
+# bottleneck of this length leaves), then catches up. Held stale by the full 174 ms for 350 ms
+# instead (four times the cost), the view lagged in the moments the oracle speaks about, the car
+# in trouble: in the mechanism study at 600fbf5 (its report's table of offs and the words before
+# them) the ablation's coached students went off 73 times in training, 49 of them within a
+# second after a word (a quarter of training lies there), against 43 offs told nothing
 ATTENTION_DELAY_S = 0.174
 # a novice's habits, as driving instruction describes them: it brakes early and turns in early
 # (by its own spread, always that side), and now and then enters a corner too fast (a share of
@@ -97,7 +103,14 @@ TURN_IN_RAMP_OUT_M = 30.0  # a turn-in error fades out over this much past the a
 EXIT_AFTER_APEX_M = 60.0
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
 ON_BRAKE = 0.02  # its foot is on the brake above this pedal
-CHANGE_AHEAD_M = 30.0  # what it acts on eases into its line and speed over this far ahead
+# what it acts on eases into its line and speed over the way it covers in this long ahead (as
+# deliberately as it changes lanes), at least this far. Eased over 30 m whatever its speed, a
+# 0.2 m move of its line at 40 m/s bent its path by 1.8 m/s^2 more than its speed plan allowed
+# for, enough to run a corner's limit wide: in the mechanism study at 600fbf5, 30 of the 89
+# training offs under the random teacher came 1 to 2 s after a word (a student acts on one 0.5
+# to 0.8 s after it), 13 in the first second
+CHANGE_AHEAD_S = LANE_CHANGE_S
+CHANGE_AHEAD_M = 30.0
 # each re-plan runs the expert's solver iterations: with two or three (real-time iteration) a
 # sampled student's laps came out within 0.5 s and a plan cost 2.35 or 3.40 ms instead of 5.45,
 # but a student told stay_left moved its line 0.13 or 0.18 m in the 6 s after instead of more
@@ -302,7 +315,7 @@ class HumanDriver(Student):
         self._noise_block = None
         self._noise_at = 0
         self._pending: list[_Pending] = []
-        self._attention_until = np.full(self.n, -np.inf)
+        self._heard_at = np.full(self.n, -np.inf)  # the onset of the last word each heard
         self._extra = int(round(ATTENTION_DELAY_S / self.dt))
         self._lap = None
         self._lap_start_s = np.zeros(self.n)  # its own clock at the line
@@ -400,14 +413,14 @@ class HumanDriver(Student):
         pad = np.concatenate([rows[:, -width:], rows, rows[:, :width]], axis=1)
         return np.array([np.convolve(r, kernel, mode="same") for r in pad])[:, width:-width]
 
-    def _plan(self, cars: np.ndarray, from_s_m: np.ndarray | None = None) -> None:
-        """Each student's intended line and speed target along the lap from its memory; with
-        ``from_s_m`` (each car's station) the change eases in over ``CHANGE_AHEAD_M`` ahead of
-        the car (its line and speed do not jump where it is)."""
-        if cars.size == 0:
-            return
-        if from_s_m is not None:
-            old_n, old_v = self._intended[cars].copy(), self._v_target[cars].copy()
+    def _rows(self, cars: np.ndarray) -> Memory:
+        """The memory of students ``cars`` (copies of their rows)."""
+        return Memory(**{name: getattr(self.memory, name)[cars].copy() for name in TECHNIQUE})
+
+    def _line(self, cars: np.ndarray) -> np.ndarray:
+        """The line [cars, stations] students ``cars`` intend from their memory: the racing
+        line's shape by their share of the road, turned in by their turn-in, moved sideways by
+        their lateral positions."""
         sec = self._section
         m = self.memory
         entry, apex, out = (a[cars][:, sec] for a in (m.entry_n_m, m.apex_n_m, m.exit_n_m))
@@ -422,31 +435,49 @@ class HumanDriver(Student):
                          for a, b in zip(at, base)])
         room = np.maximum(np.where(bias >= 0.0, self._n_hi - base, base - self._n_lo), 1e-3)
         bias = room * np.tanh(bias / room)  # about the bias with room to spare, the edge without
-        self._intended[cars] = np.clip(base + bias, self._n_lo, self._n_hi)
-        grip = self.memory.grip[cars][:, sec]
+        return np.clip(base + bias, self._n_lo, self._n_hi)
+
+    def _cap(self, cars: np.ndarray, n_m: np.ndarray, grip: np.ndarray) -> np.ndarray:
+        """The speed [cars, stations] students ``cars`` dare on lines ``n_m`` at their grip
+        shares ``grip`` [cars, stations] where they corner, no faster than the racing line."""
         # as fast as the grip it dares holds on its own path: the share of the lateral
         # acceleration the racing line uses there, on its own line's curvature
-        curvature = self._path_curvature(self._intended[cars])
+        curvature = self._path_curvature(n_m)
         cap = np.sqrt(grip * self._lateral_line / np.maximum(np.abs(curvature), 1e-4))
         cap = np.where(self._cornering, cap, np.inf)
         # slow in: from turn-in to the apex no faster than a share SLOW_IN of the way from
         # the line's speed down to its apex speed (a student's brakes are mostly off before the
         # wheel goes in; in this car, whose rear brakes lock first, trail braking at the limit
         # turns a slide into a spin)
-        apex = self.corners.apex_speed_mps[sec]
+        apex = self.corners.apex_speed_mps[self._section]
         early = (apex + (1.0 - self.p["slow_in"][cars][:, None]) * (self._v_line - apex)) \
             * np.sqrt(grip)
         cap = np.where(self._turning_zone, np.minimum(cap, early), cap)
-        decel = self.p["brake_decel_mps2"][cars]
         # never faster than the racing line anywhere (on a straight the line's speed is the
         # car's own acceleration from the corner before: a student gets there no sooner)
-        v = np.minimum(cap, self._v_line)
+        return np.minimum(cap, self._v_line)
+
+    def _slow_down(self, cars: np.ndarray, v_mps: np.ndarray) -> np.ndarray:
+        """Speeds ``v_mps`` [cars, stations] where each student brakes for what is ahead at the
+        deceleration it dares (the backward pass, twice round: the lap is closed)."""
+        w = v_mps * v_mps
+        fall = np.broadcast_to((2.0 * self._ds * self.p["brake_decel_mps2"][cars])[:, None],
+                               w.shape)
+        for _ in range(2):
+            w = _reachable(w[:, ::-1], fall, w[:, 0])[:, ::-1]
+        return np.sqrt(w)
+
+    def _speed(self, cars: np.ndarray, n_m: np.ndarray, m: Memory) -> np.ndarray:
+        """The speed target [cars, stations] of students ``cars`` on lines ``n_m`` by the
+        technique ``m`` (rows over ``cars``): its grip, braking and throttle points."""
+        sec = self._section
+        v = self._cap(cars, n_m, m.grip[:, sec])
         # forward pass: out of a slower corner the car gathers speed no faster than it does on
         # the racing line (where that accelerates, the powertrain's most), then the backward
         # pass at the deceleration the student dares (each twice round: the lap is closed)
         # its throttle point: it holds its speed from the apex until ``throttle_late_m`` past
         # it before it accelerates
-        waiting = self._past_apex_m[None, :] < self.memory.throttle_late_m[cars][:, sec]
+        waiting = self._past_apex_m[None, :] < m.throttle_late_m[:, sec]
         two_ds_up = np.where(waiting, 0.0, 2.0 * self._ds * self._accel_line[None, :])
         # in squared speed each pass is a running minimum (``_reachable``), round the closed
         # lap twice; into station i the car gathers what it may over the step from i - 1
@@ -454,22 +485,44 @@ class HumanDriver(Student):
         rise = np.roll(two_ds_up, 1, axis=1)
         for _ in range(2):
             w = _reachable(w, rise, w[:, -1])
-        fall = np.broadcast_to((2.0 * self._ds * decel)[:, None], w.shape)
-        for _ in range(2):
-            w = _reachable(w[:, ::-1], fall, w[:, 0])[:, ::-1]
-        v = np.sqrt(w)
+        v = self._slow_down(cars, np.sqrt(w))
         # its braking-point error: in a braking zone it aims for the speed of a station
         # ``brake_late_m`` behind it (late: faster than its own curve)
-        late = self.memory.brake_late_m[cars][:, self._braking_for] * (self._braking_for >= 0)
+        late = m.brake_late_m[:, self._braking_for] * (self._braking_for >= 0)
         shifted = np.mod(self._s[None, :] - late, self.track.length_m)
         idx = np.clip(np.round(shifted / self._ds).astype(int), 0, self._s.size - 1)
-        self._v_target[cars] = np.take_along_axis(v, idx, axis=1)
-        if from_s_m is not None:
+        return np.take_along_axis(v, idx, axis=1)
+
+    def _plan(self, cars: np.ndarray, from_s_m: np.ndarray | None = None,
+              before: Memory | None = None) -> None:
+        """Each student's intended line and speed target along the lap from its memory. With
+        ``from_s_m`` (each car's station) the change eases in ahead of the car over the way it
+        covers in ``CHANGE_AHEAD_S``: its line and speed do not jump where it is, and on the way
+        it is no faster than it dares on the line it drives there (the bend of the change
+        itself included); ``before`` is its memory before the change (its grip then)."""
+        if cars.size == 0:
+            return
+        line = self._line(cars)
+        now = self._rows(cars)
+        v = self._speed(cars, line, now)
+        if from_s_m is None:
+            self._intended[cars], self._v_target[cars] = line, v
+        else:
+            old_n, old_v = self._intended[cars], self._v_target[cars]
+            at = np.mod(np.round(np.asarray(from_s_m) / self._ds).astype(int), self._s.size)
+            ease_m = np.maximum(CHANGE_AHEAD_S * old_v[np.arange(cars.size), at], CHANGE_AHEAD_M)
             ahead = np.mod(self._s[None, :] - np.asarray(from_s_m)[:, None], self.track.length_m)
-            w = _ease(ahead / CHANGE_AHEAD_M)
-            self._intended[cars] = old_n + w * (self._intended[cars] - old_n)
-            self._v_target[cars] = old_v + w * (self._v_target[cars] - old_v)
-            curvature = self._path_curvature(self._intended[cars])
+            w = _ease(ahead / ease_m[:, None])
+            n = old_n + w * (line - old_n)
+            was = now if before is None else before
+            grip = np.maximum(was.grip, now.grip)[:, self._section]
+            # what the line it will drive allows, over what its old line allowed: where the
+            # old plan was faster than its own line allowed (its own late braking), that stays
+            room = self._slow_down(cars, self._cap(cars, n, grip))
+            own = np.maximum(old_v - self._slow_down(cars, self._cap(cars, old_n, grip)), 0.0)
+            self._intended[cars] = n
+            self._v_target[cars] = np.minimum(old_v + w * (v - old_v), room + own)
+        curvature = self._path_curvature(self._intended[cars])
         # what its preview controller tracks: its line, the heading along it (less the racing
         # line's sideslip: the body points off the path by that), its speed, its rotation
         n = self._intended[cars]
@@ -488,11 +541,11 @@ class HumanDriver(Student):
             if not 0 <= ins.car < self.n:
                 raise ValueError(f"instruction for car {ins.car}, batch of {self.n}")
             self.heard.append(ins)
+            # hearing a word costs attention whatever it says and whatever is done with it
+            self._heard_at[ins.car] = ins.t_s
             if self.knows_signs:
-                # it knows what the coach would say (``know``): listening costs it attention,
-                # what it hears tells it nothing (nor does it believe a coach that says
-                # otherwise)
-                self._attention_until[ins.car] = ins.t_s + ATTENTION_S
+                # it knows what the coach would say (``know``): what it hears tells it nothing
+                # (nor does it believe a coach that says otherwise)
                 continue
             if self._hear_rng[ins.car].uniform() < self.p["compliance"][ins.car]:
                 t = ins.t_s + self.p["instruction_latency_s"][ins.car]
@@ -539,10 +592,8 @@ class HumanDriver(Student):
         """Student ``car`` acts on an instruction at station ``s_m`` and offset ``n_m``, heard
         at ``heard_s_m`` with its foot on the brake or not: the word names a dimension of its
         technique and a direction, where it is names the corner (``drivers.learning.hear``). It
-        costs a moment's attention whatever it says; ``known``: a sign it knows (``know``), at
-        no cost and for certain."""
-        if not known:
-            self._attention_until[car] = t_s + ATTENTION_S
+        attention it cost was paid when it was heard; ``known``: a sign it knows (``know``),
+        for certain."""
         if category in ("stay_left", "stay_right") and n_m is not None:
             # far off its own line it is busy getting back to it (off the road, or sliding):
             # where it is then says nothing about where its line should go
@@ -574,6 +625,7 @@ class HumanDriver(Student):
             # point (its technique, which it knows), earlier if before it
             direction = -1.0 if self._past_own_turn_in_m(car, k, where) > 0.0 else 1.0
         told = Heard(k, category, direction, braking, part)
+        before = self._rows(np.array([car]))
         self.knowledge[car] = heed(self.knowledge[car], told, self.params[car],
                                    1.0 if known else None)
         if not known:  # what it knows is not advice: its trust does not follow it
@@ -582,7 +634,7 @@ class HumanDriver(Student):
             self.acted.append((t_s, car, category))
         self._drive_as_known(car)
         # driven the new way from just ahead of the car (its line and speed ease into it)
-        self._plan(np.array([car]), np.array([s_m]))
+        self._plan(np.array([car]), np.array([s_m]), before)
 
     # ------------------------------------------------------------------ learning
     def _learn(self, car: int, lap: int, lap_time_s: float) -> None:
@@ -631,8 +683,10 @@ class HumanDriver(Student):
         """What student ``car`` saw a reaction time ago (stamped now), and how long ago: its
         motor program carries that on by its own model of the car (``ExpertDriver.predicted``),
         wrong by whatever its hands, feet and the road did meanwhile."""
-        # listening to an instruction, it sees a moment later still
-        busy = self._extra if t_s < self._attention_until[car] else 0
+        # while a word it heard holds the central stage, its view waits: it is what it was as
+        # the word came (``ATTENTION_DELAY_S``)
+        since = t_s - self._heard_at[car]
+        busy = int(round(since / self.dt)) if 0.0 <= since < ATTENTION_DELAY_S - 1e-9 else 0
         back = min(int(self._delay[car]) + busy, len(self._seen) - 1)
         obs = self._seen[-1 - back]
         one = lambda a: a[car:car + 1].copy() if isinstance(a, np.ndarray) and a.ndim else a  # noqa: E731

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from coach.instructions import Instruction
-from drivers.human import ATTENTION_S, HumanDriver
+from drivers.human import ATTENTION_DELAY_S, CHANGE_AHEAD_S, HumanDriver
 from drivers.profiles import (PROFILES, PROFILES_FILE, DriverProfile, ProfileError,
                               load_profiles, profile, sample_population)
 from drivers.learning import DIM, LATERAL, MEANING, Heard, Perception, learn
@@ -286,7 +286,7 @@ def test_an_instruction_moves_what_its_word_names_where_it_was_heard(setup) -> N
         change[corner, d] = 0.0
         assert not change.any(), category
         assert after.sd[corner, d] < known.sd[corner, d]
-        assert student._attention_until[0] == pytest.approx(1.0 + ATTENTION_S)
+        assert student._heard_at[0] == -np.inf  # its attention was paid when it heard it
         driven = getattr(student.memory, name)[0, corner]
         if name != "grip":
             assert driven == pytest.approx(after.technique[corner, d] + student._tried[0][corner, d])
@@ -339,9 +339,9 @@ def test_the_ablations_students_know_the_signs_and_a_coach_tells_them_nothing(se
     np.testing.assert_allclose(after.technique, expected.technique)
     assert after.technique[k, d] - known.technique[k, d] == pytest.approx(
         np.sqrt(2 / np.pi) * known.sd[k, d])
-    assert student._attention_until[0] == -np.inf and not student.acted
+    assert student._heard_at[0] == -np.inf and not student.acted
     student.hear([Instruction(t_s=2.0, car=0, category="stay_right", source="oracle")])
-    assert student._attention_until[0] == pytest.approx(2.0 + ATTENTION_S)
+    assert student._heard_at[0] == 2.0
     assert not student._pending
     np.testing.assert_array_equal(student.knowledge[0].technique, after.technique)
     with pytest.raises(ValueError, match="knows_signs"):
@@ -451,3 +451,49 @@ def test_its_line_sits_at_its_own_entry_apex_and_exit_positions(setup) -> None:
     # and nothing moves in the other corners' sections, away from the lane changes
     other = (k + 3) % c.count
     assert at(c.apex_s_m[other]) == 0.0
+
+
+def test_a_word_heard_holds_its_view_for_the_bottleneck_then_it_catches_up(setup) -> None:
+    """While a word it heard holds the central stage (``ATTENTION_DELAY_S`` from its onset) the
+    student's view of the car is what it was as the word came, then it is its reaction time
+    old again; a word it does not act on costs the same."""
+    _, student = _run(setup, 1.0)
+    student.p["compliance"][0] = 0.0
+    dt = student.dt
+    t = float(student._seen[-1].state.t[0])
+    delay = int(student._delay[0]) * dt
+    assert student._sees(0, t)[1] == pytest.approx(delay)
+    student.hear([Instruction(t_s=t - 0.1, car=0, category="brake", source="oracle")])
+    assert not student._pending  # it does not comply, and it still listened
+    seen, lag = student._sees(0, t)
+    assert lag == pytest.approx(delay + 0.1)
+    assert float(seen.position.s[0]) == float(student._seen[-1 - int(round(lag / dt))]
+                                              .position.s[0])
+    student._heard_at[0] = t - ATTENTION_DELAY_S
+    assert student._sees(0, t)[1] == pytest.approx(delay)
+
+
+def test_a_change_eases_in_over_its_way_no_faster_than_its_line_then_allows(setup) -> None:
+    """Told to move its line at a corner's apex, the student's line is its old one where it is
+    and its new one the way it covers in ``CHANGE_AHEAD_S`` ahead; in between its speed target
+    is no faster than the grip it dares holds on the line it drives there."""
+    track, params, line = setup
+    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
+    student = HumanDriver(track, line, params, [p], seed=0)
+    c = student.corners
+    k = int(np.argmax(c.apex_speed_mps))  # the fastest corner: where a bend costs the most
+    s_m = float(c.turn_in_s_m[k]) + 2.0 - float(student.memory.turn_early_m[0, k])
+    old_n, old_v = student._intended[0].copy(), student._v_target[0].copy()
+    student._act_on(0, "stay_left" if c.direction[k] < 0 else "stay_right", s_m, 1.0)
+    n, v = student._intended[0], student._v_target[0]
+    i = int(round(s_m / student._ds))
+    assert n[i] == pytest.approx(old_n[i], abs=1e-6) and v[i] == pytest.approx(old_v[i], rel=1e-6)
+    reach = int(np.ceil(CHANGE_AHEAD_S * old_v[i] / student._ds))
+    way = np.arange(i, i + reach) % n.size
+    assert np.abs(n[way] - old_n[way]).max() > 0.05  # it moves its line there
+    grip = student.memory.grip[0, student._section]
+    curvature = student._path_curvature(n[None])[0]
+    dares = np.sqrt(grip * student._lateral_line / np.maximum(np.abs(curvature), 1e-4))
+    cornering = student._cornering[way]
+    assert np.all(v[way][cornering] <= np.maximum(dares[way][cornering], old_v[way][cornering])
+                  + 1e-6)

@@ -82,7 +82,16 @@ def test_coached_against_uncoached_the_instructions_move_the_student_their_way(
         three_laps) -> None:
     """The same students and seed, coached by the oracle: the summary, read from both runs'
     logs, says what each instruction changed; after stay_left the line is further left, after
-    stay_right further right."""
+    stay_right further right, at once and the next lap, by the median move and by the share of
+    words after which it moved that way.
+
+    The direction, not a size: a student moves by its own uncertainty, which practice and
+    earlier words have narrowed (an intermediate's step is a few centimetres by the third lap),
+    and each lap's move is measured against its own lap before, which its exploration varies by
+    about as much. At 3bc1ac6's students, 2 students x 3 laps moved +0.06 and -0.06 m at once,
+    4 students +0.00 (52% left) and -0.04 m: a bar of 0.05 m was met by chance. The size of a
+    move against the same drive without the word is tested on one student in
+    tests/drivers/test_human.py."""
     out = three_laps
     coached = out.parent / "coached"
     assert main(["population", "--students", "2", "--laps", "3", "--seed", "5", "--coach",
@@ -94,7 +103,11 @@ def test_coached_against_uncoached_the_instructions_move_the_student_their_way(
             if line.startswith("| ") and "---" not in line}
     left, right = rows["stay_left"], rows["stay_right"]
     assert int(left[0]) >= 5 and int(right[0]) >= 5
-    assert float(left[1]) > 0.05 and float(right[1]) < -0.05
+    # columns: offset move at once, its share left, offset move next lap, its share left
+    for cells, way in ((left, 1.0), (right, -1.0)):
+        for move, share in ((cells[1], cells[2]), (cells[3], cells[4])):
+            assert way * float(move) > 0.0
+            assert way * (float(share.rstrip("%")) - 50.0) > 0.0
     assert "coached - uncoached" in md
 
 
