@@ -31,9 +31,10 @@ corner (``drivers.learning.hear``); the change is a belief update, by its uncert
 trust in the coach, a fast explicit part that fades lap by lap and a consolidated share that
 stays. It drives the new way from just ahead of the car (its line and speed ease into it over
 the way it covers in ``CHANGE_AHEAD_S``, no faster there than it dares on the line it then
-drives); no pedal or steering is overridden. Hearing a word costs a moment's attention,
-whatever was said: while the word holds the central stage its view of the car waits
-(``ATTENTION_DELAY_S``). The student does not know whether it is coached: any effect of
+drives; braking for the corner the word is about, it drives that corner as it began it and
+the new way from its apex on); no pedal or steering is overridden. Hearing a word costs a
+moment's attention, whatever was said: while the word holds the central stage its view of the
+car waits (``ATTENTION_DELAY_S``). The student does not know whether it is coached: any effect of
 coaching comes out of this mechanism alone.
 
 Planning (intended line and speed target along the lap) is vectorised over the batch; the motor
@@ -494,12 +495,14 @@ class HumanDriver(Student):
         return np.take_along_axis(v, idx, axis=1)
 
     def _plan(self, cars: np.ndarray, from_s_m: np.ndarray | None = None,
-              before: Memory | None = None) -> None:
+              before: Memory | None = None, hold_m: np.ndarray | None = None) -> None:
         """Each student's intended line and speed target along the lap from its memory. With
         ``from_s_m`` (each car's station) the change eases in ahead of the car over the way it
         covers in ``CHANGE_AHEAD_S``: its line and speed do not jump where it is, and on the way
         it is no faster than it dares on the line it drives there (the bend of the change
-        itself included); ``before`` is its memory before the change (its grip then)."""
+        itself included); ``before`` is its memory before the change (its grip then);
+        ``hold_m`` (per car, metres ahead of it) keeps the old plan that far, the change
+        easing in from there."""
         if cars.size == 0:
             return
         line = self._line(cars)
@@ -512,7 +515,8 @@ class HumanDriver(Student):
             at = np.mod(np.round(np.asarray(from_s_m) / self._ds).astype(int), self._s.size)
             ease_m = np.maximum(CHANGE_AHEAD_S * old_v[np.arange(cars.size), at], CHANGE_AHEAD_M)
             ahead = np.mod(self._s[None, :] - np.asarray(from_s_m)[:, None], self.track.length_m)
-            w = _ease(ahead / ease_m[:, None])
+            held = np.zeros(cars.size) if hold_m is None else np.asarray(hold_m, dtype=float)
+            w = _ease((ahead - held[:, None]) / ease_m[:, None])
             n = old_n + w * (line - old_n)
             was = now if before is None else before
             grip = np.maximum(was.grip, now.grip)[:, self._section]
@@ -521,7 +525,8 @@ class HumanDriver(Student):
             room = self._slow_down(cars, self._cap(cars, n, grip))
             own = np.maximum(old_v - self._slow_down(cars, self._cap(cars, old_n, grip)), 0.0)
             self._intended[cars] = n
-            self._v_target[cars] = np.minimum(old_v + w * (v - old_v), room + own)
+            self._v_target[cars] = np.where(w > 0.0, np.minimum(old_v + w * (v - old_v),
+                                                                room + own), old_v)
         curvature = self._path_curvature(self._intended[cars])
         # what its preview controller tracks: its line, the heading along it (less the racing
         # line's sideslip: the body points off the path by that), its speed, its rotation
@@ -633,8 +638,18 @@ class HumanDriver(Student):
             self._lap_heard[car, k_now] += 1
             self.acted.append((t_s, car, category))
         self._drive_as_known(car)
-        # driven the new way from just ahead of the car (its line and speed ease into it)
-        self._plan(np.array([car]), np.array([s_m]), before)
+        # driven the new way from just ahead of the car (its line and speed ease into it);
+        # but braking for the corner it is about, it is committed to that corner as it began
+        # it: what it changes there it does from the apex on, and the next time round. Moved
+        # at once, a student braking into Thunderhill's corner 3 and told stay_left moved its
+        # line inside while braking at its limit: in the mechanism study at 91a4c11, 22 of 121
+        # such words were followed by an off to the outside 0.5 to 2.5 s later, against 7 of
+        # 84 where the students had the words and did nothing with them (the ablation)
+        i = int(np.mod(s_m, self.track.length_m) / self._ds) % self._s.size
+        hold = None
+        if self._brake[car] > ON_BRAKE and self._braking_for[i] == k:
+            hold = np.array([np.mod(self.corners.apex_s_m[k] - s_m, self.track.length_m)])
+        self._plan(np.array([car]), np.array([s_m]), before, hold)
 
     # ------------------------------------------------------------------ learning
     def _learn(self, car: int, lap: int, lap_time_s: float) -> None:

@@ -16,7 +16,11 @@ the road about where it was heard (``NEXT_STRETCH_M``, what it remembered):
 
 The moves are medians (a lap with an off in either session moves the offset by metres, whatever
 was said), with the share of instructions after which the move went one way. Instructions on a
-session's first lap (no lap before) are not counted.
+session's first lap (no lap before) are not counted. The lateral words are also pooled
+(``THEIR_WAY``: stay_left's moves as they are, stay_right's with their sign turned, so that up is
+the way the word asked): a student moves by its own uncertainty, a few centimetres once practice
+has narrowed it, and a move is measured against its own lap before, which its exploration varies
+by about as much, so one category over a few students says little on its own.
 
 It reads both runs' MCAP logs (``study.experiment.population``'s folders) and nothing else.
 """
@@ -39,6 +43,7 @@ BRAKE_STRETCH_M = (0.0, 200.0)  # where a braking point is looked for after an i
 NEXT_BRAKE_STRETCH_M = (-150.0, 50.0)  # and the next lap, about its station
 BRAKE_ON = 0.1  # pedal share that counts as braking
 GRID_M = 2.0
+THEIR_WAY = "stay_left/right, their way"  # the pooled row of the lateral words
 
 
 class EffectsError(ValueError):
@@ -187,8 +192,13 @@ def compare(coached: dict, coached_dir: str | Path, uncoached_dir: str | Path,
             if brake[-1] <= end:
                 r["brake_next"].append(_earlier(d_a, ctl_a["brake"], d_b, ctl_b["brake"],
                                                 brake, 2 * lap))
-    return [CategoryEffect(c, counts[c], *(Move.of(rows[c][k]) for k in keys))
-            for c in CATEGORIES]
+    effects = [CategoryEffect(c, counts[c], *(Move.of(rows[c][k]) for k in keys))
+               for c in CATEGORIES]
+    # the lateral words pooled, each move signed by the way its word asked (left up)
+    pooled = {k: rows["stay_left"][k] + [-x for x in rows["stay_right"][k]] for k in keys}
+    effects.append(CategoryEffect(THEIR_WAY, counts["stay_left"] + counts["stay_right"],
+                                  *(Move.of(pooled[k]) for k in keys)))
+    return effects
 
 
 def effect_lines(effects: list[CategoryEffect], uncoached_dir: str | Path) -> list[str]:
@@ -212,7 +222,9 @@ def effect_lines(effects: list[CategoryEffect], uncoached_dir: str | Path) -> li
              f"{-NEXT_STRETCH_M[0]:.0f} m before to {NEXT_STRETCH_M[1]:.0f} m after where it was "
              f"said (the braking point from {-NEXT_BRAKE_STRETCH_M[0]:.0f} m before to "
              f"{NEXT_BRAKE_STRETCH_M[1]:.0f} m after). Medians, and the share of instructions "
-             "after which the move went that way.", "",
+             f"after which the move went that way; in the row '{THEIR_WAY}' the lateral words "
+             "pooled, stay_right's moves with their sign turned (up: the way the word asked).",
+             "",
              "| instruction | compared | offset move at once, m (left +) | moved left | "
              "offset move next lap, m | moved left | speed change at once, m/s | faster | "
              "braking point earlier at once, m | earlier | braking point earlier next lap, m | "

@@ -497,3 +497,34 @@ def test_a_change_eases_in_over_its_way_no_faster_than_its_line_then_allows(setu
     cornering = student._cornering[way]
     assert np.all(v[way][cornering] <= np.maximum(dares[way][cornering], old_v[way][cornering])
                   + 1e-6)
+
+
+def test_braking_for_the_corner_a_word_is_about_it_changes_that_corner_the_next_time(
+        setup) -> None:
+    """Told stay_left with its foot on the brake for the corner ahead, the student knows the
+    new entry at once but drives this pass as it began it up to the apex (its line and speed
+    there are the old ones), and the new one from the line onwards, the next time round."""
+    track, params, line = setup
+    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
+    student = HumanDriver(track, line, params, [p], seed=0)
+    c = student.corners
+    k = 3
+    s_m = float(c.brake_s_m[k]) + 10.0
+    old_n, old_v = student._intended[0].copy(), student._v_target[0].copy()
+    student._brake[0] = 0.5
+    student._act_on(0, "stay_left", s_m, 1.0)
+    assert student.knowledge[0].explicit[k, DIM["entry_n_m"]] > 0.0
+    n, v = student._intended[0], student._v_target[0]
+    ahead = np.mod(student._s - s_m, track.length_m)
+    to_apex = np.mod(c.apex_s_m[k] - s_m, track.length_m)
+    held = ahead <= to_apex
+    np.testing.assert_array_equal(n[held], old_n[held])
+    np.testing.assert_array_equal(v[held], old_v[held])
+    # the next pass of the corner's entry (behind the car: the lap after) is the new one
+    entry = (np.mod(student._s - c.brake_s_m[k], track.length_m) < 5.0)
+    assert np.all(n[entry] > old_n[entry])
+    # off the brake, the same word moves its line just ahead of it
+    again = HumanDriver(track, line, params, [p], seed=0)
+    again._act_on(0, "stay_left", s_m, 1.0)
+    soon = (ahead > 40.0) & (ahead < to_apex)
+    assert np.abs(again._intended[0][soon] - old_n[soon]).max() > 0.02

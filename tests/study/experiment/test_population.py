@@ -82,8 +82,8 @@ def test_coached_against_uncoached_the_instructions_move_the_student_their_way(
         three_laps) -> None:
     """The same students and seed, coached by the oracle: the summary, read from both runs'
     logs, says what each instruction changed; after stay_left the line is further left, after
-    stay_right further right, at once and the next lap, by the median move and by the share of
-    words after which it moved that way.
+    stay_right further right: pooled, each move signed by the way its word asked, at once and
+    the next lap, by the median move and by the share of words after which it moved that way.
 
     The direction, not a size: a student moves by its own uncertainty, which practice and
     earlier words have narrowed (an intermediate's step is a few centimetres by the third lap),
@@ -103,11 +103,11 @@ def test_coached_against_uncoached_the_instructions_move_the_student_their_way(
             if line.startswith("| ") and "---" not in line}
     left, right = rows["stay_left"], rows["stay_right"]
     assert int(left[0]) >= 5 and int(right[0]) >= 5
-    # columns: offset move at once, its share left, offset move next lap, its share left
-    for cells, way in ((left, 1.0), (right, -1.0)):
-        for move, share in ((cells[1], cells[2]), (cells[3], cells[4])):
-            assert way * float(move) > 0.0
-            assert way * (float(share.rstrip("%")) - 50.0) > 0.0
+    pooled = rows["stay_left/right, their way"]
+    assert int(pooled[0]) == int(left[0]) + int(right[0])
+    # columns: offset move at once, its share the way asked, the same the next lap
+    for move, share in ((pooled[1], pooled[2]), (pooled[3], pooled[4])):
+        assert float(move) > 0.0 and float(share.rstrip("%")) > 50.0
     assert "coached - uncoached" in md
 
 
