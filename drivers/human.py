@@ -584,6 +584,10 @@ class HumanDriver(Student):
             getattr(self.memory, name)[car] = driven[:, DIM[name]]
         self.memory.grip[car] = np.clip(self.memory.grip[car], GRIP_FLOOR, 1.05)
 
+    def _station(self, s_m: float) -> int:
+        """The index of the station at or before ``s_m`` on the lap."""
+        return int(np.mod(s_m, self.track.length_m) / self._ds) % self._s.size
+
     def _past_own_turn_in_m(self, car, corner, s_m):
         """How far station ``s_m`` lies past the student's own turn-in point of ``corner`` (its
         technique, which it knows; negative before it, within half a lap)."""
@@ -602,7 +606,7 @@ class HumanDriver(Student):
         if category in ("stay_left", "stay_right") and n_m is not None:
             # far off its own line it is busy getting back to it (off the road, or sliding):
             # where it is then says nothing about where its line should go
-            i = int(np.mod(s_m, self.track.length_m) / self._ds) % self._s.size
+            i = self._station(s_m)
             if abs(n_m - self._intended[car, i]) > RECOVERING_M:
                 return
         where = s_m if heard_s_m is None or not np.isfinite(heard_s_m) else heard_s_m
@@ -613,7 +617,7 @@ class HumanDriver(Student):
         k = (k_now + 1) % self.corners.count if past_apex and category != "accelerate" else k_now
         if braking:
             # on the brake it is about the corner it is braking for
-            i = int(np.mod(where, self.track.length_m) / self._ds) % self._s.size
+            i = self._station(where)
             k = int(self._braking_for[i]) if self._braking_for[i] >= 0 else k
         direction, part = None, None
         if category in ("stay_left", "stay_right"):
@@ -621,7 +625,7 @@ class HumanDriver(Student):
             # its exit once past the apex, and past the exit the next corner's entry (the
             # straight that sets it up)
             turned = self._past_own_turn_in_m(car, k_now, where) >= 0.0
-            i = int(np.mod(where, self.track.length_m) / self._ds) % self._s.size
+            i = self._station(where)
             out = past_apex and self._exit_weight[i] >= 1.0
             part = "entry_n_m" if out or not turned else "exit_n_m" if past_apex else "apex_n_m"
             k = (k_now + 1) % self.corners.count if out else k_now
@@ -645,7 +649,7 @@ class HumanDriver(Student):
         # line inside while braking at its limit: in the mechanism study at 91a4c11, 22 of 121
         # such words were followed by an off to the outside 0.5 to 2.5 s later, against 7 of
         # 84 where the students had the words and did nothing with them (the ablation)
-        i = int(np.mod(s_m, self.track.length_m) / self._ds) % self._s.size
+        i = self._station(s_m)
         hold = None
         if self._brake[car] > ON_BRAKE and self._braking_for[i] == k:
             hold = np.array([np.mod(self.corners.apex_s_m[k] - s_m, self.track.length_m)])

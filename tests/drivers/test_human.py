@@ -117,6 +117,13 @@ class _Speaker(Driver):
         return self.student.act(obs)
 
 
+def _told_novice(setup) -> HumanDriver:
+    """A novice that acts on every word it hears, by the belief update the word warrants."""
+    track, params, line = setup
+    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
+    return HumanDriver(track, line, params, [p], seed=0)
+
+
 def _run(setup, seconds, script=None, seed=0, **change):
     track, params, line = setup
     world = build_world(track, params)
@@ -257,9 +264,7 @@ def test_an_instruction_moves_what_its_word_names_where_it_was_heard(setup) -> N
     about getting out of this one; stay_left and stay_right: about where it is on the road in
     this one, at its entry, apex or exit); the named dimension moves by the student's
     uncertainty times its trust, and nothing else it knows moves."""
-    track, params, line = setup
-    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
-    first = HumanDriver(track, line, params, [p], seed=0)
+    first = _told_novice(setup)
     c = first.corners
     k = 3
     before_apex = float(c.brake_s_m[k]) + 1.0
@@ -271,7 +276,7 @@ def test_an_instruction_moves_what_its_word_names_where_it_was_heard(setup) -> N
             ("accelerate", past_apex, k, None), ("turn", before_apex, k, None),
             ("stay_left", before_apex, k, "entry_n_m"), ("stay_left", turned, k, "apex_n_m"),
             ("stay_right", past_apex, k, "exit_n_m")]:
-        student = HumanDriver(track, line, params, [p], seed=0)
+        student = _told_novice(setup)
         known = student.knowledge[0]
         student._act_on(0, category, s_m, 1.0)
         after = student.knowledge[0]
@@ -297,9 +302,7 @@ def test_accelerate_heard_on_the_brake_is_brake_later_for_the_corner_it_brakes_f
     """"Accelerate" heard with its foot on the brake moves its braking point later for the
     corner it is braking for (on the approach: the next one); heard off the brake, it is the
     throttle point of the corner it is leaving."""
-    track, params, line = setup
-    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
-    student = HumanDriver(track, line, params, [p], seed=0)
+    student = _told_novice(setup)
     c = student.corners
     k = 3
     approach = float(c.brake_s_m[k + 1]) - 20.0  # on the straight before corner k + 1
@@ -310,7 +313,7 @@ def test_accelerate_heard_on_the_brake_is_brake_later_for_the_corner_it_brakes_f
     assert change[k + 1, late] > 0.0
     change[k + 1, late] = 0.0
     assert not change.any()
-    student = HumanDriver(track, line, params, [p], seed=0)
+    student = _told_novice(setup)
     student._act_on(0, "accelerate", approach + 10.0, 1.0, heard_s_m=approach, braking=False)
     change = student.knowledge[0].technique - known.technique
     assert change[k, throttle] < 0.0
@@ -477,9 +480,7 @@ def test_a_change_eases_in_over_its_way_no_faster_than_its_line_then_allows(setu
     """Told to move its line at a corner's apex, the student's line is its old one where it is
     and its new one the way it covers in ``CHANGE_AHEAD_S`` ahead; in between its speed target
     is no faster than the grip it dares holds on the line it drives there."""
-    track, params, line = setup
-    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
-    student = HumanDriver(track, line, params, [p], seed=0)
+    student = _told_novice(setup)
     c = student.corners
     k = int(np.argmax(c.apex_speed_mps))  # the fastest corner: where a bend costs the most
     s_m = float(c.turn_in_s_m[k]) + 2.0 - float(student.memory.turn_early_m[0, k])
@@ -504,9 +505,8 @@ def test_braking_for_the_corner_a_word_is_about_it_changes_that_corner_the_next_
     """Told stay_left with its foot on the brake for the corner ahead, the student knows the
     new entry at once but drives this pass as it began it up to the apex (its line and speed
     there are the old ones), and the new one from the line onwards, the next time round."""
-    track, params, line = setup
-    p = dataclasses.replace(profile("novice"), compliance=1.0, instruction_gain=1.0)
-    student = HumanDriver(track, line, params, [p], seed=0)
+    track = setup[0]
+    student = _told_novice(setup)
     c = student.corners
     k = 3
     s_m = float(c.brake_s_m[k]) + 10.0
@@ -524,7 +524,7 @@ def test_braking_for_the_corner_a_word_is_about_it_changes_that_corner_the_next_
     entry = (np.mod(student._s - c.brake_s_m[k], track.length_m) < 5.0)
     assert np.all(n[entry] > old_n[entry])
     # off the brake, the same word moves its line just ahead of it
-    again = HumanDriver(track, line, params, [p], seed=0)
+    again = _told_novice(setup)
     again._act_on(0, "stay_left", s_m, 1.0)
     soon = (ahead > 40.0) & (ahead < to_apex)
     assert np.abs(again._intended[0][soon] - old_n[soon]).max() > 0.02
