@@ -31,8 +31,8 @@ corner (``drivers.learning.hear``); the change is a belief update, by its uncert
 trust in the coach, a fast explicit part that fades lap by lap and a consolidated share that
 stays. It drives the new way from just ahead of the car (its line and speed ease into it over
 the way it covers in ``CHANGE_AHEAD_S``, no faster there than it dares on the line it then
-drives; braking for the corner the word is about, it drives that corner as it began it and
-the new way from its apex on); no pedal or steering is overridden. Hearing a word costs a
+drives; in the braking zone of the corner the word is about, it drives that corner as it
+began it and the new way from its apex on); no pedal or steering is overridden. Hearing a word costs a
 moment's attention, whatever was said: while the word holds the central stage its view of the
 car waits (``ATTENTION_DELAY_S``). The student does not know whether it is coached: any effect of
 coaching comes out of this mechanism alone.
@@ -643,15 +643,17 @@ class HumanDriver(Student):
             self.acted.append((t_s, car, category))
         self._drive_as_known(car)
         # driven the new way from just ahead of the car (its line and speed ease into it);
-        # but braking for the corner it is about, it is committed to that corner as it began
-        # it: what it changes there it does from the apex on, and the next time round. Moved
-        # at once, a student braking into Thunderhill's corner 3 and told stay_left moved its
-        # line inside while braking at its limit: in the mechanism study at 91a4c11, 22 of 121
-        # such words were followed by an off to the outside 0.5 to 2.5 s later, against 7 of
-        # 84 where the students had the words and did nothing with them (the ablation)
-        i = self._station(s_m)
+        # but in the braking zone of the corner it is about, it is committed to that corner as
+        # it began it: what it changes there it does from the apex on, and the next time
+        # round. Moved at once, a student braking into Thunderhill's corner 3 and told
+        # stay_left moved its line inside while braking at its limit: in the mechanism study at
+        # 91a4c11, 22 of 121 such words were followed by an off to the outside 0.5 to 2.5 s
+        # later, against 7 of 84 where the students had the words and did nothing with them
+        # (the ablation). Held only while its foot was still on the brake (0d1dced), 15 of 107
+        # still were: a novice is off the brake before it acts on a word heard braking (its
+        # latency, 0.8 s), and then turns in on the line it was told
         hold = None
-        if self._brake[car] > ON_BRAKE and self._braking_for[i] == k:
+        if k == k_now and not past_apex:
             hold = np.array([np.mod(self.corners.apex_s_m[k] - s_m, self.track.length_m)])
         self._plan(np.array([car]), np.array([s_m]), before, hold)
 

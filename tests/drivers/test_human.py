@@ -477,18 +477,21 @@ def test_a_word_heard_holds_its_view_for_the_bottleneck_then_it_catches_up(setup
 
 
 def test_a_change_eases_in_over_its_way_no_faster_than_its_line_then_allows(setup) -> None:
-    """Told to move its line at a corner's apex, the student's line is its old one where it is
-    and its new one the way it covers in ``CHANGE_AHEAD_S`` ahead; in between its speed target
-    is no faster than the grip it dares holds on the line it drives there."""
+    """Told to move its line just past a corner's apex, the student's line is its old one
+    where it is and its new one the way it covers in ``CHANGE_AHEAD_S`` ahead; in between its
+    speed target is no faster than the grip it dares holds on the line it drives there."""
     student = _told_novice(setup)
     c = student.corners
     k = int(np.argmax(c.apex_speed_mps))  # the fastest corner: where a bend costs the most
-    s_m = float(c.turn_in_s_m[k]) + 2.0 - float(student.memory.turn_early_m[0, k])
+    s_m = float(c.apex_s_m[k]) + 2.0
     old_n, old_v = student._intended[0].copy(), student._v_target[0].copy()
-    student._act_on(0, "stay_left" if c.direction[k] < 0 else "stay_right", s_m, 1.0)
+    # the inward word: its exit, where the corner still bends
+    student._act_on(0, "stay_left" if c.direction[k] > 0 else "stay_right", s_m, 1.0)
     n, v = student._intended[0], student._v_target[0]
     i = int(round(s_m / student._ds))
-    assert n[i] == pytest.approx(old_n[i], abs=1e-6) and v[i] == pytest.approx(old_v[i], rel=1e-6)
+    # its speed where it is: the backward pass from the slower way ahead reaches back a few
+    # hundredths of a millimetre per second
+    assert n[i] == pytest.approx(old_n[i], abs=1e-6) and v[i] == pytest.approx(old_v[i], abs=1e-3)
     reach = int(np.ceil(CHANGE_AHEAD_S * old_v[i] / student._ds))
     way = np.arange(i, i + reach) % n.size
     assert np.abs(n[way] - old_n[way]).max() > 0.05  # it moves its line there
@@ -502,16 +505,16 @@ def test_a_change_eases_in_over_its_way_no_faster_than_its_line_then_allows(setu
 
 def test_braking_for_the_corner_a_word_is_about_it_changes_that_corner_the_next_time(
         setup) -> None:
-    """Told stay_left with its foot on the brake for the corner ahead, the student knows the
-    new entry at once but drives this pass as it began it up to the apex (its line and speed
-    there are the old ones), and the new one from the line onwards, the next time round."""
+    """Told stay_left in the braking zone of the corner ahead (its foot on the brake or
+    already off it), the student knows the new entry at once but drives this pass as it began
+    it up to the apex (its line and speed there are the old ones), and the new one from the
+    line onwards, the next time round."""
     track = setup[0]
     student = _told_novice(setup)
     c = student.corners
     k = 3
     s_m = float(c.brake_s_m[k]) + 10.0
     old_n, old_v = student._intended[0].copy(), student._v_target[0].copy()
-    student._brake[0] = 0.5
     student._act_on(0, "stay_left", s_m, 1.0)
     assert student.knowledge[0].explicit[k, DIM["entry_n_m"]] > 0.0
     n, v = student._intended[0], student._v_target[0]
@@ -523,8 +526,11 @@ def test_braking_for_the_corner_a_word_is_about_it_changes_that_corner_the_next_
     # the next pass of the corner's entry (behind the car: the lap after) is the new one
     entry = (np.mod(student._s - c.brake_s_m[k], track.length_m) < 5.0)
     assert np.all(n[entry] > old_n[entry])
-    # off the brake, the same word moves its line just ahead of it
+    # on the straight before the braking point, the same word moves that entry just ahead
     again = _told_novice(setup)
-    again._act_on(0, "stay_left", s_m, 1.0)
-    soon = (ahead > 40.0) & (ahead < to_apex)
+    before_m = float(c.brake_s_m[k]) - 70.0  # past corner 2's exit, on the straight
+    again._act_on(0, "stay_left", before_m, 1.0)
+    assert again.knowledge[0].explicit[k, DIM["entry_n_m"]] > 0.0
+    way = np.mod(student._s - before_m, track.length_m)
+    soon = (way > 30.0) & (way < 80.0)  # the last of the straight and into the braking zone
     assert np.abs(again._intended[0][soon] - old_n[soon]).max() > 0.02
