@@ -492,7 +492,14 @@ class HumanDriver(Student):
         late = m.brake_late_m[:, self._braking_for] * (self._braking_for >= 0)
         shifted = np.mod(self._s[None, :] - late, self.track.length_m)
         idx = np.clip(np.round(shifted / self._ds).astype(int), 0, self._s.size - 1)
-        return np.take_along_axis(v, idx, axis=1)
+        # braking late, it comes to its turn-in faster than it meant to (it brakes harder at the
+        # end, or runs wide), but where it corners it means no more than its own curve: the
+        # grip it dares, slowing for what is ahead at the deceleration it dares. Shifted all the
+        # way to the apex, a braking point 6 m late put a novice 1.8 m/s over its own grip
+        # through the middle of Thunderhill's corner 6 (255 m from its braking point to its
+        # apex), where students told "accelerate" on the brake (brake later) ran wide and off
+        shifted = np.take_along_axis(v, idx, axis=1)
+        return np.where(self._cornering[None, :], np.minimum(shifted, v), shifted)
 
     def _plan(self, cars: np.ndarray, from_s_m: np.ndarray | None = None,
               before: Memory | None = None, hold_m: np.ndarray | None = None) -> None:

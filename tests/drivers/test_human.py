@@ -476,6 +476,35 @@ def test_a_word_heard_holds_its_view_for_the_bottleneck_then_it_catches_up(setup
     assert student._sees(0, t)[1] == pytest.approx(delay)
 
 
+def test_braking_late_it_comes_to_the_turn_in_faster_but_corners_no_faster_than_it_dares(
+        setup) -> None:
+    """A student whose braking point is late (the same student, the same technique, but 6 m
+    late at every corner) aims faster than its own curve in the straight part of a braking
+    zone, never where the line corners: there it means no more than the grip it dares."""
+    track, params, line = setup
+    p = profile("novice")
+    student = HumanDriver(track, line, params, [p, p], seed=0, student_ids=[0, 0])
+    late = student.knowledge[1].technique.copy()
+    late[:, DIM["brake_late_m"]] = 6.0
+    own = student.knowledge[0].technique.copy()
+    own[:, DIM["brake_late_m"]] = 0.0
+    for car, technique in ((0, own), (1, late)):
+        student.knowledge[car] = dataclasses.replace(student.knowledge[car], technique=technique)
+        student._tried[car] = 0.0
+        student._drive_as_known(car)
+    student._plan_all()
+    v_own, v_late = student._v_target
+    corners = student._cornering
+    assert np.all(v_late[corners] <= v_own[corners] + 1e-9)
+    c = student.corners
+    k = c.count - 1  # Thunderhill's last corner brakes in a straight line
+    to_turn_in = np.mod(c.turn_in_s_m[k] - c.brake_s_m[k], track.length_m)
+    straight = (student._braking_for == k) & ~corners & \
+        (np.mod(student._s - c.brake_s_m[k], track.length_m) < to_turn_in)
+    assert straight.sum() >= 10
+    assert np.max(v_late[straight] - v_own[straight]) > 0.5
+
+
 def test_a_change_eases_in_over_its_way_no_faster_than_its_line_then_allows(setup) -> None:
     """Told to move its line just past a corner's apex, the student's line is its old one
     where it is and its new one the way it covers in ``CHANGE_AHEAD_S`` ahead; in between its
