@@ -122,9 +122,11 @@ def test_the_page_shows_the_track_and_the_car_and_the_timeline_moves(viewer, tmp
             lap_box = page.get_by_role("combobox", name="Lap", exact=True)
             lap_box.wait_for(timeout=60_000)
             # the first frame waits on chromium compiling its software shaders, which on a
-            # freshly installed chromium under CI's load once took longer than 40 s
+            # freshly installed chromium under CI's load once took longer than 40 s, and on a
+            # day this machine ran three times slower than usual (an empty Python loop of 10^6
+            # in 52 ms, against 17) longer than 150 s: the road was 2% of the scene by then
             waited = time.monotonic()
-            first = _until(page, lambda im: _road_fraction(im) > 0.05, timeout_s=150.0)
+            first = _until(page, lambda im: _road_fraction(im) > 0.05, timeout_s=300.0)
             waited = time.monotonic() - waited
             assert _road_fraction(first) > 0.05, f"the road never appeared in {waited:.0f} s"
             assert page.locator(".uplot").count() == 5  # four channels by distance and g-g
