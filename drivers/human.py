@@ -32,8 +32,8 @@ trust in the coach, a fast explicit part that fades lap by lap and a consolidate
 stays. It drives the new way from just ahead of the car (its line and speed ease into it over
 the way it covers in ``CHANGE_AHEAD_S``, no faster there than it dares on the line it then
 drives; in the braking zone of the corner the word is about, it drives that corner as it
-began it and the new way from its apex on); no pedal or steering is overridden. Hearing a word costs a
-moment's attention, whatever was said: while the word holds the central stage its view of the
+began it and the new way from its apex on); no pedal or steering is overridden. Hearing a word
+costs a moment's attention, whatever was said: while the word holds the central stage its view of the
 car waits (``ATTENTION_DELAY_S``). The student does not know whether it is coached: any effect of
 coaching comes out of this mechanism alone.
 
@@ -498,8 +498,8 @@ class HumanDriver(Student):
         # way to the apex, a braking point 6 m late put a novice 1.8 m/s over its own grip
         # through the middle of Thunderhill's corner 6 (255 m from its braking point to its
         # apex), where students told "accelerate" on the brake (brake later) ran wide and off
-        shifted = np.take_along_axis(v, idx, axis=1)
-        return np.where(self._cornering[None, :], np.minimum(shifted, v), shifted)
+        v_late = np.take_along_axis(v, idx, axis=1)
+        return np.where(self._cornering[None, :], np.minimum(v_late, v), v_late)
 
     def _plan(self, cars: np.ndarray, from_s_m: np.ndarray | None = None,
               before: Memory | None = None, hold_m: np.ndarray | None = None) -> None:
