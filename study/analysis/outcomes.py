@@ -51,6 +51,8 @@ class Trials:
       training_s: [S] its time driven in training, s.
       word_s: [S] [W] the onsets of the words it heard in training, s (with ``training_s``:
         how much of training lies soon after a word, what offs there would come to by chance).
+      off_s_m: [S] per row, the station along the lap of each of its offs in training (as
+        ``offs``), m: where on the track they happen.
     """
 
     subject: np.ndarray
@@ -67,6 +69,7 @@ class Trials:
     offs: list[np.ndarray] | None = None
     training_s: np.ndarray | None = None
     word_s: list[np.ndarray] | None = None
+    off_s_m: list[np.ndarray] | None = None
 
     def phase_means(self, outcome: str, phase: str) -> np.ndarray:
         """[S] each subject's mean of ``outcome`` over the phase's laps it drove."""
@@ -123,10 +126,10 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         said = log.topics.get(TOPIC_INSTRUCTION, {}).get("category", np.zeros(0, dtype=object))
         counts = {str(c): int(np.sum(said == c)) for c in np.unique(said)}
         heard = log.topics.get(TOPIC_INSTRUCTION, {}).get("t", np.zeros(0))
-        offs, training_s, word_s = _offs(path, cfg, np.asarray(heard, dtype=float))
+        offs, training_s, word_s, off_s = _offs(path, cfg, np.asarray(heard, dtype=float))
         rows.append((int(meta["subject"]), meta["group"], meta["condition"],
                      meta.get("driver_profile", ""), times, off, counts, diverged, offs,
-                     training_s, word_s))
+                     training_s, word_s, off_s))
     order = {g.name: k for k, g in enumerate(cfg.groups)}
     rows.sort(key=lambda r: (r[0], order.get(r[1], len(order))))
     runs = [(r[0], r[1]) for r in rows]
@@ -145,20 +148,23 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         lap_time_s=lap_time_s, out_of_bounds_pct=oob, lap_time=lap_time_s / base_t[:, None],
         out_of_bounds=oob - base_o[:, None], instructions=[r[6] for r in rows],
         diverged=np.array([r[7] for r in rows], dtype=bool), offs=[r[8] for r in rows],
-        training_s=np.array([r[9] for r in rows]), word_s=[r[10] for r in rows])
+        training_s=np.array([r[9] for r in rows]), word_s=[r[10] for r in rows],
+        off_s_m=[r[11] for r in rows])
 
 
 def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
-          ) -> tuple[np.ndarray, float, np.ndarray]:
+          ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
     """A log's offs in training, each as the time since the last word heard before it (s; inf:
-    none), its time in training (s) and the onsets of the words heard in training (s), given
-    the onsets of every word it heard, ``words`` (s, in order; read with its laps)."""
+    none), its time in training (s), the onsets of the words heard in training (s) and the
+    station of each off (m), given the onsets of every word it heard, ``words`` (s, in order;
+    read with its laps)."""
     try:
-        state = read_numeric(path, {TOPIC_STATE: ("t", "wheels_off", "lap")}).get(TOPIC_STATE)
+        state = read_numeric(path, {TOPIC_STATE: ("t", "wheels_off", "lap", "s")}
+                             ).get(TOPIC_STATE)
     except LogFileError as exc:
         raise StudyError(str(exc)) from None
     if state is None or state["t"].size < 2:
-        return np.zeros(0), 0.0, np.zeros(0)
+        return np.zeros(0), 0.0, np.zeros(0), np.zeros(0)
     t, lap = state["t"], state["lap"].astype(int)
     phases = np.array(cfg.phase_of_lap() + [""], dtype=object)
     training = phases[np.clip(lap, 0, len(phases) - 1)] == "training"
@@ -173,7 +179,7 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
     last = words[np.maximum(before, 0)] if words.size else np.zeros(before.size)
     since = np.where(before >= 0, t[onset] - last, np.inf)
     heard = np.searchsorted(t, words).clip(0, t.size - 1)
-    return since, float(dt[training].sum()), words[training[heard]]
+    return since, float(dt[training].sum()), words[training[heard]], state["s"][onset]
 
 
 def _row_mean(values: np.ndarray) -> np.ndarray:

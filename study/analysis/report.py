@@ -19,6 +19,7 @@ from study.analysis.outcomes import LABELS, OUTCOMES, Trials
 from study.analysis.statistics import (POWER_CAP, Ordering, Slope, compare, effect_slope,
                                       mean_interval, paired_compare, rank_correlation)
 from study.experiment.protocol import COACHED_PHASE, PHASES, StudyConfig
+from tracks.corners import Corners
 from tracks.files import atomic_output, atomic_write_text
 
 FIGURES = {"lap_time": "lap_time.png", "out_of_bounds": "out_of_bounds.png"}
@@ -180,8 +181,9 @@ def _p(p: float) -> str:
 
 
 def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
-           wall_s: float | None) -> list[Block]:
-    """The report's content."""
+           wall_s: float | None, corners: Corners | None = None) -> list[Block]:
+    """The report's content; with the track's ``corners``, its offs counted corner by
+    corner too."""
     if cfg.paired:
         people = ", ".join(f"{g.name} ({g.condition})" for g in cfg.groups)
         who = (f"{cfg.subjects} proxy subjects sampled with seed {cfg.seed}, their skills "
@@ -241,6 +243,13 @@ def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
                            "after its latency, 0.5 to 0.8 s). By chance: the share of training "
                            "time that lies within a second after a word, the share of offs "
                            "that would fall there if words had nothing to do with offs.")]
+    if trials.off_s_m is not None and corners is not None:
+        out += [Block("h2", "Offs in training by corner"),
+                Block("table", _off_corner_rows(cfg, trials, corners)),
+                Block("p", "Per group, over its subjects' training laps: the offs (as above) by "
+                           "the corner whose section they lie in, from that corner's braking "
+                           "point to the next one's; corners numbered from 0 in lap order, "
+                           "each with its apex (m along the lap).")]
     out += [Block("h2", "Laps not finished"), Block("table", _missing_rows(cfg, trials)),
             Block("p", "Per group: the laps its subjects did not finish in the simulation, the "
                        "runs the simulation declared diverged (the car left it: every lap from "
@@ -351,6 +360,19 @@ def _off_rows(cfg: StudyConfig, trials: Trials) -> list[list[str]]:
     return rows
 
 
+def _off_corner_rows(cfg: StudyConfig, trials: Trials, corners: Corners
+                     ) -> list[list[str]]:
+    rows = [["group", *(f"corner {k} (apex {corners.apex_s_m[k]:.0f} m)"
+                        for k in range(corners.count))]]
+    for g in cfg.groups:
+        mine = np.flatnonzero(trials.group == g.name)
+        s = np.concatenate([trials.off_s_m[k] for k in mine]) if mine.size else np.zeros(0)
+        counts = np.bincount(corners.section(s), minlength=corners.count) if s.size else \
+            np.zeros(corners.count, dtype=int)
+        rows.append([g.name, *(str(int(c)) for c in counts)])
+    return rows
+
+
 def _subject_rows(cfg: StudyConfig, trials: Trials) -> list[list[str]]:
     rows = [["subject", "group", "profile", "lap times, s", "laps with wheels off",
              "instructions"]]
@@ -417,15 +439,17 @@ def to_html(content: list[Block], title: str) -> str:
 
 
 def write_report(cfg: StudyConfig, trials: Trials, directory: str | Path, version: str,
-                 wall_s: float | None = None) -> tuple[Path, dict]:
+                 wall_s: float | None = None, corners: Corners | None = None
+                 ) -> tuple[Path, dict]:
     """Write ``report.md``, ``report.html`` and the figures into ``directory``; returns the
-    Markdown's path and the comparisons."""
+    Markdown's path and the comparisons. ``corners``: the track's (``tracks.corners``), for the
+    offs by corner."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     for outcome in OUTCOMES:
         figure(cfg, trials, outcome, directory / FIGURES[outcome])
     results = comparisons(cfg, trials)
-    content = blocks(cfg, trials, results, version, wall_s)
+    content = blocks(cfg, trials, results, version, wall_s, corners)
     md = directory / "report.md"
     atomic_write_text(md, to_markdown(content))
     atomic_write_text(directory / "report.html", to_html(content, f"Study {cfg.name}"))

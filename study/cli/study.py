@@ -59,6 +59,18 @@ def _demo(args: argparse.Namespace) -> int:
     return conduct(cfg, Path(args.out), args.workers, False)
 
 
+def _corners(cfg):
+    """The corners the study's students and teachers find on its racing line
+    (``tracks.corners``), which its report counts the offs by."""
+    from study.experiment.session import resolve_line
+    from tracks.catalog import load_track
+    from tracks.corners import find_corners
+    from tracks.racing_line import read_raceline_csv
+
+    line = read_raceline_csv(resolve_line(cfg.track, cfg.vehicle))
+    return find_corners(line.s_m, line.vx_mps, line.kappa_radpm, load_track(cfg.track).length_m)
+
+
 def conduct(cfg, out: Path, workers: int | None, ray: bool) -> int:
     """Drive a study into ``out`` (resuming), read its logs, write its report and say where."""
     from tqdm import tqdm
@@ -79,7 +91,8 @@ def conduct(cfg, out: Path, workers: int | None, ray: bool) -> int:
             bar.update(max(0, bar.total - bar.n))  # a session's last lap ends the drive
         wall_s = time.perf_counter() - started
         trials = read_trials(cfg, logs)
-        md, results = write_report(cfg, trials, out / "report", software_version(), wall_s)
+        md, results = write_report(cfg, trials, out / "report", software_version(), wall_s,
+                                   _corners(cfg))
     except StudyError as exc:
         raise CliError(str(exc)) from None
     each = f" x {len(cfg.groups)} conditions" if cfg.paired else ""

@@ -306,7 +306,9 @@ def test_offs_in_training_are_counted_by_the_time_since_the_last_word(tmp_path: 
         off |= (t >= start) & (t < end)
     path = tmp_path / "one.mcap"
     cols = {name: np.zeros(t.size) for name in REQUIRED_FIELDS[TOPIC_STATE]}
-    cols.update(t=t, lap=lap.astype(float), wheels_off=np.where(off, 2.0, 0.0))
+    # 100 m/s round a lap of 1000 m: an off at t0 + 1.5 s is 150 m along the lap
+    cols.update(t=t, lap=lap.astype(float), wheels_off=np.where(off, 2.0, 0.0),
+                s=np.mod(t, 10.0) * 100.0)
     meta = {"track": "thunderhill_west", "vehicle": "lc500", "driver": "human", "coach": "oracle",
             "seed": "0", "software_version": "test"}
     with LogWriter(path, meta) as log:
@@ -316,8 +318,9 @@ def test_offs_in_training_are_counted_by_the_time_since_the_last_word(tmp_path: 
                 "t": float(w), "category": "brake", "source": "oracle",
                 "probabilities": dict.fromkeys(
                     ("brake", "accelerate", "stay_left", "stay_right", "turn"), 0.0)})
-    since, training_s, word_s = _offs(path, cfg, np.sort(words))
+    since, training_s, word_s, off_s = _offs(path, cfg, np.sort(words))
     np.testing.assert_allclose(since, [0.5, 1.5], atol=1e-6)
+    np.testing.assert_allclose(off_s, [150.0, 650.0], atol=1e-6)
     assert training_s == pytest.approx(10.0 * cfg.training, abs=0.05)
     np.testing.assert_allclose(word_s, [t0 + 1.0, t0 + 5.0])
     trials = read_trials(cfg, _write_paired_logs(cfg, tmp_path, _paired_lap_s))
@@ -330,6 +333,26 @@ def test_offs_in_training_are_counted_by_the_time_since_the_last_word(tmp_path: 
     assert told[1:7] == ["2", _num_str(2 / mine.size), "1", "1", "0", "0"]
     # two words, each followed by a second, over the told subjects' training time
     assert told[7] == f"{100 * 2.0 / (training_s * mine.size):.0f}%"
+    # by corner: the first off lies in corner 0's section, the second in corner 1's; one
+    # before the first braking point belongs to the last corner (the lap is closed)
+    from study.analysis.report import _off_corner_rows
+    from tracks.corners import Corners
+
+    corners = Corners(brake_s_m=np.array([100.0, 500.0]), turn_in_s_m=np.array([150.0, 600.0]),
+                      apex_s_m=np.array([200.0, 700.0]), apex_speed_mps=np.array([20.0, 25.0]),
+                      direction=np.array([1.0, -1.0]), length_m=1000.0)
+    for k in range(trials.subject.size):
+        trials.off_s_m[k] = np.zeros(0)
+    trials.off_s_m[mine[0]] = off_s
+    trials.off_s_m[mine[1]] = np.array([50.0])
+    rows = _off_corner_rows(cfg, trials, corners)
+    assert rows[0] == ["group", "corner 0 (apex 200 m)", "corner 1 (apex 700 m)"]
+    assert next(r for r in rows if r[0] == "told") == ["told", "1", "2"]
+    assert next(r for r in rows if r[0] == "none") == ["none", "0", "0"]
+    md, _ = write_report(cfg, trials, tmp_path / "report", software_version(), corners=corners)
+    assert "Offs in training by corner" in md.read_text()
+    md, _ = write_report(cfg, trials, tmp_path / "plain", software_version())
+    assert "Offs in training by corner" not in md.read_text()
 
 
 def _num_str(x: float) -> str:

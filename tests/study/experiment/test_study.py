@@ -136,7 +136,9 @@ def test_the_report_is_complete_and_a_finished_study_is_kept(tiny, capsys) -> No
         assert (report / png).stat().st_size > 10_000 and png in md and png in html
     for text in ("Per phase: normalised lap time", "Per phase: time out of bounds", "Hedges g",
                  "permutation p", "mixed-effects p", "80% power", 'name = "tiny"',
-                 "study digest " + cfg.digest(), "trackcoach 0."):
+                 "study digest " + cfg.digest(), "trackcoach 0.",
+                 # the command hands the report the corners of the study's own line
+                 "Offs in training by corner", "corner 6 (apex 2160 m)"):
         assert text in md, text
     assert "<table>" in html and "Per phase: normalised lap time" in html
     trials = read_trials(cfg, [log_path(out, s.id) for s in subjects(cfg)])
