@@ -366,9 +366,8 @@ def _off_corner_rows(cfg: StudyConfig, trials: Trials, corners: Corners
                         for k in range(corners.count))]]
     for g in cfg.groups:
         mine = np.flatnonzero(trials.group == g.name)
-        s = np.concatenate([trials.off_s_m[k] for k in mine]) if mine.size else np.zeros(0)
-        counts = np.bincount(corners.section(s), minlength=corners.count) if s.size else \
-            np.zeros(corners.count, dtype=int)
+        s = np.concatenate([np.zeros(0), *(trials.off_s_m[k] for k in mine)])
+        counts = np.bincount(corners.section(s), minlength=corners.count)
         rows.append([g.name, *(str(int(c)) for c in counts)])
     return rows
 
