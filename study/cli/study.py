@@ -79,10 +79,13 @@ def conduct(cfg, out: Path, workers: int | None, ray: bool) -> int:
     from study.analysis.outcomes import read_trials
     from study.analysis.report import write_report
     from study.experiment.protocol import StudyError
-    from study.experiment.runner import prepare, run_study
+    from study.experiment.runner import pending, prepare, run_study
 
     try:
         prepare(cfg, out)  # another study's folder is refused before anything is driven
+        # a finished study is only reported again: its report states no drive time, since the
+        # seconds of this call are not the ones its logs took
+        driving = bool(pending(cfg, out, 1))
         started = time.perf_counter()
         with tqdm(total=cfg.runs * cfg.laps, desc=f"study {cfg.name}", unit="lap") as bar:
             logs = run_study(cfg, out, workers=workers, backend="ray" if ray else "process",
@@ -91,13 +94,13 @@ def conduct(cfg, out: Path, workers: int | None, ray: bool) -> int:
             bar.update(max(0, bar.total - bar.n))  # a session's last lap ends the drive
         wall_s = time.perf_counter() - started
         trials = read_trials(cfg, logs)
-        md, results = write_report(cfg, trials, out / "report", software_version(), wall_s,
-                                   _corners(cfg))
+        md, results = write_report(cfg, trials, out / "report", software_version(),
+                                   wall_s if driving else None, _corners(cfg))
     except StudyError as exc:
         raise CliError(str(exc)) from None
     each = f" x {len(cfg.groups)} conditions" if cfg.paired else ""
     print(f"study      {cfg.name}: {cfg.subjects} subjects{each}, {cfg.laps} laps each, "
-          f"{wall_s:.0f} s")
+          + (f"{wall_s:.0f} s" if driving else "every log already there, reported again"))
     for (group, outcome, phase), c in results.items():
         print(f"{group:>10s} {phase:12s} {outcome:14s} "
               f"{c.difference:+.4f} [{c.ci_low:+.4f}, {c.ci_high:+.4f}] vs {cfg.control}, "

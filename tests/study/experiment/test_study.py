@@ -152,7 +152,10 @@ def test_the_report_is_complete_and_a_finished_study_is_kept(tiny, capsys) -> No
     capsys.readouterr()
     assert main(["study", "--config", str(out / "study.toml"), "--out", str(out)]) == 0
     assert log_path(out, 0).stat().st_mtime_ns == stamp
-    assert "review     trackcoach view " in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert "review     trackcoach view " in said and "reported again" in said
+    # reported again, it states no drive time (this call's seconds are not the drive's)
+    assert "driven in" in md and "driven in" not in (report / "report.md").read_text()
     moved = log_path(out, 1).with_suffix(".kept")
     log_path(out, 1).rename(moved)
     try:
