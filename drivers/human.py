@@ -21,7 +21,8 @@ Novices start with the habits driving instruction describes: they brake early, t
 get on the throttle late (by their own spread, always that side), keep away from the edges, and
 now and then mean to enter a corner too fast. What a student learns after each lap it learns from
 what it perceived (``drivers.learning.learn``): its own lap time at the line, its offs (where,
-which side, under braking or once turned in), the corners it drove cleanly, what it tried and
+which side, under braking or once turned in), where a wheel went over an edge while it was not
+sliding (which part of which corner, which side), the corners it drove cleanly, what it tried and
 what it was told. It is never given the racing line's times, the expert, the sign of an error or
 its own hidden best technique.
 
@@ -50,7 +51,7 @@ import numpy as np
 
 from coach.instructions import Instruction, Student, category_index
 from drivers.expert import ExpertDriver, ExpertSettings
-from drivers.learning import (DIM, TECHNIQUE, Heard, Knowledge, LearningParams, Perception,
+from drivers.learning import (DIM, LATERAL, TECHNIQUE, Heard, Knowledge, LearningParams, Perception,
                               explore, learn)
 from drivers.learning import hear as heed
 from drivers.profiles import DriverProfile, ProfileError
@@ -77,6 +78,10 @@ EDGE_KEEP_M = 0.3  # the intended line keeps this far inside the edge (beyond ha
 CURVATURE_SMOOTH_M = 10.0  # a line's curvature is judged over this length
 GRIP_FLOOR = 0.5
 RECOVERING_M = 1.5  # this far off its own line, a student is getting back to it, not placing it
+# a car sliding this much (its sideslip, the lateral over the forward speed) is out of its
+# driver's hands: where a wheel of it goes over the edge then says nothing about the line it meant
+# (a road car's sideslip at its cornering limit is a few degrees; this is about 8.5)
+SLIDING_RAD = 0.15
 # each word heard costs attention, whatever it says: the psychological refractory period
 # measured in simulated driving (Levy, Pashler and Boer, Psychological Science 17(3), 2006),
 # brake reactions 174 ms slower with a concurrent auditory task at the same moment than 350 ms
@@ -324,6 +329,7 @@ class HumanDriver(Student):
         self._lap_off = np.zeros((self.n, k))
         self._lap_off_side = np.zeros((self.n, k))
         self._lap_off_exit = np.zeros((self.n, k), dtype=bool)
+        self._lap_edge = np.zeros((self.n, k, len(LATERAL)))  # Perception.edge_side
         self._lap_heard = np.zeros((self.n, k))
         self._lap_told: list[list[Heard]] = [[] for _ in range(self.n)]
         if sector_times < 0 or sector_times != int(sector_times):
@@ -602,6 +608,17 @@ class HumanDriver(Student):
         half = self.track.length_m / 2
         return np.mod(np.asarray(s_m) - own + half, self.track.length_m) - half
 
+    def _lateral_part(self, car: int, k_now: int, s_m: float, past_apex: bool
+                      ) -> tuple[int, str]:
+        """The corner and the part of its line (one of ``LATERAL``) that station ``s_m`` of
+        section ``k_now`` belongs to for student ``car``: the corner's entry before its own
+        turn-in, its apex from there, its exit once past the apex, and past the exit the next
+        corner's entry (the straight that sets it up)."""
+        turned = self._past_own_turn_in_m(car, k_now, s_m) >= 0.0
+        out = past_apex and self._exit_weight[self._station(s_m)] >= 1.0
+        part = "entry_n_m" if out or not turned else "exit_n_m" if past_apex else "apex_n_m"
+        return ((k_now + 1) % self.corners.count if out else k_now), part
+
     def _act_on(self, car: int, category: str, s_m: float, t_s: float,
                 heard_s_m: float | None = None, n_m: float | None = None,
                 braking: bool = False, known: bool = False) -> None:
@@ -628,14 +645,7 @@ class HumanDriver(Student):
             k = int(self._braking_for[i]) if self._braking_for[i] >= 0 else k
         direction, part = None, None
         if category in ("stay_left", "stay_right"):
-            # about where it is: the corner's entry before its turn-in, its apex from there,
-            # its exit once past the apex, and past the exit the next corner's entry (the
-            # straight that sets it up)
-            turned = self._past_own_turn_in_m(car, k_now, where) >= 0.0
-            i = self._station(where)
-            out = past_apex and self._exit_weight[i] >= 1.0
-            part = "entry_n_m" if out or not turned else "exit_n_m" if past_apex else "apex_n_m"
-            k = (k_now + 1) % self.corners.count if out else k_now
+            k, part = self._lateral_part(car, k_now, where, past_apex)
         if category == "turn":
             # "turn" is "turn in here": later than it does if it heard it past its own turn-in
             # point (its technique, which it knows), earlier if before it
@@ -678,7 +688,8 @@ class HumanDriver(Student):
                           passed=self._lap_time[car] > 0.0, heard=tuple(self._lap_told[car]),
                           off_exit=self._lap_off_exit[car].copy(),
                           sector_s=self._lap_sector_s[car].copy() if self.sector_times else None,
-                          sector_of=self._sector_of if self.sector_times else None)
+                          sector_of=self._sector_of if self.sector_times else None,
+                          edge_side=self._lap_edge[car].copy())
         rng = self._lap_rng[car]
         self.knowledge[car] = learn(self.knowledge[car], seen, self.params[car], rng)
         self._tried[car] = explore(self.knowledge[car], self.params[car], rng)
@@ -688,6 +699,7 @@ class HumanDriver(Student):
         self._lap_off[car] = 0.0
         self._lap_off_side[car] = 0.0
         self._lap_off_exit[car] = False
+        self._lap_edge[car] = 0.0
         self._lap_heard[car] = 0.0
         self._lap_told[car] = []
         self._plan(np.array([car]))
@@ -729,6 +741,20 @@ class HumanDriver(Student):
         st.gear, st.engine_rpm = now.gear[car:car + 1].copy(), now.engine_rpm[car:car + 1].copy()
         return Observation(st, pos), lag
 
+    def _see_edges(self, s_m, n_m, wheels_off, vx_mps, vy_mps) -> None:
+        """What the students see of the road's edges at one sample (arrays over cars): a wheel
+        over an edge while the car is not sliding, the first in each part of each corner of the
+        lap, by its side (``Perception.edge_side``)."""
+        edge = (wheels_off >= 1) & (np.abs(vy_mps) < SLIDING_RAD * np.maximum(np.abs(vx_mps), 1.0))
+        for car in np.flatnonzero(edge):
+            s = np.asarray(s_m, dtype=float)[car:car + 1]
+            k_now = int(self.corners.section(s)[0])
+            past_apex = float(self.corners.ahead_m(s, self.corners.apex_s_m)[0]) < 0.0
+            k, part = self._lateral_part(int(car), k_now, float(s[0]), past_apex)
+            j = LATERAL.index(part)
+            if self._lap_edge[car, k, j] == 0.0:
+                self._lap_edge[car, k, j] = 1.0 if n_m[car] >= 0.0 else -1.0
+
     def act(self, obs: Observation) -> Controls:
         st, pos = obs.state, obs.position
         t = float(st.t[0])
@@ -755,6 +781,7 @@ class HumanDriver(Student):
             # once turned in: past its own turn-in point (its technique, which it knows)
             c, k = cars[first], sec_now[first]
             self._lap_off_exit[c, k] = self._past_own_turn_in_m(c, k, pos.s[first]) >= 0.0
+        self._see_edges(pos.s, pos.n, pos.wheels_off, st.vx, st.vy)
         for car in np.flatnonzero(pos.lap > self._lap):
             lap = int(self._lap[car])
             # its own lap time at the line; a lap from rest it does not compare with the others

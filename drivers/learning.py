@@ -16,6 +16,11 @@ less). After the lap it knows what it tried, and it perceives:
   The blame is shared among the corner's dimensions by its uncertainty about each, relative to
   the least practice leaves it (the one it is least sure of takes most), each moved toward
   caution (under braking: brake earlier, less grip; once turned in: less grip, turn in later);
+- the moments a wheel of its car went over an edge while the car was not sliding (per corner
+  and part of it, which side): it saw where it was, so unlike an off's side this one says
+  something about its line, and it moves that part of its line away from that edge by its
+  uncertainty about it (``edge_step``). A car already sliding when a wheel went over says
+  nothing of where it meant to be;
 - its clean passes: familiarity shrinks its uncertainty about a corner, and where it stayed on it
   dares a little more (more grip, a later braking point), which is how an uncoached student gets
   faster until an off pushes it back;
@@ -93,6 +98,8 @@ class LearningParams:
       time_scale_s: a lap this much faster than it expects is one unit of credit.
       baseline_rate: how fast its expectation of its own lap time follows its laps.
       caution_step: how far an off moves the blamed dimensions, in units of their uncertainty.
+      edge_step: how far a wheel over an edge moves that part of its line away from the edge,
+        in units of its uncertainty about it.
       dare_step: how far a clean pass moves what it dares, in units of its uncertainty.
       familiarity: the share of its uncertainty a clean pass takes away.
       told_step: the size of its response to an instruction against the belief update it
@@ -108,6 +115,7 @@ class LearningParams:
     time_scale_s: float = 1.0
     baseline_rate: float = 0.5
     caution_step: float = 1.0
+    edge_step: float = 0.5
     dare_step: float = 0.1
     familiarity: float = 0.1
     told_step: float = 1.0
@@ -183,6 +191,9 @@ class Perception:
       sector_s: [sectors] the sector times a lap-timer display showed it (None: no display;
         NaN: a lap it does not compare, as its lap time).
       sector_of: [corners] the display's sector each corner lies in (with ``sector_s``).
+      edge_side: [corners, parts of ``LATERAL``] the edge a wheel first went over in each part
+        of each corner while the car was not sliding (+1 the left, -1 the right, 0 none; None:
+        none seen).
     """
 
     lap_time_s: float
@@ -193,6 +204,7 @@ class Perception:
     off_exit: np.ndarray | None = None
     sector_s: np.ndarray | None = None
     sector_of: np.ndarray | None = None
+    edge_side: np.ndarray | None = None
 
 
 def explore(knowledge: Knowledge, params: LearningParams, rng: np.random.Generator
@@ -270,6 +282,11 @@ def learn(knowledge: Knowledge, seen: Perception, params: LearningParams,
     bolder = off[:, None] & (caution * knowledge.explicit < 0.0)
     technique -= np.where(bolder, knowledge.explicit, 0.0)
     blamed = int(bolder.any(axis=1).sum())
+    if seen.edge_side is not None:
+        # a wheel over an edge where it saw itself: that part of its line moves away from it
+        lateral = [DIM[name] for name in LATERAL]
+        technique[:, lateral] -= params.edge_step * np.asarray(seen.edge_side, dtype=float) * \
+            sd[:, lateral]
     # a clean pass: surer of the corner, and daring a little more there
     clean = seen.passed & ~off
     technique += np.where(clean[:, None], params.dare_step * DARE * sd, 0.0)

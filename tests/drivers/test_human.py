@@ -239,12 +239,13 @@ def test_a_lap_is_learnt_from_what_the_student_perceived_and_not_from_the_line(s
         student._lap_off[0, 2] = 30
         student._lap_off_side[0, 2] = -1.0
         student._lap_off_exit[0, 2] = True
+        student._lap_edge[0, 4, LATERAL.index("apex_n_m")] = 1.0
     before = a.knowledge[0]
     rng = np.random.default_rng(0)
     rng.bit_generator.state = a._lap_rng[0].bit_generator.state
     seen = Perception(lap_time_s=101.0, trial=a._tried[0].copy(),
                       off_side=a._lap_off_side[0].copy(), passed=np.ones(a.corners.count, bool),
-                      off_exit=a._lap_off_exit[0].copy())
+                      off_exit=a._lap_off_exit[0].copy(), edge_side=a._lap_edge[0].copy())
     expected = learn(before, seen, a.params[0], rng)
     a._learn(0, 1, 101.0)
     b._learn(0, 1, 101.0)
@@ -257,6 +258,29 @@ def test_a_lap_is_learnt_from_what_the_student_perceived_and_not_from_the_line(s
     # what it drives next is its knowledge plus its next trial
     np.testing.assert_allclose(a.memory.brake_late_m[0], a.knowledge[0].technique[:, 0]
                                + a._tried[0][:, 0])
+
+
+def test_a_wheel_over_an_edge_is_seen_where_it_was_unless_the_car_was_sliding(setup) -> None:
+    """A wheel over the right edge before the student's own turn-in of a corner, the car not
+    sliding, is the right edge at that corner's entry; the same with the car sliding is nothing
+    seen; after the lap its entry moves left (away from the edge it saw), and the next lap
+    starts with nothing seen."""
+    student = _told_novice(setup)
+    c, k = student.corners, 3
+    s = np.array([float(c.brake_s_m[k]) + 1.0])
+    entry = LATERAL.index("entry_n_m")
+    student._see_edges(s, np.array([-4.0]), np.array([1]), np.array([30.0]), np.array([8.0]))
+    assert not student._lap_edge.any()  # sliding (sideslip 0.26 rad): out of its hands
+    student._see_edges(s, np.array([-4.0]), np.array([1]), np.array([30.0]), np.array([1.0]))
+    assert student._lap_edge[0, k, entry] == -1.0 and np.count_nonzero(student._lap_edge) == 1
+    # the first in a part counts
+    student._see_edges(s + 2.0, np.array([4.0]), np.array([2]), np.array([30.0]), np.array([0.0]))
+    assert student._lap_edge[0, k, entry] == -1.0
+    before = student.knowledge[0].technique[k, DIM["entry_n_m"]]
+    student._lap_time[0] = 10.0
+    student._learn(0, 1, 101.0)
+    assert student.knowledge[0].technique[k, DIM["entry_n_m"]] > before
+    assert not student._lap_edge.any()
 
 
 def test_an_instruction_moves_what_its_word_names_where_it_was_heard(setup) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -67,6 +69,26 @@ def test_an_off_is_blamed_by_uncertainty_toward_caution() -> None:
     assert wide[DIM["brake_late_m"]] == 0.0
     assert np.all(after.technique[:2] == 0.0)  # the corners it stayed on are not blamed
     assert np.all(after.sd[2] == sd[2])  # nor is it any surer of the corner it went off at
+
+
+def test_a_wheel_over_an_edge_moves_that_part_of_its_line_away_from_it() -> None:
+    edge = np.zeros((CORNERS, len(LATERAL)))
+    edge[1, LATERAL.index("entry_n_m")] = -1.0  # the right edge, before its turn-in at corner 1
+    edge[2, LATERAL.index("apex_n_m")] = 1.0  # the left edge at corner 2's apex
+    sd = np.tile(SD, (CORNERS, 1))
+    sd[2, DIM["apex_n_m"]] = 0.8
+    quiet = LearningParams(dare_step=0.0, edge_step=0.5)
+    seen = Perception(100.0, np.zeros((CORNERS, len(TECHNIQUE))), np.zeros(CORNERS),
+                      np.ones(CORNERS, bool), edge_side=edge)
+    after = learn(_knowledge(sd=sd), seen, quiet, _rng()).technique
+    # away from the edge it touched (positive: left), by its uncertainty about that part
+    assert after[1, DIM["entry_n_m"]] == pytest.approx(0.5 * SD[DIM["entry_n_m"]])
+    assert after[2, DIM["apex_n_m"]] == pytest.approx(-0.5 * 0.8)
+    # nothing else: not the other parts, not its braking or its grip, not the other corners
+    assert np.count_nonzero(after) == 2
+    # none seen is nothing seen
+    none = learn(_knowledge(sd=sd), replace(seen, edge_side=np.zeros_like(edge)), quiet, _rng())
+    assert np.all(none.technique == 0.0)
 
 
 def test_clean_passes_make_it_surer_and_bolder_along_a_practice_curve() -> None:
