@@ -10,9 +10,8 @@ the vocabulary gets a score, about 1 for a clear error:
 - ``accelerate``: slower than the line past the apex or on a straight, and not at full throttle;
   or slower than the line and on the brake where the line is not braking hard yet (braking
   early);
-- ``stay_left`` / ``stay_right``: right / left of the line by more than a dead band and more
-  than a short lag behind the line's swing across the road explains, more so where the line
-  matters (from the braking point through the apex);
+- ``stay_left`` / ``stay_right``: right / left of the line by more than a dead band, more so
+  where the line matters (from the braking point through the apex);
 - ``turn``: at turn-in, turning less than the line does (the curvature of its path, yaw rate
   over speed: a student slower than the line rotates less on the line's own path, and is not
   turning in late for it) while outside the line, still where the line was (one on the line's
@@ -48,12 +47,6 @@ LATERAL_ERROR_M = 1.0  # a lateral error of this much beyond the dead band score
 # silent, and without it the teacher spoke about centimetres: told to move 0.6 m about them,
 # the students wove about the line)
 LATERAL_DEAD_BAND_M = 0.3
-# where the line crosses the road, a student this long behind it along the lap (at the line's
-# speed) is off it sideways by the line's slope times the way: a matter of when it moves across, not of
-# where it drives, and not worth a word about its side. Judged as a side, a student lagging the
-# line's swing across Thunderhill's straight before corner 3 (4 m in 30 m) heard "stay_right",
-# moved its whole braking zone right, and ran onto the narrow right edge before the turn-in
-LATERAL_LAG_S = 0.3
 CURVATURE_ERROR_PM = 0.003  # a path curvature short of the line's by this much scores 1
 LATE_OFF_LINE_M = 0.25  # at turn-in, this far off the line makes a short curvature a late turn-in
 LINE_BRAKES_MPS2 = -3.0  # the line brakes hard below this deceleration
@@ -127,8 +120,6 @@ class OracleTeacher(Teacher):
         self._r_line = np.asarray(line.r_radps, dtype=float)
         # the line's path curvature as the car drives it (its yaw rate over its speed)
         self._kappa_line = self._r_line / np.maximum(self._v_line, 1.0)
-        # the line's sideways slope along the lap (metres across per metre along)
-        self._dn_ds_line = np.gradient(self._n_line, self._s)
         self.corners: Corners = find_corners(self._s, self._v_line, line.kappa_radpm,
                                              self.length_m)
         self._period_s = 1.0 / self.cfg.decide_hz
@@ -152,11 +143,8 @@ class OracleTeacher(Teacher):
         s_all, n_all, v_all, r_all, throttle, brake = (stretch[:, i] for i in range(6))
         speed_all = np.maximum(v_all, 1.0)
         sign = self.error_sign
-        # positive: left of it; less what lagging the line's swing across the road explains
-        off_n = n_all - self._at(self._n_line, s_all)
-        lag_m = np.abs(self._at(self._dn_ds_line, s_all)) * self._at(self._v_line, s_all) * \
-            LATERAL_LAG_S
-        e_n = sign * (np.sign(off_n) * np.maximum(np.abs(off_n) - lag_m, 0.0)).mean(axis=0)
+        # positive: left of it
+        e_n = sign * (n_all - self._at(self._n_line, s_all)).mean(axis=0)
         e_v = sign * (speed_all - self._at(self._v_line, s_all)).mean(axis=0)  # positive: faster
         kappa_line_all = self._at(self._kappa_line, s_all)
         kappa_all = r_all / speed_all

@@ -52,34 +52,6 @@ def test_a_student_right_of_the_line_is_told_to_stay_left(line) -> None:
     assert said.count("stay_left") > 0.8 * len(said) and "stay_right" not in said
 
 
-def test_lagging_the_line_across_the_road_is_no_matter_of_side(line) -> None:
-    """Where the line swings across the road (before Thunderhill's corner 3, about 4 m in 30
-    m), a student on the line's own path 5 m behind it along the lap is told nothing about its
-    side; the same sideways error where the line holds its side is a word."""
-    length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
-    teacher = OracleTeacher(line, length, 1)
-    at = lambda values, s: np.interp(s, line.s_m, values, period=length)  # noqa: E731
-
-    def stretch(end_s, offset):
-        s = end_s + np.linspace(-17.0, 0.0, int(JUDGE_S / DT))
-        n = offset(s)
-        v = at(line.vx_mps, s)
-        fields = [s, n, v, v * at(line.r_radps / line.vx_mps, s), np.ones_like(s),
-                  np.zeros_like(s)]
-        return np.stack(fields)[:, :, None].transpose(1, 0, 2)  # [samples, fields, cars]
-
-    side = [CATEGORIES.index("stay_left"), CATEGORIES.index("stay_right")]
-    swing = 870.0
-    assert abs(np.gradient(line.n_m, line.s_m)[np.searchsorted(line.s_m, swing)]) > 0.1
-    lagging = teacher.scores(stretch(swing, lambda s: at(line.n_m, s - 5.0)))
-    error = at(line.n_m, swing - 5.0) - at(line.n_m, swing)
-    assert abs(error) > 0.5 and np.all(lagging[side] == 0.0)
-    steady = 905.0
-    assert abs(np.gradient(line.n_m, line.s_m)[np.searchsorted(line.s_m, steady)]) < 0.02
-    placed = teacher.scores(stretch(steady, lambda s: at(line.n_m, s) + error))
-    assert placed[side].max() > 0.0
-
-
 @pytest.mark.slow
 def test_a_student_too_fast_into_one_corner_is_told_to_brake_there(line) -> None:
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
