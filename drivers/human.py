@@ -50,6 +50,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from coach.instructions import Instruction, Student, category_index
+from drivers.corner_weights import (LANE_CHANGE_S, ease, lane_change_weight, lateral_weights,
+                                    turn_in_weight)
 from drivers.expert import ExpertDriver, ExpertSettings
 from drivers.learning import (DIM, LATERAL, TECHNIQUE, Heard, Knowledge, LearningParams, Perception,
                               explore, learn)
@@ -64,11 +66,6 @@ from vehicles.params import VehicleParams
 
 CORNERING_MPS2 = 3.0  # the line's lateral acceleration above which a station is cornering
 BLEND_M = 25.0  # the grip the line finds at a station is its peak over this distance
-# a corner's exit position moves into the next corner's entry on the straight before its braking point,
-# over this long at the line's speed (at most the whole straight from the apex): at most about
-# 2 m/s^2 sideways for a 2.4 m change. Blended over 25 m about the braking point, a novice
-# changed lanes in 0.6 s at 40 m/s while braking for Thunderhill's corner 6 and spun, lap after lap
-LANE_CHANGE_S = 2.5
 EDGE_KEEP_M = 0.3  # the intended line keeps this far inside the edge (beyond half the car)
 # a student's lateral bias toward an edge saturates smoothly as its line nears that edge (the
 # edge is there to see: it drives up to it, never past it). Clipped at the edge instead, a
@@ -103,10 +100,6 @@ UNSURE_GRIP = 0.02  # its uncertainty about grip beyond the gap to its own ceili
 FLOOR_SHARE = 0.25  # practice leaves this share of its first uncertainty
 BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the line's braking point
 ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
-TURN_IN_RAMP_OUT_M = 30.0  # a turn-in error fades out over this much past the apex
-# the exit: its line moves from its apex position to its exit position over the first half of the
-# way from the apex to the next braking point, at most this far (a track-out point)
-EXIT_AFTER_APEX_M = 60.0
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
 ON_BRAKE = 0.02  # its foot is on the brake above this pedal
 # what it acts on eases into its line and speed over the way it covers in this long ahead (as
@@ -121,11 +114,6 @@ CHANGE_AHEAD_M = 30.0
 # sampled student's laps came out within 0.5 s and a plan cost 2.35 or 3.40 ms instead of 5.45,
 # but a student told stay_left moved its line 0.13 or 0.18 m in the 6 s after instead of more
 # than 0.2 (tests/drivers/test_human.py): the motor program followed its own changed line less
-
-
-def _ease(x):
-    """A raised-cosine ramp: 0 up to x = 0, 1 from x = 1, smooth between (no kink in a line)."""
-    return 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))
 
 
 def _reachable(w: np.ndarray, step: np.ndarray, start: np.ndarray) -> np.ndarray:
@@ -258,9 +246,10 @@ class HumanDriver(Student):
         to_next = np.mod(self.corners.brake_s_m[nxt] - self._s, track.length_m)
         self._braking_for = np.where(to_next <= BRAKE_APPROACH_M, nxt,
                                      np.where(self._braking_zone, self._section, -1))
-        self._turn_weight = self._turn_in_weight()
-        self._lane_weight = self._lane_change_weight()
-        self._apex_weight, self._exit_weight = self._lateral_weights()
+        where = (self.corners, self._s, self._section, track.length_m)
+        self._turn_weight = turn_in_weight(*where)
+        self._lane_weight = lane_change_weight(*where, self._v_line)
+        self._apex_weight, self._exit_weight = lateral_weights(*where)
         self._turning_zone = (self.corners.ahead_m(self._s, self.corners.turn_in_s_m) <= 5.0) & \
             self._braking_zone
         self.max_steer_rad = params.steering.max_angle_rad
@@ -351,57 +340,6 @@ class HumanDriver(Student):
         self._intended = np.zeros((self.n, self._s.size))
         self._v_target = np.zeros((self.n, self._s.size))
         self._plan(np.arange(self.n))
-
-    def _lane_change_weight(self) -> np.ndarray:
-        """How far each station's line bias has moved from its own corner's to the next one's:
-        none until the lane change begins on the straight, all of it at the next braking point
-        (the change takes ``LANE_CHANGE_S`` at the straight's top speed, from the apex at the
-        earliest)."""
-        c, length = self.corners, self.track.length_m
-        k = self._section
-        nxt = (k + 1) % c.count
-        to_brake = np.mod(c.brake_s_m[nxt] - self._s, length)  # metres to the next braking point
-        gap = np.mod(c.brake_s_m[nxt] - c.apex_s_m[k], length)  # the straight from the apex
-        # at the straight's top speed, which the line reaches at the braking point
-        top = np.interp(c.brake_s_m, self._s, self._v_line, period=length)
-        wanted = LANE_CHANGE_S * top[nxt]
-        span = np.maximum(np.minimum(gap, wanted), 1.0)
-        return _ease(1.0 - to_brake / span)
-
-    def _lateral_weights(self) -> tuple[np.ndarray, np.ndarray]:
-        """How far each station's lateral offset has moved from the corner's entry position to
-        its apex position (0 up to the turn-in, easing to 1 at the apex) and from there to its
-        exit position (0 up to the apex, easing to 1 at the exit: half the way to the next
-        braking point, at most ``EXIT_AFTER_APEX_M``)."""
-        c, length = self.corners, self.track.length_m
-        k = self._section
-        at = np.mod(self._s - c.brake_s_m[k], length)
-        turn_in = np.mod(c.turn_in_s_m[k] - c.brake_s_m[k], length)
-        apex = np.maximum(np.mod(c.apex_s_m[k] - c.brake_s_m[k], length), turn_in + 1.0)
-        end = np.mod(c.brake_s_m[(k + 1) % c.count] - c.brake_s_m[k], length)
-        end = np.where(end <= 0.0, length, end)
-        exit_ = np.minimum(0.5 * (end - apex), EXIT_AFTER_APEX_M)
-        to_apex = _ease((at - turn_in) / (apex - turn_in))
-        to_exit = _ease((at - apex) / np.maximum(exit_, 1.0))
-        return to_apex, to_exit
-
-    def _turn_in_weight(self) -> np.ndarray:
-        """How much of a corner's turn-in error applies at each station: none at its braking
-        point, rising to all of it at the turn-in, all of it to the apex, none again at the
-        next braking point (the line is moved along the lap smoothly: applied over the braking
-        zone only, it jumped back at the apex, a kink the student then slowed for, 2 to 4 s a
-        lap for a turn-in 10 m early)."""
-        c, length = self.corners, self.track.length_m
-        k = self._section
-        start = c.brake_s_m[k]
-        at = np.mod(self._s - start, length)
-        turn_in = np.mod(c.turn_in_s_m[k] - start, length)
-        apex = np.maximum(np.mod(c.apex_s_m[k] - start, length), turn_in)
-        end = np.mod(c.brake_s_m[(k + 1) % c.count] - start, length)
-        end = np.where(end <= 0.0, length, end)
-        rise = _ease(at / np.maximum(turn_in, 1.0))
-        fall = 1.0 - _ease((at - apex) / np.clip(end - apex, 1.0, TURN_IN_RAMP_OUT_M))
-        return np.where(at < apex, rise, fall)
 
     def _path_curvature(self, n_m: np.ndarray) -> np.ndarray:
         """Curvature [cars, stations] of lines given by their offsets ``n_m`` at the stations,
@@ -529,7 +467,7 @@ class HumanDriver(Student):
             ease_m = np.maximum(CHANGE_AHEAD_S * old_v[np.arange(cars.size), at], CHANGE_AHEAD_M)
             ahead = np.mod(self._s[None, :] - np.asarray(from_s_m)[:, None], self.track.length_m)
             held = np.zeros(cars.size) if hold_m is None else np.asarray(hold_m, dtype=float)
-            w = _ease((ahead - held[:, None]) / ease_m[:, None])
+            w = ease((ahead - held[:, None]) / ease_m[:, None])
             n = old_n + w * (line - old_n)
             was = now if before is None else before
             grip = np.maximum(was.grip, now.grip)[:, self._section]
