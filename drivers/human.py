@@ -319,6 +319,7 @@ class HumanDriver(Student):
         self._lap_off_side = np.zeros((self.n, k))
         self._lap_off_exit = np.zeros((self.n, k), dtype=bool)
         self._lap_edge = np.zeros((self.n, k, len(LATERAL)))  # Perception.edge_side
+        self._wheels_off_before = np.zeros(self.n, dtype=int)  # at the sample before
         self._lap_heard = np.zeros((self.n, k))
         self._lap_told: list[list[Heard]] = [[] for _ in range(self.n)]
         if sector_times < 0 or sector_times != int(sector_times):
@@ -679,16 +680,20 @@ class HumanDriver(Student):
         st.gear, st.engine_rpm = now.gear[car:car + 1].copy(), now.engine_rpm[car:car + 1].copy()
         return Observation(st, pos), lag
 
-    def _see_edges(self, s_m, n_m, wheels_off, vx_mps, vy_mps) -> None:
-        """What the students see of the road's edges at one sample (arrays over cars): a wheel
-        over an edge while the car is not sliding, the first in each part of each corner of the
-        lap, by its side (``Perception.edge_side``)."""
-        edge = (wheels_off >= 1) & (np.abs(vy_mps) < SLIDING_RAD * np.maximum(np.abs(vx_mps), 1.0))
+    def _see_edges(self, s_m, sec_now, n_m, wheels_off, vx_mps, vy_mps) -> None:
+        """What the students see of the road's edges at one sample (arrays over cars, ``sec_now``
+        their sections): a wheel going over an edge from a car fully on the road and not sliding,
+        the first in each part of each corner of the lap, by its side (``Perception.edge_side``).
+        A car rejoining from the grass crosses an edge too, but that says where it went off, which
+        its off already told it, not where its line runs close."""
+        gripping = np.abs(vy_mps) < SLIDING_RAD * np.maximum(np.abs(vx_mps), 1.0)
+        edge = (wheels_off >= 1) & (self._wheels_off_before == 0) & gripping
+        self._wheels_off_before = np.asarray(wheels_off).copy()
         for car in np.flatnonzero(edge):
-            s = np.asarray(s_m, dtype=float)[car:car + 1]
-            k_now = int(self.corners.section(s)[0])
-            past_apex = float(self.corners.ahead_m(s, self.corners.apex_s_m)[0]) < 0.0
-            k, part = self._lateral_part(int(car), k_now, float(s[0]), past_apex)
+            s = float(s_m[car])
+            k_now = int(sec_now[car])
+            past_apex = float(self.corners.ahead_m(np.array([s]), self.corners.apex_s_m)[0]) < 0.0
+            k, part = self._lateral_part(int(car), k_now, s, past_apex)
             j = LATERAL.index(part)
             if self._lap_edge[car, k, j] == 0.0:
                 self._lap_edge[car, k, j] = 1.0 if n_m[car] >= 0.0 else -1.0
@@ -719,7 +724,7 @@ class HumanDriver(Student):
             # once turned in: past its own turn-in point (its technique, which it knows)
             c, k = cars[first], sec_now[first]
             self._lap_off_exit[c, k] = self._past_own_turn_in_m(c, k, pos.s[first]) >= 0.0
-        self._see_edges(pos.s, pos.n, pos.wheels_off, st.vx, st.vy)
+        self._see_edges(pos.s, sec_now, pos.n, pos.wheels_off, st.vx, st.vy)
         for car in np.flatnonzero(pos.lap > self._lap):
             lap = int(self._lap[car])
             # its own lap time at the line; a lap from rest it does not compare with the others

@@ -261,25 +261,38 @@ def test_a_lap_is_learnt_from_what_the_student_perceived_and_not_from_the_line(s
 
 
 def test_a_wheel_over_an_edge_is_seen_where_it_was_unless_the_car_was_sliding(setup) -> None:
-    """A wheel over the right edge before the student's own turn-in of a corner, the car not
-    sliding, is the right edge at that corner's entry; the same with the car sliding is nothing
-    seen; after the lap its entry moves left (away from the edge it saw), and the next lap
-    starts with nothing seen."""
+    """A wheel going over the right edge before the student's own turn-in of a corner, from a
+    car on the road and not sliding, is the right edge at that corner's entry; the same with the
+    car sliding is nothing seen, and so is a car rejoining from the grass; after the lap its
+    entry moves left (away from the edge it saw), and the next lap starts with nothing seen."""
     student = _told_novice(setup)
     c, k = student.corners, 3
     s = np.array([float(c.brake_s_m[k]) + 1.0])
+    sec = c.section(s)
+    assert sec[0] == k
     entry = LATERAL.index("entry_n_m")
-    student._see_edges(s, np.array([-4.0]), np.array([1]), np.array([30.0]), np.array([8.0]))
+
+    def see(s_m, n_m, wheels_off, vy_mps):
+        student._see_edges(s_m, sec, np.array([n_m]), np.array([wheels_off]), np.array([30.0]),
+                           np.array([vy_mps]))
+
+    see(s, -4.0, 1, 8.0)
     assert not student._lap_edge.any()  # sliding (sideslip 0.26 rad): out of its hands
-    student._see_edges(s, np.array([-4.0]), np.array([1]), np.array([30.0]), np.array([1.0]))
+    see(s, -4.0, 0, 1.0)
+    see(s, -4.0, 1, 1.0)
     assert student._lap_edge[0, k, entry] == -1.0 and np.count_nonzero(student._lap_edge) == 1
     # the first in a part counts
-    student._see_edges(s + 2.0, np.array([4.0]), np.array([2]), np.array([30.0]), np.array([0.0]))
+    see(s, 0.0, 0, 0.0)
+    see(s + 2.0, 4.0, 2, 0.0)
     assert student._lap_edge[0, k, entry] == -1.0
     before = student.knowledge[0].technique[k, DIM["entry_n_m"]]
     student._lap_time[0] = 10.0
     student._learn(0, 1, 101.0)
     assert student.knowledge[0].technique[k, DIM["entry_n_m"]] > before
+    assert not student._lap_edge.any()
+    # back from the grass: four wheels off, then one, crossing the edge on its way back
+    see(s, -9.0, 4, 0.0)
+    see(s, -4.0, 1, 0.0)
     assert not student._lap_edge.any()
 
 
