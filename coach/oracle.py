@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coach.instructions import CATEGORIES, INDEX, Instruction, Teacher
-from tracks.corners import Corners, find_corners
+from tracks.corners import Corners, line_corners
 
 if TYPE_CHECKING:
     from tracks.racing_line import RacingLine
@@ -120,8 +120,7 @@ class OracleTeacher(Teacher):
         self._r_line = np.asarray(line.r_radps, dtype=float)
         # the line's path curvature as the car drives it (its yaw rate over its speed)
         self._kappa_line = self._r_line / np.maximum(self._v_line, 1.0)
-        self.corners: Corners = find_corners(self._s, self._v_line, line.kappa_radpm,
-                                             self.length_m)
+        self.corners: Corners = line_corners(line, self.length_m)
         self._period_s = 1.0 / self.cfg.decide_hz
         self._next_t = -np.inf
         self._samples: list[tuple[float, np.ndarray]] = []  # judged stretch: (t, [fields, cars])

@@ -59,7 +59,7 @@ from drivers.learning import hear as heed
 from drivers.profiles import DriverProfile, ProfileError
 from sim.cars import Controls
 from sim.driver import Observation
-from tracks.corners import Corners, find_corners
+from tracks.corners import Corners, line_corners
 from tracks.geometry import Track
 from tracks.racing_line import RacingLine
 from vehicles.params import VehicleParams
@@ -213,8 +213,7 @@ class HumanDriver(Student):
         self.n = len(profiles)
         self.dt = control_dt_s
         self.p = _arrays(self.profiles)
-        self.corners: Corners = find_corners(line.s_m, line.vx_mps, line.kappa_radpm,
-                                             track.length_m)
+        self.corners: Corners = line_corners(line, track.length_m)
         self._s = np.asarray(line.s_m, dtype=float)
         self._ds = float(track.length_m / self._s.size)
         self._section = self.corners.section(self._s)

@@ -86,3 +86,9 @@ def find_corners(s_m: np.ndarray, speed_mps: np.ndarray, kappa_radpm: np.ndarray
     return Corners(brake_s_m=s_m[take(brake)], turn_in_s_m=s_m[take(turn_in)],
                    apex_s_m=s_m[take(apexes)], apex_speed_mps=v[take(apexes)],
                    direction=np.sign(kappa[take(apexes)]).astype(int), length_m=float(length_m))
+
+
+def line_corners(line, length_m: float) -> Corners:
+    """The corners of a racing line (any object with the arrays ``s_m``, ``vx_mps`` and
+    ``kappa_radpm`` along the lap): the ones its students, teachers and reports all go by."""
+    return find_corners(line.s_m, line.vx_mps, line.kappa_radpm, length_m)

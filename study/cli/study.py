@@ -64,11 +64,11 @@ def _corners(cfg):
     (``tracks.corners``), which its report counts the offs by."""
     from study.experiment.session import resolve_line
     from tracks.catalog import load_track
-    from tracks.corners import find_corners
+    from tracks.corners import line_corners
     from tracks.racing_line import read_raceline_csv
 
     line = read_raceline_csv(resolve_line(cfg.track, cfg.vehicle))
-    return find_corners(line.s_m, line.vx_mps, line.kappa_radpm, load_track(cfg.track).length_m)
+    return line_corners(line, load_track(cfg.track).length_m)
 
 
 def conduct(cfg, out: Path, workers: int | None, ray: bool) -> int:
