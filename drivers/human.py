@@ -546,6 +546,10 @@ class HumanDriver(Student):
         half = self.track.length_m / 2
         return np.mod(np.asarray(s_m) - own + half, self.track.length_m) - half
 
+    def _is_past_apex(self, s_m: float) -> bool:
+        """Whether station ``s_m`` lies past the apex of its section's corner."""
+        return float(self.corners.ahead_m(np.array([s_m]), self.corners.apex_s_m)[0]) < 0.0
+
     def _lateral_part(self, car: int, k_now: int, s_m: float, past_apex: bool
                       ) -> tuple[int, str]:
         """The corner and the part of its line (one of ``LATERAL``) that station ``s_m`` of
@@ -573,7 +577,7 @@ class HumanDriver(Student):
                 return
         where = s_m if heard_s_m is None or not np.isfinite(heard_s_m) else heard_s_m
         k_now = int(self.corners.section(np.array([s_m]))[0])
-        past_apex = float(self.corners.ahead_m(np.array([s_m]), self.corners.apex_s_m)[0]) < 0
+        past_apex = self._is_past_apex(s_m)
         # the corner an instruction is about: this one until its apex, then the next (except
         # accelerate, which is about getting out of this one)
         k = (k_now + 1) % self.corners.count if past_apex and category != "accelerate" else k_now
@@ -691,7 +695,7 @@ class HumanDriver(Student):
         for car in np.flatnonzero(edge):
             s = float(s_m[car])
             k_now = int(sec_now[car])
-            past_apex = float(self.corners.ahead_m(np.array([s]), self.corners.apex_s_m)[0]) < 0.0
+            past_apex = self._is_past_apex(s)
             k, part = self._lateral_part(int(car), k_now, s, past_apex)
             j = LATERAL.index(part)
             if self._lap_edge[car, k, j] == 0.0:
