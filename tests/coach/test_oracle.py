@@ -100,21 +100,51 @@ def test_a_student_braking_early_is_told_to_accelerate_and_not_to_brake(line) ->
         told.append(scores[INDEX["accelerate"]])
         assert scores[INDEX["brake"]] == 0.0
         assert int(np.argmax(mirror.scores(stretch.transpose(2, 0, 1))[:, 0])) == INDEX["brake"]
+        # the same, past the line's braking point where it eases off for the apex: a student
+        # braking there for its own slower corner is not braking early
+        apex_s = float(c.apex_s_m[k])
+        s = np.mod(apex_s - 15.0 + np.arange(-int(JUDGE_S / DT), 1) * DT * 15.0, length)
+        v = np.interp(s, line.s_m, line.vx_mps, period=length) - 4.0
+        stretch = np.stack([s, np.interp(s, line.s_m, line.n_m, period=length), v,
+                            v * np.interp(s, line.s_m, line.r_radps / line.vx_mps,
+                                          period=length),
+                            np.zeros_like(s), np.full_like(s, 0.5)])[:, None, :]
+        assert oracle.scores(stretch.transpose(2, 0, 1))[INDEX["accelerate"], 0] == 0.0
     assert len(told) >= 4 and min(told) > 1.0
 
 
 @pytest.mark.slow
-def test_a_student_slow_out_of_the_corners_is_told_to_accelerate(line) -> None:
+def test_a_student_that_waits_past_the_apex_is_told_to_accelerate(line) -> None:
+    """Holding its apex speed for 40 m past each apex while the line gathers speed: a late
+    throttle, and "accelerate" is what it hears most, past the apexes."""
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
-    teacher = OracleTeacher(line, length, 1)
-    corners = teacher.corners
+    c = OracleTeacher(line, length, 1).corners
 
-    def slower(s, t):
-        past_apex = corners.ahead_m(s, corners.apex_s_m) < 0.0
-        return np.where(past_apex, -6.0, 0.0)
+    def waits(s, t):
+        past = -c.ahead_m(s, c.apex_s_m)
+        v_line = np.interp(s, line.s_m, line.vx_mps, period=length)
+        held = c.apex_speed_mps[c.section(s)]
+        return np.where((past >= 0.0) & (past <= 40.0), held - v_line, 0.0)
 
-    said = _categories(_drive(line, 300.0, faster=slower))
-    assert said.count("accelerate") > 0.5 * len(said)
+    teacher = _drive(line, 300.0, faster=waits)
+    said = _categories(teacher)
+    assert said.count("accelerate") > 0.5 * len(said) >= 5
+    t_trace = np.array([t for t, _ in teacher.trace])
+    s_trace = np.array([s[0] for _, s in teacher.trace])
+    for ins in teacher.spoken:
+        if ins.category == "accelerate":
+            at = s_trace[np.searchsorted(t_trace, ins.t_s)]
+            assert 0.0 < -c.ahead_m(np.array([at]), c.apex_s_m)[0] <= 80.0
+
+
+def test_a_student_slower_everywhere_is_not_told_to_accelerate(line) -> None:
+    """A tenth slower than the line everywhere (less grip than the car's), gathering speed and
+    braking where the line does: "accelerate" names no error of its feet, so it is never said,
+    past an apex nor in a braking zone (it used to be the word it heard most)."""
+    length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
+    teacher = _drive(line, 200.0, faster=lambda s, t: -0.1 * np.interp(
+        s, line.s_m, line.vx_mps, period=length))
+    assert "accelerate" not in _categories(teacher)
 
 
 def test_turn_is_about_the_path_not_the_yaw_rate_of_a_slower_car(line) -> None:
@@ -219,3 +249,28 @@ def test_a_car_off_the_road_or_crawling_hears_nothing(line) -> None:
     assert {i.car for i in far.spoken} == {1}
     slow = _drive(line, 60.0, offset=lambda s, t: -2.0 + 0.0 * s, faster=lambda s, t: -40.0 + 0 * s)
     assert slow.spoken == []  # at 3 m/s, a car recovering from an off
+
+
+def test_off_the_brake_where_the_line_brakes_is_braking_late_only_if_not_slower(line) -> None:
+    """Off the brake through a stretch where the line brakes hard: at the line's speed it is
+    braking late and hears "brake"; 4 m/s slower it had braked early and slowed already, and
+    "brake" (earlier) would be wrong."""
+    from coach.instructions import INDEX
+
+    length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
+    oracle = OracleTeacher(line, length, 2)
+    def stretch_to(i):
+        return np.mod(line.s_m[i] + np.arange(-int(JUDGE_S / DT), 1) * DT * line.vx_mps[i],
+                      length)
+
+    # the first station whose half second behind it the line brakes hard all through
+    i = next(i for i in range(line.s_m.size)
+             if np.all(np.interp(stretch_to(i), line.s_m, line.ax_mps2, period=length) < -3.0))
+    s = stretch_to(i)
+    v = np.interp(s, line.s_m, line.vx_mps, period=length)
+    n = np.interp(s, line.s_m, line.n_m, period=length)
+    r = v * np.interp(s, line.s_m, line.r_radps / line.vx_mps, period=length)
+    zero = np.zeros_like(s)
+    cars = [np.stack([s, n, v + dv, r, zero, zero]) for dv in (0.0, -4.0)]
+    scores = oracle.scores(np.stack(cars, axis=-1).transpose(1, 0, 2))
+    assert scores[INDEX["brake"], 0] >= 0.5 and scores[INDEX["brake"], 1] == 0.0
