@@ -7,10 +7,8 @@ the vocabulary gets a score, about 1 for a clear error:
 
 - ``brake``: faster than the line from the braking point to the apex, or off the brake where the
   line brakes hard and not slower than it;
-- ``accelerate``: slower than the line past the apex and off the power where the line is on it
-  (a late throttle); or slower than the line and on the brake before the line's braking point
-  (braking early). Slower than the line alone is not enough: that is what less grip than the
-  car's does everywhere, which neither word fixes;
+- ``accelerate``: slower than the line past the apex or on a straight, and not at full throttle;
+  or slower than the line and on the brake before the line's braking point (braking early);
 - ``stay_left`` / ``stay_right``: right / left of the line by more than a dead band, more so
   where the line matters (from the braking point through the apex);
 - ``turn``: at turn-in, turning less than the line does (the curvature of its path, yaw rate
@@ -51,10 +49,6 @@ LATERAL_DEAD_BAND_M = 0.3
 CURVATURE_ERROR_PM = 0.003  # a path curvature short of the line's by this much scores 1
 LATE_OFF_LINE_M = 0.25  # at turn-in, this far off the line makes a short curvature a late turn-in
 LINE_BRAKES_MPS2 = -3.0  # the line brakes hard below this deceleration
-LINE_POWERS_MPS2 = 1.0  # the line is on the power above this acceleration
-# a car gathering speed slower than this is not on the power (the students' uncoached laps on
-# Thunderhill: past the apexes where the line is on the power, 4 to 12% of their half seconds)
-GATHERS_MPS2 = 0.5
 APPROACH_S = 1.5  # the approach to a braking point, in time at the student's speed
 # "turn" is "turn in here": said from the line's turn-in to this long after it, never before it
 # (said up to 0.8 s before it, students who had turned in early heard "turn in here" ahead of
@@ -144,8 +138,7 @@ class OracleTeacher(Teacher):
         (fields: station, offset, speed, yaw rate, throttle, brake): each error against the
         line at the sample's own station, averaged over the stretch, in the context of the
         latest sample's place on the lap."""
-        # (the throttle is not judged: whether a car is on the power shows in its speed)
-        s_all, n_all, v_all, r_all, _throttle, brake = (stretch[:, i] for i in range(6))
+        s_all, n_all, v_all, r_all, throttle, brake = (stretch[:, i] for i in range(6))
         speed_all = np.maximum(v_all, 1.0)
         sign = self.error_sign
         # positive: left of it
@@ -186,30 +179,18 @@ class OracleTeacher(Teacher):
         out[INDEX["brake"]] = (braking_zone | approach) * (
             np.maximum(e_v, 0.0) / SPEED_ERROR_MPS
             + 0.5 * idle * (e_v >= 0.0))
-        # "accelerate" names a technique error, not a speed deficit: a student slower than the
-        # line everywhere (less grip than the car's) was told it all through every corner's
-        # braking zone and exit, lap after lap, whatever it did with its feet. On the brake
-        # before the line's braking point, where the line is not braking: braking early
-        # (reversed: off the brake past the line's braking point, where the line brakes hard).
-        # Not on the brake past the line's braking point: a student still braking where the
-        # line eases off for the apex brakes for its own slower corner, and told to brake
-        # later there it comes in faster than its grip
+        # on the brake, slower than the line, before the line's braking point, where the line is
+        # not braking: braking early (reversed: off the brake past the line's braking point,
+        # where the line brakes hard). Not on the brake past the line's braking point: a
+        # student still braking where the line eases off for the apex brakes for its own
+        # slower corner (less grip than the car's), and told "accelerate" there (for it, brake
+        # later) it came in faster than its grip (Thunderhill's corner 6, with a long braking
+        # zone that the line trails off through, had 23 of the oracle's 49 training offs in
+        # mechanism_oracle before this, against 12 uncoached)
         early = ((approach & ~braking_zone) & (~line_brakes & ~off_brake).all(axis=0)
                  if sign > 0 else braking_zone & (line_brakes & off_brake).all(axis=0))
-        # past the apex, not gathering speed over a stretch where the line is on the power
-        # all through: a late throttle (reversed: gathering speed where the line is not on
-        # the power). Judged by what the car does, not by the pedal: the throttle that holds a
-        # speed is 0.1 to 0.4 as the speed goes, and a student at its own grip's limit
-        # gathers speed at about the line's rate, its corner's cap rising as the line's does
-        line_powers = (self._at(self._ax_line, s_all) > LINE_POWERS_MPS2).all(axis=0)
-        if sign < 0:
-            line_powers = (self._at(self._ax_line, s_all) <= LINE_POWERS_MPS2).all(axis=0)
-        travelled = np.mod(s_all[-1] - s_all[0], self.length_m)
-        gathers = (speed_all[-1] ** 2 - speed_all[0] ** 2) / np.maximum(2.0 * travelled, 1e-6)
-        waits = line_powers & (travelled > 0.0) & (
-            (gathers < GATHERS_MPS2) if sign > 0 else (gathers >= GATHERS_MPS2))
-        out[INDEX["accelerate"]] = ((past_apex & ~approach & waits) | early) * \
-            np.maximum(-e_v, 0.0) / SPEED_ERROR_MPS
+        out[INDEX["accelerate"]] = ((past_apex & ~approach) * (throttle.mean(axis=0) < 0.8)
+                                    + early) * np.maximum(-e_v, 0.0) / SPEED_ERROR_MPS
         where = np.where(braking_zone, 1.0, 0.5)  # the line matters most into a corner
         out[INDEX["stay_left"]] = where * np.maximum(-e_n - LATERAL_DEAD_BAND_M, 0.0) / \
             LATERAL_ERROR_M

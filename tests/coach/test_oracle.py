@@ -20,9 +20,11 @@ def line():
 
 
 def _drive(line, seconds, offset=lambda s, t: 0.0 * s, faster=lambda s, t: 0.0 * s,
-           cars=1, settings=OracleSettings()):
+           cars=1, settings=OracleSettings(), braking=lambda accel: accel < -3.0):
     """A synthetic student per car: the racing line's path and speed, plus an offset (m, left
-    positive) and a speed error (m/s) as functions of station and time; returns the teacher."""
+    positive) and a speed error (m/s) as functions of station and time, on the brake where
+    ``braking`` of the line's acceleration says (where the line brakes hard); returns the
+    teacher."""
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
     teacher = OracleTeacher(line, length, cars, settings)
     teacher.trace = []  # (t, stations) of the drive, for where an instruction was spoken
@@ -35,7 +37,7 @@ def _drive(line, seconds, offset=lambda s, t: 0.0 * s, faster=lambda s, t: 0.0 *
         r = v * np.interp(s, line.s_m, line.r_radps / line.vx_mps, period=length)
         accel = np.interp(s, line.s_m, line.ax_mps2, period=length)
         throttle = np.where(accel > 0.5, 1.0, 0.2)
-        brake = np.where(accel < -3.0, 0.6, 0.0)
+        brake = np.where(braking(accel), 0.6, 0.0)
         teacher.observe(t, s, n, v, r, throttle, brake)
         teacher.trace.append((t, s.copy()))
         s = np.mod(s + v * DT, length)
@@ -114,37 +116,35 @@ def test_a_student_braking_early_is_told_to_accelerate_and_not_to_brake(line) ->
 
 
 @pytest.mark.slow
-def test_a_student_that_waits_past_the_apex_is_told_to_accelerate(line) -> None:
-    """Holding its apex speed for 40 m past each apex while the line gathers speed: a late
-    throttle, and "accelerate" is what it hears most, past the apexes."""
+def test_a_student_slow_out_of_the_corners_is_told_to_accelerate(line) -> None:
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
-    c = OracleTeacher(line, length, 1).corners
+    teacher = OracleTeacher(line, length, 1)
+    corners = teacher.corners
 
-    def waits(s, t):
-        past = -c.ahead_m(s, c.apex_s_m)
-        v_line = np.interp(s, line.s_m, line.vx_mps, period=length)
-        held = c.apex_speed_mps[c.section(s)]
-        return np.where((past >= 0.0) & (past <= 40.0), held - v_line, 0.0)
+    def slower(s, t):
+        past_apex = corners.ahead_m(s, corners.apex_s_m) < 0.0
+        return np.where(past_apex, -6.0, 0.0)
 
-    teacher = _drive(line, 300.0, faster=waits)
-    said = _categories(teacher)
-    assert said.count("accelerate") > 0.5 * len(said) >= 5
-    t_trace = np.array([t for t, _ in teacher.trace])
-    s_trace = np.array([s[0] for _, s in teacher.trace])
-    for ins in teacher.spoken:
-        if ins.category == "accelerate":
-            at = s_trace[np.searchsorted(t_trace, ins.t_s)]
-            assert 0.0 < -c.ahead_m(np.array([at]), c.apex_s_m)[0] <= 80.0
+    said = _categories(_drive(line, 300.0, faster=slower))
+    assert said.count("accelerate") > 0.5 * len(said)
 
 
-def test_a_student_slower_everywhere_is_not_told_to_accelerate(line) -> None:
-    """A tenth slower than the line everywhere (less grip than the car's), gathering speed and
-    braking where the line does: "accelerate" names no error of its feet, so it is never said,
-    past an apex nor in a braking zone (it used to be the word it heard most)."""
+def test_a_student_slower_everywhere_is_not_told_to_brake_later(line) -> None:
+    """A tenth slower than the line everywhere (less grip than the car's), on the brake wherever
+    the line slows, and so still braking where the line eases off for the apex: it brakes for
+    its own slower corner there, so it never hears "accelerate" (for it, brake later) between a
+    braking point and its apex, and never "brake" (it is not fast)."""
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
     teacher = _drive(line, 200.0, faster=lambda s, t: -0.1 * np.interp(
-        s, line.s_m, line.vx_mps, period=length))
-    assert "accelerate" not in _categories(teacher)
+        s, line.s_m, line.vx_mps, period=length), braking=lambda accel: accel < -0.5)
+    c = teacher.corners
+    t_trace = np.array([t for t, _ in teacher.trace])
+    s_trace = np.array([s[0] for _, s in teacher.trace])
+    said = [(i.category, s_trace[np.searchsorted(t_trace, i.t_s)]) for i in teacher.spoken]
+    accelerate = [s for category, s in said if category == "accelerate"]
+    assert len(accelerate) >= 5  # out of the corners it is still told to get on the power
+    assert all(c.ahead_m(np.array([s]), c.apex_s_m)[0] < 0.0 for s in accelerate)
+    assert "brake" not in [category for category, _ in said]
 
 
 def test_turn_is_about_the_path_not_the_yaw_rate_of_a_slower_car(line) -> None:
