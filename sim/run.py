@@ -21,7 +21,7 @@ from sim.driver import Driver, Observation
 from sim.laps import LapEvent, LapTimer, TrackPosition
 from sim.logs.scene import frame_transform_columns, scene_update
 from sim.logs.schema import (TOPIC_CONTROLS, TOPIC_LAP, TOPIC_SCENE, TOPIC_STATE, TOPIC_TF,
-                             software_version)
+                             dependency_versions, software_version)
 from sim.logs.writer import LogWriter
 from sim.world import World
 from tracks.tum_csv import tum_csv_text
@@ -76,6 +76,7 @@ class _Logs:
             meta = {"track": world.track.name, "vehicle": world.params.name,
                     "vehicle_digest": world.params.digest, "driver": driver, "coach": "none",
                     "seed": str(seed), "software_version": software_version(),
+                    "dependencies": dependency_versions(),
                     "timestep_s": repr(world.config.timestep_s)}
             meta.update(extra)
             if per_car is not None:

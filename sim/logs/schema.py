@@ -63,6 +63,24 @@ def software_version() -> str:
         return "unknown"
 
 
+# what a session's driving depends on besides trackcoach itself: under the same lower bounds in
+# pyproject.toml, a fresh install drove the mechanism study's uncoached students differently
+# after a few laps (docs/results/mechanism_oracle), and only trackcoach's own version was recorded
+DRIVING_PACKAGES = ("mujoco", "casadi", "numpy", "scipy", "torch")
+
+
+def dependency_versions() -> str:
+    """The installed versions of the packages that drive a session (``DRIVING_PACKAGES``), as
+    the metadata's ``dependencies`` names them: ``"mujoco 4.2.0; casadi 3.8.2; ..."``."""
+    found = []
+    for name in DRIVING_PACKAGES:
+        try:
+            found.append(f"{name} {importlib_metadata.version(name)}")
+        except importlib_metadata.PackageNotFoundError:
+            found.append(f"{name} unknown")
+    return "; ".join(found)
+
+
 WORLD_FRAME = "world"
 CAR_FRAME = "car"
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,9 @@ def test_log_has_the_design_topics_at_50_hz(world, tmp_path: Path) -> None:
     drive(world, _follower(world), 4.0, log_paths=[path], seed=7)
     log = read_log(path)
     assert log.metadata["seed"] == "7" and log.metadata["driver"] == "path_follower"
+    # what drove it: the installed versions of the packages the driving depends on
+    assert f"mujoco {importlib.metadata.version('mujoco')}" in log.metadata["dependencies"]
+    assert f"casadi {importlib.metadata.version('casadi')}" in log.metadata["dependencies"]
     st = log.topics["/vehicle/state"]
     assert np.allclose(np.diff(st["t"]), 0.02)
     assert np.array_equal(st["log_time_ns"], np.round(st["t"] * 1e9).astype(np.int64))
