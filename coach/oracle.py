@@ -171,7 +171,9 @@ class OracleTeacher(Teacher):
         # (reversed: on the brake all through a stretch where the line does not brake hard)
         line_brakes = self._at(self._ax_line, s_all) < LINE_BRAKES_MPS2
         off_brake = brake < 0.05
-        idle = ((line_brakes & off_brake) if sign > 0 else (~line_brakes & ~off_brake)).all(axis=0)
+        off_where_it_brakes = (line_brakes & off_brake).all(axis=0)
+        on_where_it_does_not = (~line_brakes & ~off_brake).all(axis=0)
+        idle = off_where_it_brakes if sign > 0 else on_where_it_does_not
         out = np.zeros((len(CATEGORIES), s.size))
         # off the brake where the line brakes hard is braking late only in a car not slower
         # than the line: one that braked early and slowed to its own corner's speed is off
@@ -187,8 +189,8 @@ class OracleTeacher(Teacher):
         # later) it came in faster than its grip (Thunderhill's corner 6, with a long braking
         # zone that the line trails off through, had 23 of the oracle's 49 training offs in
         # mechanism_oracle before this, against 12 uncoached)
-        early = ((approach & ~braking_zone) & (~line_brakes & ~off_brake).all(axis=0)
-                 if sign > 0 else braking_zone & (line_brakes & off_brake).all(axis=0))
+        early = (approach & ~braking_zone & on_where_it_does_not if sign > 0
+                 else braking_zone & off_where_it_brakes)
         out[INDEX["accelerate"]] = ((past_apex & ~approach) * (throttle.mean(axis=0) < 0.8)
                                     + early) * np.maximum(-e_v, 0.0) / SPEED_ERROR_MPS
         where = np.where(braking_zone, 1.0, 0.5)  # the line matters most into a corner

@@ -72,12 +72,13 @@ class _Logs:
         self.lap_phases = tuple(lap_phases)
         track_csv = tum_csv_text(world.track).encode()
         self.writers = []
+        shared = {"track": world.track.name, "vehicle": world.params.name,
+                  "vehicle_digest": world.params.digest, "driver": driver, "coach": "none",
+                  "seed": str(seed), "software_version": software_version(),
+                  "dependencies": dependency_versions(),
+                  "timestep_s": repr(world.config.timestep_s)}
         for car, path in enumerate(paths):
-            meta = {"track": world.track.name, "vehicle": world.params.name,
-                    "vehicle_digest": world.params.digest, "driver": driver, "coach": "none",
-                    "seed": str(seed), "software_version": software_version(),
-                    "dependencies": dependency_versions(),
-                    "timestep_s": repr(world.config.timestep_s)}
+            meta = dict(shared)
             meta.update(extra)
             if per_car is not None:
                 meta.update(per_car[car])

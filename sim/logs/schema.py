@@ -55,12 +55,17 @@ METADATA_NAME = "trackcoach.run"
 REQUIRED_METADATA_KEYS = ("track", "vehicle", "driver", "coach", "seed", "software_version")
 
 
-def software_version() -> str:
-    """The installed trackcoach's version, as the metadata's ``software_version`` names it."""
+def _installed(package: str) -> str:
+    """An installed package's version ("unknown" if it is not installed)."""
     try:
-        return importlib_metadata.version("trackcoach")
+        return importlib_metadata.version(package)
     except importlib_metadata.PackageNotFoundError:
         return "unknown"
+
+
+def software_version() -> str:
+    """The installed trackcoach's version, as the metadata's ``software_version`` names it."""
+    return _installed("trackcoach")
 
 
 # what a session's driving depends on besides trackcoach itself: under the same lower bounds in
@@ -72,13 +77,7 @@ DRIVING_PACKAGES = ("mujoco", "casadi", "numpy", "scipy", "torch")
 def dependency_versions() -> str:
     """The installed versions of the packages that drive a session (``DRIVING_PACKAGES``), as
     the metadata's ``dependencies`` names them: ``"mujoco 4.2.0; casadi 3.8.2; ..."``."""
-    found = []
-    for name in DRIVING_PACKAGES:
-        try:
-            found.append(f"{name} {importlib_metadata.version(name)}")
-        except importlib_metadata.PackageNotFoundError:
-            found.append(f"{name} unknown")
-    return "; ".join(found)
+    return "; ".join(f"{name} {_installed(name)}" for name in DRIVING_PACKAGES)
 
 
 WORLD_FRAME = "world"

@@ -259,6 +259,7 @@ def test_off_the_brake_where_the_line_brakes_is_braking_late_only_if_not_slower(
 
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
     oracle = OracleTeacher(line, length, 2)
+
     def stretch_to(i):
         return np.mod(line.s_m[i] + np.arange(-int(JUDGE_S / DT), 1) * DT * line.vx_mps[i],
                       length)
