@@ -9,7 +9,8 @@ line's shape, closer to the middle of the road by its own share, turned in earli
 turn-in, moved sideways by its lateral positions at each corner's entry, apex and exit,
 changing lanes on the straights), the speed it
 dares (its grip share of the line's cornering grip on its own line's curvature, slowing mostly
-before it turns in, braking at its own braking point, accelerating from its own throttle point).
+before it turns in, braking at its own braking point and no harder than its tyres leave it in a
+bend, accelerating from its own throttle point as the car does at full pedal at its own speed).
 How it gets the car there is a preview controller of the road ahead, as driver models since
 MacAdam's optimal preview control are: the expert's NMPC machinery (``drivers.expert``) tracking
 the student's own line and speed over its 1.8 s preview, re-planned ten times a second (a
@@ -50,13 +51,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from coach.instructions import Instruction, Student, category_index
-from drivers.corner_weights import (LANE_CHANGE_S, ease, lane_change_weight, lateral_weights,
-                                    turn_in_weight)
+from drivers.corner_weights import (EXIT_AFTER_APEX_M, LANE_CHANGE_S, ease, lane_change_weight,
+                                    lateral_weights, turn_in_weight)
 from drivers.expert import ExpertDriver, ExpertSettings
 from drivers.learning import (DIM, LATERAL, TECHNIQUE, Heard, Knowledge, LearningParams, Perception,
                               explore, learn)
 from drivers.learning import hear as heed
+from drivers.ocp_vehicle import OcpVehicle
 from drivers.profiles import DriverProfile, ProfileError
+from drivers.qss import full_pedal_mps2, tyre_room_mps2
 from sim.cars import Controls
 from sim.driver import Observation
 from tracks.corners import Corners, line_corners
@@ -72,6 +75,15 @@ EDGE_KEEP_M = 0.3  # the intended line keeps this far inside the edge (beyond ha
 # biased line bent where it met the edge and where it left it, kinks that its own speed plan
 # then slowed for: an intermediate's biases of a few decimetres cost it seconds a lap, several
 # times what missing an apex by as much costs on the geometry of a corner
+# and each of its positions is no nearer an edge than the road leaves there: the racing line
+# touches the outside edge at the turn-in and the exit and the inside at the apex, so a position
+# toward that edge is taken at that place (the least room within KEY_ROOM_M of it), before the
+# positions are blended along the corner. Saturated only station by station, a bias toward an
+# edge the line touches at the apex bent its line where the room shut and where it opened
+# again, by half the line's own curvature at Thunderhill's corners 1 and 9 (an intermediate, the
+# profile, at 0863fc5, 0.36 to 0.48 m toward the inside), and it planned 19 to 23 % under the
+# line's apex speed there
+KEY_ROOM_M = 10.0
 CURVATURE_SMOOTH_M = 10.0  # a line's curvature is judged over this length
 GRIP_FLOOR = 0.5
 RECOVERING_M = 1.5  # this far off its own line, a student is getting back to it, not placing it
@@ -99,7 +111,16 @@ FAST_ENTRY_GRIP = 0.04
 UNSURE_GRIP = 0.02  # its uncertainty about grip beyond the gap to its own ceiling
 FLOOR_SHARE = 0.25  # practice leaves this share of its first uncertainty
 BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the line's braking point
-ACCEL_FLOOR_MPS2 = 1.0  # the forward pass's acceleration where the racing line does not accelerate
+# its forward pass: out of a corner it gathers speed as the car does at full pedal at its own
+# speed (the powertrain pulls harder the slower the car goes, and cornering less hard leaves its
+# tyres more to drive with); its backward pass brakes no harder than cornering leaves its tyres.
+# Each is found by this many rounds of a fixed point, each round at the speeds of the round
+# before (forward they alternate about the answer, an odd count ending on the slower side;
+# backward they rise to it): on Thunderhill, within 0.03 m/s of the station-by-station recursion.
+# Gathering at the racing line's own acceleration where it was, a student slower out of a corner
+# stayed as much slower down the whole straight after: at 0863fc5 an intermediate (the profile)
+# planned 31 m/s where the line reaches 35.4 m/s, 90 m past Thunderhill's corner 9 (apex 57 m)
+GATHER_ROUNDS = 11
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
 ON_BRAKE = 0.02  # its foot is on the brake above this pedal
 # what it acts on eases into its line and speed over the way it covers in this long ahead (as
@@ -228,7 +249,11 @@ class HumanDriver(Student):
         self._lateral_line = np.lib.stride_tricks.sliding_window_view(
             wrapped, 2 * reach + 1).max(axis=1)
         self._kappa_track = track.curvature(self._s)
-        self._accel_line = np.maximum(np.asarray(line.ax_mps2, dtype=float), ACCEL_FLOOR_MPS2)
+        # the car it drives, as its forward pass knows it (the planner's friction scale: the
+        # racing line's), on the road's grades and crests
+        self._car = OcpVehicle.from_params(params)
+        self._mu_scale = ExpertSettings().grip_scale
+        self._grade, self._bend = np.moveaxis(track.road_profile(self._s), -1, 0)
         self._sideslip_line = np.arctan2(np.asarray(line.vy_mps), self._v_line)
         wl, wr = track.widths(self._s)
         keep = params.chassis.width_m / 2 + EDGE_KEEP_M
@@ -249,6 +274,15 @@ class HumanDriver(Student):
         self._turn_weight = turn_in_weight(*where)
         self._lane_weight = lane_change_weight(*where, self._v_line)
         self._apex_weight, self._exit_weight = lateral_weights(*where)
+        # where each position is taken: the turn-in, the apex, the exit (as ``lateral_weights``
+        # places it), each with the stations within KEY_ROOM_M
+        c = self.corners
+        to_next = np.mod(np.roll(c.brake_s_m, -1) - c.apex_s_m, track.length_m)
+        exit_s = c.apex_s_m + np.minimum(0.5 * to_next, EXIT_AFTER_APEX_M)
+        reach = max(1, int(round(KEY_ROOM_M / self._ds)))
+        self._key = [np.mod(np.round(np.mod(k_s, track.length_m) / self._ds).astype(int)[:, None]
+                            + np.arange(-reach, reach + 1)[None, :], self._s.size)
+                     for k_s in (c.turn_in_s_m, c.apex_s_m, exit_s)]
         self._turning_zone = (self.corners.ahead_m(self._s, self.corners.turn_in_s_m) <= 5.0) & \
             self._braking_zone
         self.max_steer_rad = params.steering.max_angle_rad
@@ -358,6 +392,16 @@ class HumanDriver(Student):
         pad = np.concatenate([rows[:, -width:], rows, rows[:, :width]], axis=1)
         return np.array([np.convolve(r, kernel, mode="same") for r in pad])[:, width:-width]
 
+    @staticmethod
+    def _within_room(position_m: np.ndarray, hi: np.ndarray, lo: np.ndarray,
+                     where: np.ndarray) -> np.ndarray:
+        """Positions [cars, corners] toward an edge no nearer it than the room on that side
+        (``hi`` left, ``lo`` right, [cars, stations]) leaves at stations ``where`` [corners, k]:
+        about the position with room to spare, the room without."""
+        room = np.maximum(np.where(position_m >= 0.0, hi[:, where].min(axis=2),
+                                   lo[:, where].min(axis=2)), 1e-3)
+        return room * np.tanh(position_m / room)
+
     def _rows(self, cars: np.ndarray) -> Memory:
         """The memory of students ``cars`` (copies of their rows)."""
         return Memory(**{name: getattr(self.memory, name)[cars].copy() for name in TECHNIQUE})
@@ -368,9 +412,6 @@ class HumanDriver(Student):
         their lateral positions."""
         sec = self._section
         m = self.memory
-        entry, apex, out = (a[cars][:, sec] for a in (m.entry_n_m, m.apex_n_m, m.exit_n_m))
-        bias = entry + self._apex_weight * (apex - entry) + self._exit_weight * (out - apex) + \
-            self._lane_weight * (m.entry_n_m[cars][:, (sec + 1) % self.corners.count] - out)
         use = self.p["track_use"][cars][:, None]
         base = self._n_line * use
         # its turn-in: in a braking zone its line is the one ``turn_early_m`` further on
@@ -378,16 +419,26 @@ class HumanDriver(Student):
         at = np.mod(self._s[None, :] + early, self.track.length_m)
         base = np.array([np.interp(a, self._s, b, period=self.track.length_m)
                          for a, b in zip(at, base)])
-        room = np.maximum(np.where(bias >= 0.0, self._n_hi - base, base - self._n_lo), 1e-3)
+        hi, lo = self._n_hi - base, base - self._n_lo  # the room on either side
+        entry, apex, out = (self._within_room(getattr(m, name)[cars], hi, lo, self._key[j])
+                            for j, name in enumerate(("entry_n_m", "apex_n_m", "exit_n_m")))
+        nxt = (sec + 1) % self.corners.count
+        entry_here, apex, out = entry[:, sec], apex[:, sec], out[:, sec]
+        bias = entry_here + self._apex_weight * (apex - entry_here) + \
+            self._exit_weight * (out - apex) + self._lane_weight * (entry[:, nxt] - out)
+        room = np.maximum(np.where(bias >= 0.0, hi, lo), 1e-3)
         bias = room * np.tanh(bias / room)  # about the bias with room to spare, the edge without
         return np.clip(base + bias, self._n_lo, self._n_hi)
 
-    def _cap(self, cars: np.ndarray, n_m: np.ndarray, grip: np.ndarray) -> np.ndarray:
-        """The speed [cars, stations] students ``cars`` dare on lines ``n_m`` at their grip
-        shares ``grip`` [cars, stations] where they corner, no faster than the racing line."""
+    def _cap(self, cars: np.ndarray, n_m: np.ndarray, grip: np.ndarray,
+             curvature: np.ndarray | None = None) -> np.ndarray:
+        """The speed [cars, stations] students ``cars`` dare on lines ``n_m`` (of ``curvature``,
+        when known) at their grip shares ``grip`` [cars, stations] where they corner, no faster
+        than the racing line."""
         # as fast as the grip it dares holds on its own path: the share of the lateral
         # acceleration the racing line uses there, on its own line's curvature
-        curvature = self._path_curvature(n_m)
+        if curvature is None:
+            curvature = self._path_curvature(n_m)
         cap = np.sqrt(grip * self._lateral_line / np.maximum(np.abs(curvature), 1e-4))
         cap = np.where(self._cornering, cap, np.inf)
         # slow in: from turn-in to the apex no faster than a share SLOW_IN of the way from
@@ -402,35 +453,56 @@ class HumanDriver(Student):
         # car's own acceleration from the corner before: a student gets there no sooner)
         return np.minimum(cap, self._v_line)
 
-    def _slow_down(self, cars: np.ndarray, v_mps: np.ndarray) -> np.ndarray:
+    def _gather(self, w_cap: np.ndarray, curvature: np.ndarray, grip: np.ndarray,
+                waiting: np.ndarray) -> np.ndarray:
+        """The forward pass in squared speed [cars, stations], under the caps ``w_cap``: into
+        station i the car gathers what full pedal gives over the step from i - 1 at the speed
+        there, on its own line's ``curvature`` within the share ``grip`` of the tyres it dares
+        (nothing while ``waiting`` for its throttle point), round the closed lap twice."""
+        w = w_cap
+        mu = self._mu_scale * grip
+        for _ in range(GATHER_ROUNDS):
+            accel = full_pedal_mps2(self._car, np.sqrt(w), curvature, mu, self._grade,
+                                    self._bend)
+            rise = np.roll(np.where(waiting, 0.0, 2.0 * self._ds * accel), 1, axis=1)
+            w = w_cap
+            for _ in range(2):
+                w = _reachable(w, rise, w[:, -1])
+        return w
+
+    def _slow_down(self, cars: np.ndarray, v_mps: np.ndarray, curvature: np.ndarray,
+                   grip: np.ndarray) -> np.ndarray:
         """Speeds ``v_mps`` [cars, stations] where each student brakes for what is ahead at the
-        deceleration it dares (the backward pass, twice round: the lap is closed)."""
-        w = v_mps * v_mps
-        fall = np.broadcast_to((2.0 * self._ds * self.p["brake_decel_mps2"][cars])[:, None],
-                               w.shape)
-        for _ in range(2):
-            w = _reachable(w[:, ::-1], fall, w[:, 0])[:, ::-1]
-        return np.sqrt(w)
+        deceleration it dares, no harder than its tyres leave it where it corners on its line of
+        ``curvature`` at its grip share ``grip`` (the backward pass, a fixed point as
+        ``_gather``'s, twice round: the lap is closed)."""
+        w_cap = (v_mps * v_mps)[:, ::-1]
+        dares = self.p["brake_decel_mps2"][cars][:, None]
+        tyre = self._car.tyre
+        mu = self._mu_scale * grip[:, ::-1]
+        k, bend = curvature[:, ::-1], self._bend[::-1]
+        w = w_cap
+        for _ in range(GATHER_ROUNDS):
+            room = tyre_room_mps2(self._car, np.sqrt(w), k, tyre.mu_x * mu, tyre.mu_y * mu, bend)
+            # into station i (reversed) it sheds what it may over the step from i - 1
+            fall = np.roll(2.0 * self._ds * np.minimum(dares, room), 1, axis=1)
+            w = w_cap
+            for _ in range(2):
+                w = _reachable(w, fall, w[:, -1])
+        return np.sqrt(w[:, ::-1])
 
     def _speed(self, cars: np.ndarray, n_m: np.ndarray, m: Memory) -> np.ndarray:
         """The speed target [cars, stations] of students ``cars`` on lines ``n_m`` by the
         technique ``m`` (rows over ``cars``): its grip, braking and throttle points."""
         sec = self._section
-        v = self._cap(cars, n_m, m.grip[:, sec])
-        # forward pass: out of a slower corner the car gathers speed no faster than it does on
-        # the racing line (where that accelerates, the powertrain's most), then the backward
-        # pass at the deceleration the student dares (each twice round: the lap is closed)
+        grip = m.grip[:, sec]
+        curvature = np.abs(self._path_curvature(n_m))
+        v = self._cap(cars, n_m, grip, curvature)
         # its throttle point: it holds its speed from the apex until ``throttle_late_m`` past
         # it before it accelerates
         waiting = self._past_apex_m[None, :] < m.throttle_late_m[:, sec]
-        two_ds_up = np.where(waiting, 0.0, 2.0 * self._ds * self._accel_line[None, :])
-        # in squared speed each pass is a running minimum (``_reachable``), round the closed
-        # lap twice; into station i the car gathers what it may over the step from i - 1
-        w = v * v
-        rise = np.roll(two_ds_up, 1, axis=1)
-        for _ in range(2):
-            w = _reachable(w, rise, w[:, -1])
-        v = self._slow_down(cars, np.sqrt(w))
+        w = self._gather(v * v, curvature, grip, waiting)
+        v = self._slow_down(cars, np.sqrt(w), curvature, grip)
         # its braking-point error: in a braking zone it aims for the speed of a station
         # ``brake_late_m`` behind it (late: faster than its own curve)
         late = m.brake_late_m[:, self._braking_for] * (self._braking_for >= 0)
@@ -473,8 +545,10 @@ class HumanDriver(Student):
             grip = np.maximum(was.grip, now.grip)[:, self._section]
             # what the line it will drive allows, over what its old line allowed: where the
             # old plan was faster than its own line allowed (its own late braking), that stays
-            room = self._slow_down(cars, self._cap(cars, n, grip))
-            own = np.maximum(old_v - self._slow_down(cars, self._cap(cars, old_n, grip)), 0.0)
+            k_new, k_old = (np.abs(self._path_curvature(a)) for a in (n, old_n))
+            room = self._slow_down(cars, self._cap(cars, n, grip, k_new), k_new, grip)
+            own = np.maximum(old_v - self._slow_down(cars, self._cap(cars, old_n, grip, k_old),
+                                                     k_old, grip), 0.0)
             self._intended[cars] = n
             self._v_target[cars] = np.where(w > 0.0, np.minimum(old_v + w * (v - old_v),
                                                                 room + own), old_v)

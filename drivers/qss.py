@@ -45,6 +45,32 @@ def _grip(v: OcpVehicle, speed_mps, mu: float, bend=0.0):
     return mu * np.maximum(normal - lift, 0.0) / v.mass_kg
 
 
+def tyre_room_mps2(v: OcpVehicle, speed_mps, curvature_radpm, mu, mu_y, bend):
+    """Longitudinal acceleration the tyres' friction ellipse leaves at ``speed_mps`` on a path of
+    ``curvature_radpm`` (its lateral acceleration paid first)."""
+    ay_need = speed_mps ** 2 * curvature_radpm
+    ay_max = _grip(v, speed_mps, mu_y, bend)
+    room = np.sqrt(np.clip(1.0 - (ay_need / np.maximum(ay_max, 1e-9)) ** 2, 0.0, 1.0))
+    return room * _grip(v, speed_mps, mu, bend)
+
+
+def _drag(v: OcpVehicle, speed_mps):
+    return (v.drag_npm2s2 * speed_mps ** 2 + v.rolling_n) / v.mass_kg
+
+
+def full_pedal_mps2(v: OcpVehicle, speed_mps, curvature_radpm, mu_scale: float | np.ndarray,
+                    grade=0.0, bend=0.0):
+    """Forward acceleration at full pedal at ``speed_mps`` on a path of ``|curvature_radpm|``
+    (arrays broadcast): the rear tyres' drive within what cornering leaves of their grip, or the
+    powertrain's envelope where that is less, less drag, rolling resistance and the grade."""
+    t = v.tyre
+    mu_y, mu_x = t.mu_y * mu_scale, t.mu_x * mu_scale
+    traction = tyre_room_mps2(v, speed_mps, curvature_radpm, mu_x, mu_y, bend) * \
+        (v.cg_to_front_m / v.wheelbase_m)
+    engine = np.minimum(v.drive_envelope(speed_mps), v.drive_force_n) / v.mass_kg
+    return np.minimum(traction, engine) - _drag(v, speed_mps) - GRAVITY_MPS2 * grade
+
+
 def qss_lap(v: OcpVehicle, ds_m: float, curvature_radpm: np.ndarray, mu_scale: float = 1.0,
             road: np.ndarray | None = None) -> QssLap:
     """Lap over ``curvature_radpm`` sampled every ``ds_m`` along a closed path, on the road
@@ -60,28 +86,21 @@ def qss_lap(v: OcpVehicle, ds_m: float, curvature_radpm: np.ndarray, mu_scale: f
     for _ in range(30):
         ay = _grip(v, v_cap, mu_y, bend)
         v_cap = np.minimum(np.sqrt(ay / np.maximum(k, 1e-9)), v.top_speed_mps)
-    rear_share = v.cg_to_front_m / v.wheelbase_m
 
     def ax_room(speed, i, mu):
-        ay_need = speed ** 2 * k[i]
-        ay_max = _grip(v, speed, mu_y, bend[i])
-        room = np.sqrt(np.clip(1.0 - (ay_need / np.maximum(ay_max, 1e-9)) ** 2, 0.0, 1.0))
-        return room * _grip(v, speed, mu, bend[i])
+        return tyre_room_mps2(v, speed, k[i], mu, mu_y, bend[i])
 
     speed = v_cap.copy()
-    drag = lambda s: (v.drag_npm2s2 * s ** 2 + v.rolling_n) / v.mass_kg  # noqa: E731
     for _ in range(PASSES):
         for i in range(n):  # forward: accelerate from i to i + 1
             j = (i + 1) % n
             s0 = speed[i]
-            traction = ax_room(s0, i, mu_x) * rear_share
-            engine = min(float(v.drive_envelope(s0)), v.drive_force_n) / v.mass_kg
-            ax = min(traction, engine) - drag(s0) - GRAVITY_MPS2 * grade[i]
+            ax = full_pedal_mps2(v, s0, k[i], mu_scale, grade[i], bend[i])
             speed[j] = min(speed[j], np.sqrt(max(s0 ** 2 + 2 * ax * ds_m, 0.0)))
         for i in range(n - 1, -1, -1):  # backward: brake from i + 1 down to i
             j = (i + 1) % n
             s1 = speed[j]
-            brake = min(ax_room(s1, j, mu_x), v.brake_force_n / v.mass_kg) + drag(s1) \
+            brake = min(ax_room(s1, j, mu_x), v.brake_force_n / v.mass_kg) + _drag(v, s1) \
                 + GRAVITY_MPS2 * grade[j]
             speed[i] = min(speed[i], np.sqrt(s1 ** 2 + 2 * brake * ds_m))
     nxt = np.roll(speed, -1)

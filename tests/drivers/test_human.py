@@ -600,3 +600,86 @@ def test_braking_for_the_corner_a_word_is_about_it_changes_that_corner_the_next_
     way = np.mod(student._s - before_m, track.length_m)
     soon = (way > 30.0) & (way < 80.0)  # the last of the straight and into the braking zone
     assert np.abs(again._intended[0][soon] - old_n[soon]).max() > 0.02
+
+
+def test_out_of_a_corner_it_gathers_speed_as_the_car_does_at_its_own_speed(setup) -> None:
+    """Its forward pass is full pedal at the speed it is at, station by station, and its
+    backward pass its own deceleration within what cornering leaves of its tyres (each fixed
+    point against the explicit recursion); so a student slower out of a corner closes on the racing
+    line down the straight after (the powertrain pulls harder the slower the car goes), where
+    at the line's own acceleration it stayed as much slower all the way."""
+    from drivers.qss import full_pedal_mps2, tyre_room_mps2
+
+    track, params, line = setup
+    student = HumanDriver(track, line, params, [profile("intermediate")], seed=0)
+    cars, m = np.array([0]), student._rows(np.array([0]))
+    grip = np.full((1, student._s.size), 0.9)  # slower through every corner than the line
+    curvature = np.abs(student._path_curvature(student._intended[[0]]))
+    w_cap = student._cap(cars, student._intended[[0]], grip, curvature) ** 2
+    waiting = student._past_apex_m[None, :] < m.throttle_late_m[:, student._section]
+    explicit = w_cap.copy()
+    for _ in range(3):  # round the closed lap
+        for i in range(student._s.size):
+            a = full_pedal_mps2(student._car, np.sqrt(explicit[:, i]), curvature[:, i],
+                                student._mu_scale * grip[:, i], student._grade[i],
+                                student._bend[i])
+            j = (i + 1) % student._s.size
+            explicit[:, j] = np.minimum(explicit[:, j],
+                                        explicit[:, i] + 2 * student._ds * np.where(
+                                            waiting[:, i], 0.0, a))
+    v = np.sqrt(student._gather(w_cap, curvature, grip, waiting))[0]
+    np.testing.assert_allclose(v, np.sqrt(explicit[0]), atol=0.1)
+    # and it brakes at what it dares where the tyres leave that much, less where it corners
+    dares = student.p["brake_decel_mps2"][0]
+    tyre, mu = student._car.tyre, student._mu_scale * grip
+    back = explicit.copy()
+    for _ in range(3):
+        for i in range(student._s.size - 1, -1, -1):
+            j = (i + 1) % student._s.size
+            room = tyre_room_mps2(student._car, np.sqrt(back[:, j]), curvature[:, j],
+                                  tyre.mu_x * mu[:, j], tyre.mu_y * mu[:, j], student._bend[j])
+            back[:, i] = np.minimum(back[:, i],
+                                    back[:, j] + 2 * student._ds * np.minimum(dares, room))
+    braked = student._slow_down(cars, np.sqrt(explicit), curvature, grip)[0]
+    np.testing.assert_allclose(braked, np.sqrt(back[0]), atol=0.1)
+    # the longest straight: from its corner's apex to the next braking point
+    c = student.corners
+    gaps = np.mod(np.roll(c.brake_s_m, -1) - c.apex_s_m, track.length_m)
+    k = int(np.argmax(gaps))
+    at = lambda s: int(np.mod(s, track.length_m) / student._ds)  # noqa: E731
+    apex, end = at(c.apex_s_m[k]), at(c.brake_s_m[(k + 1) % c.count] - 10.0)
+    short_apex = 1.0 - v[apex] / student._v_line[apex]
+    short_end = 1.0 - v[end] / student._v_line[end]
+    assert short_apex > 0.03
+    assert short_end < 0.5 * short_apex
+
+
+def test_a_bias_toward_an_edge_the_line_touches_costs_it_no_speed_there(setup) -> None:
+    """Where the racing line runs at an edge at the apex, a lateral position toward that edge
+    has no room to move its line: its line and the speed it plans there stay about as they were.
+    Judged station by station, the room shut and opened again within a few metres and bent its
+    line by half the racing line's curvature: 0.4 m toward such edges at every corner cost its
+    plan 3.0 s a lap, and 25 % of its speed at Thunderhill's corner 9."""
+    track, params, line = setup
+    student = HumanDriver(track, line, params, [profile("intermediate")], seed=0)
+    c, m = student.corners, student.memory
+    for name in ("entry_n_m", "apex_n_m", "exit_n_m", "turn_early_m", "brake_late_m",
+                 "throttle_late_m"):
+        getattr(m, name)[0] = 0.0
+    m.grip[0] = 0.94
+    student._plan(np.array([0]))
+    n0, v0 = student._intended[0].copy(), student._v_target[0].copy()
+    apex = np.round(np.mod(c.apex_s_m, track.length_m) / student._ds).astype(int)
+    near = np.abs(np.arange(n0.size)[None, :] - apex[:, None]) * student._ds < 20.0
+    room_hi = np.where(near, (student._n_hi - n0)[None, :], np.inf).min(axis=1)
+    room_lo = np.where(near, (n0 - student._n_lo)[None, :], np.inf).min(axis=1)
+    tight = np.minimum(room_hi, room_lo) < 0.15
+    assert tight.sum() >= 2  # Thunderhill's line touches an edge at several apexes
+    m.apex_n_m[0] = np.where(room_hi < room_lo, 0.4, -0.4)  # toward that edge, at every corner
+    student._plan(np.array([0]))
+    v1 = student._v_target[0]
+    lap_cost_s = float((student._ds / v1).sum() - (student._ds / v0).sum())
+    assert lap_cost_s < 0.5
+    for rows in near[tight]:
+        assert np.abs(student._intended[0][rows] - n0[rows]).max() < 0.3
+        assert v1[rows].min() > 0.9 * v0[rows].min()
