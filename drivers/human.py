@@ -59,7 +59,7 @@ from drivers.learning import (DIM, LATERAL, TECHNIQUE, Heard, Knowledge, Learnin
 from drivers.learning import hear as heed
 from drivers.ocp_vehicle import OcpVehicle
 from drivers.profiles import DriverProfile, ProfileError
-from drivers.qss import full_pedal_mps2, tyre_room_mps2
+from drivers.speed_passes import gather, slow_down
 from sim.cars import Controls
 from sim.driver import Observation
 from tracks.corners import Corners, line_corners
@@ -111,16 +111,6 @@ FAST_ENTRY_GRIP = 0.04
 UNSURE_GRIP = 0.02  # its uncertainty about grip beyond the gap to its own ceiling
 FLOOR_SHARE = 0.25  # practice leaves this share of its first uncertainty
 BRAKE_APPROACH_M = 60.0  # a braking-point error reaches this far before the line's braking point
-# its forward pass: out of a corner it gathers speed as the car does at full pedal at its own
-# speed (the powertrain pulls harder the slower the car goes, and cornering less hard leaves its
-# tyres more to drive with); its backward pass brakes no harder than cornering leaves its tyres.
-# Each is found by this many rounds of a fixed point, each round at the speeds of the round
-# before (forward they alternate about the answer, an odd count ending on the slower side;
-# backward they rise to it): on Thunderhill, within 0.03 m/s of the station-by-station recursion.
-# Gathering at the racing line's own acceleration where it was, a student slower out of a corner
-# stayed as much slower down the whole straight after: at 0863fc5 an intermediate (the profile)
-# planned 31 m/s where the line reaches 35.4 m/s, 90 m past Thunderhill's corner 9 (apex 57 m)
-GATHER_ROUNDS = 11
 PLAN_PERIOD_S = 0.1  # a student re-plans ten times a second
 ON_BRAKE = 0.02  # its foot is on the brake above this pedal
 # what it acts on eases into its line and speed over the way it covers in this long ahead (as
@@ -135,16 +125,6 @@ CHANGE_AHEAD_M = 30.0
 # sampled student's laps came out within 0.5 s and a plan cost 2.35 or 3.40 ms instead of 5.45,
 # but a student told stay_left moved its line 0.13 or 0.18 m in the 6 s after instead of more
 # than 0.2 (tests/drivers/test_human.py): the motor program followed its own changed line less
-
-
-def _reachable(w: np.ndarray, step: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """One pass of a speed profile in squared speed, rows over cars: ``w[i] = min(w[i],
-    w[i - 1] + step[i])`` in order from ``start`` (the value before the first), as a running
-    minimum of ``w - cumsum(step)`` (a min-plus scan, one numpy call instead of a Python loop
-    over the stations)."""
-    climb = np.cumsum(step, axis=1)
-    lowest = np.minimum.accumulate(w - climb, axis=1)
-    return climb + np.minimum(lowest, start[:, None])
 
 
 def _arrays(profiles: list[DriverProfile]) -> dict[str, np.ndarray]:
@@ -249,8 +229,7 @@ class HumanDriver(Student):
         self._lateral_line = np.lib.stride_tricks.sliding_window_view(
             wrapped, 2 * reach + 1).max(axis=1)
         self._kappa_track = track.curvature(self._s)
-        # the car it drives, as its forward pass knows it (the planner's friction scale: the
-        # racing line's), on the road's grades and crests
+        # its car as its speed passes know it (the planner's friction, the racing line's)
         self._car = OcpVehicle.from_params(params)
         self._mu_scale = ExpertSettings().grip_scale
         self._grade, self._bend = np.moveaxis(track.road_profile(self._s), -1, 0)
@@ -455,41 +434,15 @@ class HumanDriver(Student):
 
     def _gather(self, w_cap: np.ndarray, curvature: np.ndarray, grip: np.ndarray,
                 waiting: np.ndarray) -> np.ndarray:
-        """The forward pass in squared speed [cars, stations], under the caps ``w_cap``: into
-        station i the car gathers what full pedal gives over the step from i - 1 at the speed
-        there, on its own line's ``curvature`` within the share ``grip`` of the tyres it dares
-        (nothing while ``waiting`` for its throttle point), round the closed lap twice."""
-        w = w_cap
-        mu = self._mu_scale * grip
-        for _ in range(GATHER_ROUNDS):
-            accel = full_pedal_mps2(self._car, np.sqrt(w), curvature, mu, self._grade,
-                                    self._bend)
-            rise = np.roll(np.where(waiting, 0.0, 2.0 * self._ds * accel), 1, axis=1)
-            w = w_cap
-            for _ in range(2):
-                w = _reachable(w, rise, w[:, -1])
-        return w
+        """``drivers.speed_passes.gather`` on its own car and road, at grip shares ``grip``."""
+        return gather(self._car, w_cap, curvature, self._mu_scale * grip, self._grade,
+                      self._bend, waiting, self._ds)
 
     def _slow_down(self, cars: np.ndarray, v_mps: np.ndarray, curvature: np.ndarray,
                    grip: np.ndarray) -> np.ndarray:
-        """Speeds ``v_mps`` [cars, stations] where each student brakes for what is ahead at the
-        deceleration it dares, no harder than its tyres leave it where it corners on its line of
-        ``curvature`` at its grip share ``grip`` (the backward pass, a fixed point as
-        ``_gather``'s, twice round: the lap is closed)."""
-        w_cap = (v_mps * v_mps)[:, ::-1]
-        dares = self.p["brake_decel_mps2"][cars][:, None]
-        tyre = self._car.tyre
-        mu = self._mu_scale * grip[:, ::-1]
-        k, bend = curvature[:, ::-1], self._bend[::-1]
-        w = w_cap
-        for _ in range(GATHER_ROUNDS):
-            room = tyre_room_mps2(self._car, np.sqrt(w), k, tyre.mu_x * mu, tyre.mu_y * mu, bend)
-            # into station i (reversed) it sheds what it may over the step from i - 1
-            fall = np.roll(2.0 * self._ds * np.minimum(dares, room), 1, axis=1)
-            w = w_cap
-            for _ in range(2):
-                w = _reachable(w, fall, w[:, -1])
-        return np.sqrt(w[:, ::-1])
+        """``drivers.speed_passes.slow_down`` at each one's deceleration and grip ``grip``."""
+        return slow_down(self._car, v_mps, curvature, self._mu_scale * grip,
+                         self.p["brake_decel_mps2"][cars][:, None], self._bend, self._ds)
 
     def _speed(self, cars: np.ndarray, n_m: np.ndarray, m: Memory) -> np.ndarray:
         """The speed target [cars, stations] of students ``cars`` on lines ``n_m`` by the

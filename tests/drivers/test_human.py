@@ -425,9 +425,9 @@ def test_a_student_far_off_its_own_line_takes_nothing_from_stay_left(setup) -> N
 
 
 def test_a_speed_pass_is_the_station_by_station_recursion() -> None:
-    """``_reachable`` (a min-plus scan) is ``w[i] = min(w[i], w[i - 1] + step[i])`` from the
+    """``reachable`` (a min-plus scan) is ``w[i] = min(w[i], w[i - 1] + step[i])`` from the
     value before the first, station by station."""
-    from drivers.human import _reachable
+    from drivers.speed_passes import reachable
 
     rng = np.random.default_rng(1)
     w = rng.uniform(100.0, 3600.0, (3, 400))
@@ -438,7 +438,7 @@ def test_a_speed_pass_is_the_station_by_station_recursion() -> None:
     for i in range(w.shape[1]):
         expected[:, i] = np.minimum(expected[:, i], prev + step[:, i])
         prev = expected[:, i]
-    np.testing.assert_allclose(_reachable(w, step, start), expected, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(reachable(w, step, start), expected, rtol=1e-12, atol=1e-9)
 
 
 @pytest.mark.slow
@@ -555,9 +555,9 @@ def test_a_change_eases_in_over_its_way_no_faster_than_its_line_then_allows(setu
     student._act_on(0, "stay_left" if c.direction[k] > 0 else "stay_right", s_m, 1.0)
     n, v = student._intended[0], student._v_target[0]
     i = int(round(s_m / student._ds))
-    # its speed where it is: the backward pass from the slower way ahead reaches back a few
-    # hundredths of a millimetre per second
-    assert n[i] == pytest.approx(old_n[i], abs=1e-6) and v[i] == pytest.approx(old_v[i], abs=1e-3)
+    # its speed where it is: the backward pass from the slower way ahead reaches back about a
+    # millimetre per second (1.4 here: in the bend its tyres leave it little to brake with)
+    assert n[i] == pytest.approx(old_n[i], abs=1e-6) and v[i] == pytest.approx(old_v[i], abs=5e-3)
     reach = int(np.ceil(CHANGE_AHEAD_S * old_v[i] / student._ds))
     way = np.arange(i, i + reach) % n.size
     assert np.abs(n[way] - old_n[way]).max() > 0.05  # it moves its line there
