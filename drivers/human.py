@@ -80,7 +80,7 @@ EDGE_KEEP_M = 0.3  # the intended line keeps this far inside the edge (beyond ha
 # toward that edge is taken at that place (the least room within KEY_ROOM_M of it), before the
 # positions are blended along the corner. Saturated only station by station, a bias toward an
 # edge the line touches at the apex bent its line where the room shut and where it opened
-# again, by half the line's own curvature at Thunderhill's corners 1 and 9 (an intermediate, the
+# again, by half the line's own curvature at Thunderhill's corners 0 and 8 (an intermediate, the
 # profile, at 0863fc5, 0.36 to 0.48 m toward the inside), and it planned 19 to 23 % under the
 # line's apex speed there
 KEY_ROOM_M = 10.0

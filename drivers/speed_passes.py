@@ -1,4 +1,4 @@
-"""A student's speed passes along its own line, over a batch of cars: the car's full pedal forward and its brakes within what cornering leaves its tyres backward, each a running minimum in squared speed.
+"""A student's speed passes along its own line, over a batch of cars: full pedal forward, its brakes within its tyres' room backward.
 
 Each pass is a min-plus scan (one numpy call per round instead of a Python loop over the
 stations); where the acceleration depends on the speed, the scan is repeated at the speeds of the
@@ -20,7 +20,7 @@ from drivers.qss import full_pedal_mps2, tyre_room_mps2
 # backward they rise to it): on Thunderhill, within 0.03 m/s of the station-by-station recursion.
 # Gathering at the racing line's own acceleration where it was, a student slower out of a corner
 # stayed as much slower down the whole straight after: at 0863fc5 an intermediate (the profile)
-# planned 31 m/s where the line reaches 35.4 m/s, 90 m past Thunderhill's corner 9 (apex 57 m)
+# planned 31 m/s where the line reaches 35.4 m/s, 90 m past Thunderhill's corner 8 (apex 57 m)
 GATHER_ROUNDS = 11
 
 

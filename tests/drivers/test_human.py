@@ -659,7 +659,7 @@ def test_a_bias_toward_an_edge_the_line_touches_costs_it_no_speed_there(setup) -
     has no room to move its line: its line and the speed it plans there stay about as they were.
     Judged station by station, the room shut and opened again within a few metres and bent its
     line by half the racing line's curvature: 0.4 m toward such edges at every corner cost its
-    plan 3.0 s a lap, and 25 % of its speed at Thunderhill's corner 9."""
+    plan 3.0 s a lap, and 25 % of its speed at Thunderhill's corner 8 (apex 57 m)."""
     track, params, line = setup
     student = HumanDriver(track, line, params, [profile("intermediate")], seed=0)
     c, m = student.corners, student.memory
