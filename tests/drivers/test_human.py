@@ -147,9 +147,12 @@ def test_the_same_student_and_seed_drive_the_same(setup) -> None:
 def test_stay_left_moves_its_line_left_and_brake_makes_it_brake_earlier(setup) -> None:
     track, params, line = setup
     quiet, _ = _run(setup, 30.0)
-    # spoken on the straight past the last corner's exit, before the first corner's braking
-    # point (s about 160 m): about where it is on the road into the first corner
-    left, student = _run(setup, 30.0, {8.0: "stay_left"})
+    # spoken on the straight past the last corner's exit, acted on (0.6 s later) before the
+    # first corner's braking point (s 157 m): about where it is on the road into the first
+    # corner. (Spoken at 8.0 s, since bd65e50 it is acted on at s 157.5 m, in the braking zone,
+    # where a student drives the corner as it began it: a student now gathers speed from rest
+    # as its car does at full pedal)
+    left, student = _run(setup, 30.0, {7.5: "stay_left"})
     assert student.acted and student.acted[0][2] == "stay_left"
     told = student.knowledge[0].explicit
     assert np.flatnonzero(told[:, DIM["entry_n_m"]]).tolist() == [0]
