@@ -410,14 +410,12 @@ class HumanDriver(Student):
         return np.clip(base + bias, self._n_lo, self._n_hi)
 
     def _cap(self, cars: np.ndarray, n_m: np.ndarray, grip: np.ndarray,
-             curvature: np.ndarray | None = None) -> np.ndarray:
-        """The speed [cars, stations] students ``cars`` dare on lines ``n_m`` (of ``curvature``,
-        when known) at their grip shares ``grip`` [cars, stations] where they corner, no faster
-        than the racing line."""
+             curvature: np.ndarray) -> np.ndarray:
+        """The speed [cars, stations] students ``cars`` dare on lines ``n_m`` (of ``curvature``)
+        at their grip shares ``grip`` [cars, stations] where they corner, no faster than the
+        racing line."""
         # as fast as the grip it dares holds on its own path: the share of the lateral
         # acceleration the racing line uses there, on its own line's curvature
-        if curvature is None:
-            curvature = self._path_curvature(n_m)
         cap = np.sqrt(grip * self._lateral_line / np.maximum(np.abs(curvature), 1e-4))
         cap = np.where(self._cornering, cap, np.inf)
         # slow in: from turn-in to the apex no faster than a share SLOW_IN of the way from
