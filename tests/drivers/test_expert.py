@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from drivers.expert import ExpertDriver, cache_dir
+from drivers.expert import ExpertDriver, ExpertSettings, cache_dir
 from tracks.racing_line import read_raceline_csv, shipped_path
 from sim.run import drive
 from sim.world import build_world
@@ -34,11 +34,14 @@ def test_compiled_solver_is_cached(setup, tmp_path, monkeypatch) -> None:
     work = tmp_path / "work"
     work.mkdir()
     monkeypatch.chdir(work)
-    ExpertDriver(track, line, params)
+    # a short horizon: the same formulation, cache and compiler, compiled in a quarter of the
+    # default solver's time (which the session's cache compiles once for the other tests)
+    short = ExpertSettings(horizon_steps=3)
+    ExpertDriver(track, line, params, short)
     assert len(list(cache_dir().glob("expert_nmpc_*.casadi"))) == 1
     assert len(list((cache_dir() / "jit").glob("*/*.so"))) == 1  # the library it links to
     start = time.perf_counter()
-    ExpertDriver(track, line, params)
+    ExpertDriver(track, line, params, short)
     assert time.perf_counter() - start < 5.0  # loaded, not compiled again
     assert list(work.iterdir()) == []  # nothing of the compiler's in the user's folder
 
