@@ -53,6 +53,9 @@ class Trials:
         how much of training lies soon after a word, what offs there would come to by chance).
       off_s_m: [S] per row, the station along the lap of each of its offs in training (as
         ``offs``), m: where on the track they happen.
+      off_n_m: [S] per row, the car's lateral offset from the centreline at each of those
+        onsets (left positive), m: which edge it went over.
+      off_speed_mps: [S] per row, its speed at each of those onsets, m/s.
     """
 
     subject: np.ndarray
@@ -70,6 +73,8 @@ class Trials:
     training_s: np.ndarray | None = None
     word_s: list[np.ndarray] | None = None
     off_s_m: list[np.ndarray] | None = None
+    off_n_m: list[np.ndarray] | None = None
+    off_speed_mps: list[np.ndarray] | None = None
 
     def phase_means(self, outcome: str, phase: str) -> np.ndarray:
         """[S] each subject's mean of ``outcome`` over the phase's laps it drove."""
@@ -126,10 +131,10 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         said = log.topics.get(TOPIC_INSTRUCTION, {}).get("category", np.zeros(0, dtype=object))
         counts = {str(c): int(np.sum(said == c)) for c in np.unique(said)}
         heard = log.topics.get(TOPIC_INSTRUCTION, {}).get("t", np.zeros(0))
-        offs, training_s, word_s, off_s = _offs(path, cfg, np.asarray(heard, dtype=float))
+        offs, training_s, word_s, where = _offs(path, cfg, np.asarray(heard, dtype=float))
         rows.append((int(meta["subject"]), meta["group"], meta["condition"],
                      meta.get("driver_profile", ""), times, off, counts, diverged, offs,
-                     training_s, word_s, off_s))
+                     training_s, word_s, where))
     order = {g.name: k for k, g in enumerate(cfg.groups)}
     rows.sort(key=lambda r: (r[0], order.get(r[1], len(order))))
     runs = [(r[0], r[1]) for r in rows]
@@ -149,22 +154,26 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         out_of_bounds=oob - base_o[:, None], instructions=[r[6] for r in rows],
         diverged=np.array([r[7] for r in rows], dtype=bool), offs=[r[8] for r in rows],
         training_s=np.array([r[9] for r in rows]), word_s=[r[10] for r in rows],
-        off_s_m=[r[11] for r in rows])
+        off_s_m=[r[11]["s"] for r in rows], off_n_m=[r[11]["n"] for r in rows],
+        off_speed_mps=[r[11]["speed"] for r in rows])
+
+
+OFF_AT = ("s", "n", "speed")  # what ``_offs`` keeps of the car at each off's onset
 
 
 def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
-          ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+          ) -> tuple[np.ndarray, float, np.ndarray, dict[str, np.ndarray]]:
     """A log's offs in training, each as the time since the last word heard before it (s; inf:
-    none), its time in training (s), the onsets of the words heard in training (s) and the
-    station of each off (m), given the onsets of every word it heard, ``words`` (s, in order;
-    read with its laps)."""
+    none), its time in training (s), the onsets of the words heard in training (s) and the car
+    at each off's onset (``OFF_AT``: station and lateral offset, m, speed, m/s), given the
+    onsets of every word it heard, ``words`` (s, in order; read with its laps)."""
     try:
-        state = read_numeric(path, {TOPIC_STATE: ("t", "wheels_off", "lap", "s")}
+        state = read_numeric(path, {TOPIC_STATE: ("t", "wheels_off", "lap") + OFF_AT}
                              ).get(TOPIC_STATE)
     except LogFileError as exc:
         raise StudyError(str(exc)) from None
     if state is None or state["t"].size < 2:
-        return np.zeros(0), 0.0, np.zeros(0), np.zeros(0)
+        return np.zeros(0), 0.0, np.zeros(0), {name: np.zeros(0) for name in OFF_AT}
     t, lap = state["t"], state["lap"].astype(int)
     phases = np.array(cfg.phase_of_lap() + [""], dtype=object)
     training = phases[np.clip(lap, 0, len(phases) - 1)] == "training"
@@ -179,7 +188,8 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
     last = words[np.maximum(before, 0)] if words.size else np.zeros(before.size)
     since = np.where(before >= 0, t[onset] - last, np.inf)
     heard = np.searchsorted(t, words).clip(0, t.size - 1)
-    return since, float(dt[training].sum()), words[training[heard]], state["s"][onset]
+    return since, float(dt[training].sum()), words[training[heard]], \
+        {name: state[name][onset] for name in OFF_AT}
 
 
 def _row_mean(values: np.ndarray) -> np.ndarray:

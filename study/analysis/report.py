@@ -20,6 +20,7 @@ from study.analysis.statistics import (POWER_CAP, Ordering, Slope, compare, effe
                                       mean_interval, paired_compare, rank_correlation)
 from study.experiment.protocol import COACHED_PHASE, PHASES, StudyConfig
 from tracks.corners import Corners
+from tracks.racing_line import RacingLine
 from tracks.files import atomic_output, atomic_write_text
 
 FIGURES = {"lap_time": "lap_time.png", "out_of_bounds": "out_of_bounds.png"}
@@ -181,9 +182,10 @@ def _p(p: float) -> str:
 
 
 def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
-           wall_s: float | None, corners: Corners | None = None) -> list[Block]:
+           wall_s: float | None, corners: Corners | None = None,
+           line: RacingLine | None = None) -> list[Block]:
     """The report's content; with the track's ``corners``, its offs counted corner by
-    corner too."""
+    corner too, and with its racing ``line`` as well, which edge each went over and how fast."""
     if cfg.paired:
         people = ", ".join(f"{g.name} ({g.condition})" for g in cfg.groups)
         who = (f"{cfg.subjects} proxy subjects sampled with seed {cfg.seed}, their skills "
@@ -250,6 +252,16 @@ def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
                            "the corner whose section they lie in, from that corner's braking "
                            "point to the next one's; corners numbered from 0 in lap order, "
                            "each with its apex (m along the lap).")]
+    if trials.off_n_m is not None and corners is not None and line is not None:
+        out += [Block("h2", "Offs in training: which edge, how fast"),
+                Block("table", _off_how_rows(cfg, trials, corners, line)),
+                Block("p", "Per group, over its subjects' training laps: the offs (as above) by "
+                           "the edge the car went over, the outside of the corner whose section "
+                           "they lie in (running wide) or its inside, and the car's speed as it "
+                           "went over against the racing line's speed at that station: the "
+                           "median ratio, and how many went off slower than the line (a teacher "
+                           "that judges a student against the line cannot call those too "
+                           "fast).")]
     out += [Block("h2", "Laps not finished"), Block("table", _missing_rows(cfg, trials)),
             Block("p", "Per group: the laps its subjects did not finish in the simulation, the "
                        "runs the simulation declared diverged (the car left it: every lap from "
@@ -338,13 +350,18 @@ def _missing_rows(cfg: StudyConfig, trials: Trials) -> list[list[str]]:
 OFF_BINS_S = (0.0, 1.0, 2.0, 4.0)  # the stretches after a word an off is counted in
 
 
+def _pooled(trials: Trials, name: str, rows: np.ndarray) -> np.ndarray:
+    """One per-row list of ``trials`` (``offs``, ``off_s_m``, ...) pooled over ``rows``."""
+    return np.concatenate([np.zeros(0), *(getattr(trials, name)[k] for k in rows)])
+
+
 def _off_rows(cfg: StudyConfig, trials: Trials) -> list[list[str]]:
     bins = [f"{a:g} to {b:g} s after a word" for a, b in zip(OFF_BINS_S, OFF_BINS_S[1:])]
     rows = [["group", "offs", "offs per subject", *bins, "later or no word",
              "within 1 s by chance"]]
     for g in cfg.groups:
         mine = np.flatnonzero(trials.group == g.name)
-        since = np.concatenate([trials.offs[k] for k in mine]) if mine.size else np.zeros(0)
+        since = _pooled(trials, "offs", mine)
         counts = np.histogram(since[np.isfinite(since)], bins=OFF_BINS_S)[0]
         later = since.size - int(counts.sum())
         # the time within a second after any word (overlaps counted once)
@@ -366,9 +383,25 @@ def _off_corner_rows(cfg: StudyConfig, trials: Trials, corners: Corners
                         for k in range(corners.count))]]
     for g in cfg.groups:
         mine = np.flatnonzero(trials.group == g.name)
-        s = np.concatenate([np.zeros(0), *(trials.off_s_m[k] for k in mine)])
+        s = _pooled(trials, "off_s_m", mine)
         counts = np.bincount(corners.section(s), minlength=corners.count)
         rows.append([g.name, *(str(int(c)) for c in counts)])
+    return rows
+
+
+def _off_how_rows(cfg: StudyConfig, trials: Trials, corners: Corners, line: RacingLine
+                  ) -> list[list[str]]:
+    rows = [["group", "offs", "over the outside edge", "over the inside edge",
+             "speed against the line's (median)", "slower than the line"]]
+    for g in cfg.groups:
+        mine = np.flatnonzero(trials.group == g.name)
+        s, n, v = (_pooled(trials, name, mine) for name in ("off_s_m", "off_n_m", "off_speed_mps"))
+        # a left-hander's outside is its right (negative offsets)
+        outside = np.sign(n) == -corners.direction[corners.section(s)]
+        ratio = v / np.interp(s, line.s_m, line.vx_mps, period=corners.length_m)
+        rows.append([g.name, str(s.size), str(int(outside.sum())), str(int((~outside).sum())),
+                     f"{float(np.median(ratio)):.2f}" if s.size else "n/a",
+                     str(int(np.sum(ratio < 1.0)))])
     return rows
 
 
@@ -438,17 +471,17 @@ def to_html(content: list[Block], title: str) -> str:
 
 
 def write_report(cfg: StudyConfig, trials: Trials, directory: str | Path, version: str,
-                 wall_s: float | None = None, corners: Corners | None = None
-                 ) -> tuple[Path, dict]:
+                 wall_s: float | None = None, corners: Corners | None = None,
+                 line: RacingLine | None = None) -> tuple[Path, dict]:
     """Write ``report.md``, ``report.html`` and the figures into ``directory``; returns the
     Markdown's path and the comparisons. ``corners``: the track's (``tracks.corners``), for the
-    offs by corner."""
+    offs by corner; ``line``: the study's racing line, for how fast they went off."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     for outcome in OUTCOMES:
         figure(cfg, trials, outcome, directory / FIGURES[outcome])
     results = comparisons(cfg, trials)
-    content = blocks(cfg, trials, results, version, wall_s, corners)
+    content = blocks(cfg, trials, results, version, wall_s, corners, line)
     md = directory / "report.md"
     atomic_write_text(md, to_markdown(content))
     atomic_write_text(directory / "report.html", to_html(content, f"Study {cfg.name}"))

@@ -59,16 +59,16 @@ def _demo(args: argparse.Namespace) -> int:
     return conduct(cfg, Path(args.out), args.workers, False)
 
 
-def _corners(cfg):
-    """The corners the study's students and teachers find on its racing line
-    (``tracks.corners``), which its report counts the offs by."""
+def _line_and_corners(cfg):
+    """The study's racing line and the corners its students and teachers find on it
+    (``tracks.corners``), which its report counts the offs by and sets their speed against."""
     from study.experiment.session import resolve_line
     from tracks.catalog import load_track
     from tracks.corners import line_corners
     from tracks.racing_line import read_raceline_csv
 
     line = read_raceline_csv(resolve_line(cfg.track, cfg.vehicle))
-    return line_corners(line, load_track(cfg.track).length_m)
+    return line, line_corners(line, load_track(cfg.track).length_m)
 
 
 def conduct(cfg, out: Path, workers: int | None, ray: bool) -> int:
@@ -94,8 +94,9 @@ def conduct(cfg, out: Path, workers: int | None, ray: bool) -> int:
             bar.update(max(0, bar.total - bar.n))  # a session's last lap ends the drive
         wall_s = time.perf_counter() - started
         trials = read_trials(cfg, logs)
+        line, corners = _line_and_corners(cfg)
         md, results = write_report(cfg, trials, out / "report", software_version(),
-                                   wall_s if driving else None, _corners(cfg))
+                                   wall_s if driving else None, corners, line)
     except StudyError as exc:
         raise CliError(str(exc)) from None
     each = f" x {len(cfg.groups)} conditions" if cfg.paired else ""

@@ -307,8 +307,11 @@ def test_offs_in_training_are_counted_by_the_time_since_the_last_word(tmp_path: 
     path = tmp_path / "one.mcap"
     cols = {name: np.zeros(t.size) for name in REQUIRED_FIELDS[TOPIC_STATE]}
     # 100 m/s round a lap of 1000 m: an off at t0 + 1.5 s is 150 m along the lap
+    # the first off goes over the right edge at 20 m/s, the second over the left at 30
+    second = t >= t0 + 4.0
     cols.update(t=t, lap=lap.astype(float), wheels_off=np.where(off, 2.0, 0.0),
-                s=np.mod(t, 10.0) * 100.0)
+                s=np.mod(t, 10.0) * 100.0, n=np.where(second, 5.0, -5.0),
+                speed=np.where(second, 30.0, 20.0))
     meta = {"track": "thunderhill_west", "vehicle": "lc500", "driver": "human", "coach": "oracle",
             "seed": "0", "software_version": "test"}
     with LogWriter(path, meta) as log:
@@ -318,9 +321,12 @@ def test_offs_in_training_are_counted_by_the_time_since_the_last_word(tmp_path: 
                 "t": float(w), "category": "brake", "source": "oracle",
                 "probabilities": dict.fromkeys(
                     ("brake", "accelerate", "stay_left", "stay_right", "turn"), 0.0)})
-    since, training_s, word_s, off_s = _offs(path, cfg, np.sort(words))
+    since, training_s, word_s, at = _offs(path, cfg, np.sort(words))
+    off_s = at["s"]
     np.testing.assert_allclose(since, [0.5, 1.5], atol=1e-6)
     np.testing.assert_allclose(off_s, [150.0, 650.0], atol=1e-6)
+    np.testing.assert_allclose(at["n"], [-5.0, 5.0])
+    np.testing.assert_allclose(at["speed"], [20.0, 30.0])
     assert training_s == pytest.approx(10.0 * cfg.training, abs=0.05)
     np.testing.assert_allclose(word_s, [t0 + 1.0, t0 + 5.0])
     trials = read_trials(cfg, _write_paired_logs(cfg, tmp_path, _paired_lap_s))
@@ -349,10 +355,34 @@ def test_offs_in_training_are_counted_by_the_time_since_the_last_word(tmp_path: 
     assert rows[0] == ["group", "corner 0 (apex 200 m)", "corner 1 (apex 700 m)"]
     assert next(r for r in rows if r[0] == "told") == ["told", "1", "2"]
     assert next(r for r in rows if r[0] == "none") == ["none", "0", "0"]
-    md, _ = write_report(cfg, trials, tmp_path / "report", software_version(), corners=corners)
+    # which edge: corner 0 turns left, so its off over the right edge ran wide; corner 1 turns
+    # right, so its off over the left edge ran wide too, and one at 50 m over the right edge
+    # (corner 1's section: the lap is closed) cut its inside. Against a line at 25 m/s there,
+    # 20 and 30 m/s are 0.8 and 1.2 of its speed
+    from study.analysis.report import _off_how_rows
+    from tracks.racing_line import RacingLine
+
+    stations = np.arange(0.0, 1000.0, 10.0)
+    flat = np.zeros(stations.size)
+    line = RacingLine(s_m=stations, x_m=flat, y_m=flat, psi_rad=flat, kappa_radpm=flat,
+                      vx_mps=np.full(stations.size, 25.0), ax_mps2=flat, n_m=flat,
+                      t_s=stations / 25.0, delta_rad=flat, vy_mps=flat, r_radps=flat,
+                      lap_time_s=40.0)
+    for k in range(trials.subject.size):
+        trials.off_n_m[k] = trials.off_speed_mps[k] = np.zeros(0)
+    trials.off_n_m[mine[0]], trials.off_speed_mps[mine[0]] = at["n"], at["speed"]
+    trials.off_n_m[mine[1]], trials.off_speed_mps[mine[1]] = np.array([-2.0]), np.array([20.0])
+    rows = _off_how_rows(cfg, trials, corners, line)
+    assert rows[0][:4] == ["group", "offs", "over the outside edge", "over the inside edge"]
+    assert next(r for r in rows if r[0] == "told") == ["told", "3", "2", "1", "0.80", "2"]
+    assert next(r for r in rows if r[0] == "none") == ["none", "0", "0", "0", "n/a", "0"]
+    md, _ = write_report(cfg, trials, tmp_path / "report", software_version(), corners=corners,
+                         line=line)
     assert "Offs in training by corner" in md.read_text()
+    assert "Offs in training: which edge, how fast" in md.read_text()
     md, _ = write_report(cfg, trials, tmp_path / "plain", software_version())
     assert "Offs in training by corner" not in md.read_text()
+    assert "which edge" not in md.read_text()
 
 
 def _num_str(x: float) -> str:
