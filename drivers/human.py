@@ -54,8 +54,8 @@ from coach.instructions import Instruction, Student, category_index
 from drivers.corner_weights import (EXIT_AFTER_APEX_M, LANE_CHANGE_S, ease, lane_change_weight,
                                     lateral_weights, turn_in_weight)
 from drivers.expert import ExpertDriver, ExpertSettings
-from drivers.learning import (DIM, LATERAL, MEANING, TECHNIQUE, Heard, Knowledge, LearningParams,
-                              Perception, explore, learn)
+from drivers.learning import (DIM, LATERAL, TECHNIQUE, Heard, Knowledge, LearningParams, Perception,
+                              explore, learn)
 from drivers.learning import hear as heed
 from drivers.ocp_vehicle import OcpVehicle
 from drivers.profiles import DriverProfile, ProfileError
@@ -122,8 +122,9 @@ ON_BRAKE = 0.02  # its foot is on the brake above this pedal
 CHANGE_AHEAD_S = LANE_CHANGE_S
 CHANGE_AHEAD_M = 30.0
 # each re-plan runs the expert's solver iterations: with two or three (real-time iteration) a
-# plan cost 2.35 or 3.40 ms instead of 5.45, but a student told stay_left moved its line 0.13
-# or 0.18 m in 6 s instead of over 0.2 (tests/drivers/test_human.py)
+# sampled student's laps came out within 0.5 s and a plan cost 2.35 or 3.40 ms instead of 5.45,
+# but a student told stay_left moved its line 0.13 or 0.18 m in the 6 s after instead of more
+# than 0.2 (tests/drivers/test_human.py): the motor program followed its own changed line less
 
 
 def _arrays(profiles: list[DriverProfile]) -> dict[str, np.ndarray]:
@@ -590,8 +591,9 @@ class HumanDriver(Student):
                 braking: bool = False, known: bool = False) -> None:
         """Student ``car`` acts on an instruction at station ``s_m`` and offset ``n_m``, heard
         at ``heard_s_m`` with its foot on the brake or not: the word names a dimension of its
-        technique and a direction, where it is names the corner (``drivers.learning.hear``). The
-        attention it cost was paid when heard; ``known``: a sign it knows (``know``), for sure."""
+        technique and a direction, where it is names the corner (``drivers.learning.hear``). It
+        attention it cost was paid when it was heard; ``known``: a sign it knows (``know``),
+        for certain."""
         if category in ("stay_left", "stay_right") and n_m is not None:
             # far off its own line it is busy getting back to it (off the road, or sliding):
             # where it is then says nothing about where its line should go
@@ -608,18 +610,14 @@ class HumanDriver(Student):
             # on the brake it is about the corner it is braking for
             i = self._station(where)
             k = int(self._braking_for[i]) if self._braking_for[i] >= 0 else k
-        direction, part, alternative = None, None, None
+        direction, part = None, None
         if category in ("stay_left", "stay_right"):
             k, part = self._lateral_part(car, k_now, where, past_apex)
-            if part == "apex_n_m":
-                # once turned in, its place is its turn-in's doing as much as its apex's: told
-                # "outside" it may have turned in early, "inside" late (the road shows the turn)
-                alternative = ("turn_early_m", MEANING[category][1] * self.corners.direction[k])
         if category == "turn":
             # "turn" is "turn in here": later than it does if it heard it past its own turn-in
             # point (its technique, which it knows), earlier if before it
             direction = -1.0 if self._past_own_turn_in_m(car, k, where) > 0.0 else 1.0
-        told = Heard(k, category, direction, braking, part, alternative)
+        told = Heard(k, category, direction, braking, part)
         before = self._rows(np.array([car]))
         self.knowledge[car] = heed(self.knowledge[car], told, self.params[car],
                                    1.0 if known else None)

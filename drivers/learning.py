@@ -28,10 +28,8 @@ less). After the lap it knows what it tried, and it perceives:
   heard names the corner. The student updates its belief about that dimension as being told
   which side its best value lies on by a coach it believes right with probability its trust
   (``told_update``: a sure student moves less, one at even odds not at all), grows surer of it,
-  and keeps a consolidated share for good while the rest fades lap by lap. Where the place
-  leaves a word two readings (toward a corner's outside once turned in: its apex too far in, or
-  its turn-in too early), the update is shared between them by its uncertainty about each.
-  Trust follows how the laps with advice went, as the student perceives them (noisily);
+  and keeps a consolidated share for good while the rest fades lap by lap. Trust follows how
+  the laps with advice went, as the student perceives them (noisily);
 - an off where the coach's words had made it bolder (what it still holds of what it was told
   at that corner points away from caution: a later braking point, more grip, an earlier
   turn-in, the throttle sooner): it knows what it changed there and why, so it blames that
@@ -157,19 +155,14 @@ class Heard:
     the word, the direction where the word's meaning leaves it to the place (``turn``: turn
     in here, so earlier if heard before its own turn-in and later if after; None: the word's own
     direction, ``MEANING``), whether it was on the brake when it heard it (``ON_THE_BRAKE``:
-    "accelerate" while braking is "brake later"), for a word about its lateral position the
-    part of the corner it was heard in (one of ``LATERAL``; None: the word's own), and the
-    other reading the place leaves open, a dimension and the direction it asks for (None: the
-    word has one reading). Told to stay toward a corner's outside once it has turned in, a
-    student may have its apex too far in or have turned in too early: it cannot tell which,
-    and ``hear`` shares the update between the two."""
+    "accelerate" while braking is "brake later"), and for a word about its lateral position the
+    part of the corner it was heard in (one of ``LATERAL``; None: the word's own)."""
 
     corner: int
     category: str
     direction: float | None = None
     braking: bool = False
     part: str | None = None
-    alternative: tuple[str, float] | None = None
 
     @property
     def meaning(self) -> tuple[str, float]:
@@ -237,24 +230,16 @@ def hear(knowledge: Knowledge, heard: Heard, params: LearningParams,
     """An instruction acted on: the dimension and direction its word names, at the corner where
     it was heard, updated as being told which side its best value lies on (``told_update``: by
     its uncertainty and its trust in the coach, or ``trust`` where given: 1 for a sign it knows
-    for certain); it grows surer there. Where the place leaves the word two readings
-    (``Heard.alternative``), the update is shared between them as an off's blame is, by its
-    uncertainty about each relative to the least practice leaves it: each moves by its share of
-    the step, and its spread narrows by the factor to the power of its share (two half-updates
-    narrow as one whole)."""
-    readings = [heard.meaning] + ([heard.alternative] if heard.alternative is not None else [])
-    k = heard.corner
-    dims = np.array([DIM[name] for name, _ in readings])
+    for certain); it grows surer there."""
+    name, direction = heard.meaning
+    k, d = heard.corner, DIM[name]
     technique, explicit, sd = (a.copy() for a in (knowledge.technique, knowledge.explicit,
                                                    knowledge.sd))
-    unsure = (sd[k, dims] / np.maximum(knowledge.floor_sd[k, dims], 1e-12)) ** 2
-    shares = unsure / unsure.sum()
     step_sd, narrowed = told_update(knowledge.trust if trust is None else trust)
-    for (_, direction), d, share in zip(readings, dims, shares):
-        step = direction * params.told_step * step_sd * share * sd[k, d]
-        technique[k, d] += step
-        explicit[k, d] += step
-        sd[k, d] = max(sd[k, d] * narrowed ** share, knowledge.floor_sd[k, d])
+    step = direction * params.told_step * step_sd * sd[k, d]
+    technique[k, d] += step
+    explicit[k, d] += step
+    sd[k, d] = max(sd[k, d] * narrowed, knowledge.floor_sd[k, d])
     return replace(knowledge, technique=technique, explicit=explicit, sd=sd)
 
 

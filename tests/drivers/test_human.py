@@ -303,9 +303,7 @@ def test_an_instruction_moves_what_its_word_names_where_it_was_heard(setup) -> N
     """Before a corner's apex a word is about that corner, past it about the next (accelerate:
     about getting out of this one; stay_left and stay_right: about where it is on the road in
     this one, at its entry, apex or exit); the named dimension moves by the student's
-    uncertainty times its trust, and nothing else it knows moves, except that a word about its
-    place between its own turn-in and the apex is as much about its turn-in: toward the inside
-    of the corner it may have turned in late, toward the outside early."""
+    uncertainty times its trust, and nothing else it knows moves."""
     first = _told_novice(setup)
     c = first.corners
     k = 3
@@ -317,7 +315,7 @@ def test_an_instruction_moves_what_its_word_names_where_it_was_heard(setup) -> N
             ("brake", before_apex, k, None), ("brake", past_apex, k + 1, None),
             ("accelerate", past_apex, k, None), ("turn", before_apex, k, None),
             ("stay_left", before_apex, k, "entry_n_m"), ("stay_left", turned, k, "apex_n_m"),
-            ("stay_right", turned, k, "apex_n_m"), ("stay_right", past_apex, k, "exit_n_m")]:
+            ("stay_right", past_apex, k, "exit_n_m")]:
         student = _told_novice(setup)
         known = student.knowledge[0]
         student._act_on(0, category, s_m, 1.0)
@@ -326,18 +324,11 @@ def test_an_instruction_moves_what_its_word_names_where_it_was_heard(setup) -> N
         name = part or name
         d = DIM[name]
         change = after.technique - known.technique
-        # corner 3 turns left: inside is left, so stay_left there is "turned in late"
-        alternative = ("turn_early_m", float(sign)) if part == "apex_n_m" else None
-        assert c.direction[k] == 1
-        expected = heed(known, Heard(corner, category, part=part, alternative=alternative),
-                        student.params[0])
-        np.testing.assert_allclose(after.technique, expected.technique)
+        expected = heed(known, Heard(corner, category, part=part), student.params[0])
+        assert change[corner, d] == pytest.approx(
+            expected.technique[corner, d] - known.technique[corner, d])
         assert np.sign(change[corner, d]) == sign
         change[corner, d] = 0.0
-        if alternative is not None:
-            t = DIM["turn_early_m"]
-            assert np.sign(change[corner, t]) == sign  # earlier for inside, later for outside
-            change[corner, t] = 0.0
         assert not change.any(), category
         assert after.sd[corner, d] < known.sd[corner, d]
         assert student._heard_at[0] == -np.inf  # its attention was paid when it heard it

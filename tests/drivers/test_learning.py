@@ -135,35 +135,6 @@ def test_an_instruction_moves_what_its_word_names_by_uncertainty_and_trust() -> 
     assert hear(k, Heard(0, "brake", part="exit_n_m"), P).technique[0, DIM["brake_late_m"]] < 0
 
 
-def test_a_word_with_two_readings_shares_its_update_by_uncertainty() -> None:
-    # told to stay right in a left-hander once turned in: its apex too far left, or its turn-in
-    # too early; SD over FLOOR is 5 for the apex and 4 for the turn-in, so the apex takes 25/41
-    # of the update and the turn-in 16/41
-    k = _knowledge()
-    both = Heard(0, "stay_right", part="apex_n_m", alternative=("turn_early_m", -1.0))
-    told = hear(k, both, P)
-    apex, turn = DIM["apex_n_m"], DIM["turn_early_m"]
-    one = hear(k, Heard(0, "stay_right", part="apex_n_m"), P)
-    assert np.count_nonzero(told.technique) == 2
-    assert told.technique[0, apex] == pytest.approx(25 / 41 * one.technique[0, apex])
-    later = told.technique[0, turn]
-    assert later == pytest.approx(16 / 41 * one.technique[0, apex] / SD[apex] * SD[turn])
-    assert later < 0.0  # later
-    np.testing.assert_allclose(told.explicit, told.technique)
-    # each grows surer by its share: the two narrowings make one whole
-    narrowed = one.sd[0, apex] / SD[apex]
-    assert told.sd[0, apex] / SD[apex] == pytest.approx(narrowed ** (25 / 41))
-    assert told.sd[0, turn] / SD[turn] == pytest.approx(narrowed ** (16 / 41))
-    # a student sure of its apex (at its floor) and unsure of its turn-in blames the turn-in
-    sd = np.tile(SD, (CORNERS, 1))
-    sd[0, apex], sd[0, turn] = FLOOR[apex], 4 * FLOOR[turn]
-    sure = hear(_knowledge(sd=sd), both, P)
-    assert abs(sure.technique[0, turn]) / sd[0, turn] > \
-        15 * abs(sure.technique[0, apex]) / sd[0, apex]
-    # with one reading the update is the word's own, as before
-    assert np.count_nonzero(one.technique) == 1
-
-
 def test_what_it_was_told_fades_to_its_consolidated_share() -> None:
     params = LearningParams(dare_step=0.0, familiarity=0.0)
     k = hear(_knowledge(), Heard(0, "stay_left"), params)
