@@ -14,7 +14,10 @@ the vocabulary gets a score, about 1 for a clear error:
 - ``turn``: at turn-in, turning less than the line does (the curvature of its path, yaw rate
   over speed: a student slower than the line rotates less on the line's own path, and is not
   turning in late for it) while outside the line, still where the line was (one on the line's
-  path that turns less is lagging it, not late; one inside it is not late either).
+  path that turns less is lagging it, not late; one inside it is not late either); or turning
+  more than the line while inside it, turned in early. "Turn" is "turn in here", said where the
+  line turns in: a student who has not yet turned in takes it as "earlier", one who has as
+  "later".
 
 The teacher also keeps a running estimate of each student's habitual errors (the same scores,
 averaged over about half a minute). ``gamma`` weighs that skill estimate against the immediate
@@ -47,7 +50,9 @@ LATERAL_ERROR_M = 1.0  # a lateral error of this much beyond the dead band score
 # the students wove about the line)
 LATERAL_DEAD_BAND_M = 0.3
 CURVATURE_ERROR_PM = 0.003  # a path curvature short of the line's by this much scores 1
-LATE_OFF_LINE_M = 0.25  # at turn-in, this far off the line makes a short curvature a late turn-in
+# at turn-in, this far off the line makes a curvature error a turn-in error (outside it and
+# turning less: late; inside it and turning more: early)
+LATE_OFF_LINE_M = 0.25
 LINE_BRAKES_MPS2 = -3.0  # the line brakes hard below this deceleration
 APPROACH_S = 1.5  # the approach to a braking point, in time at the student's speed
 # "turn" is "turn in here": said from the line's turn-in to this long after it, never before it
@@ -157,6 +162,12 @@ class OracleTeacher(Teacher):
         # over five laps where they learnt nothing else)
         outside = -np.sign(kappa_line_all) * (n_all - self._at(self._n_line, s_all))
         off_line = np.maximum(sign * outside, 0.0).mean(axis=0)
+        # turning more than the line inside it is turning in early (reversed: less, outside,
+        # which the oracle calls late: "turn" has no direction of its own, a student takes it
+        # from where it hears it against its own turn-in, so the mirror says it as the oracle)
+        more = np.maximum(sign * (kappa_all * np.sign(kappa_line_all) - np.abs(kappa_line_all)),
+                          0.0).mean(axis=0)
+        inside = np.maximum(-sign * outside, 0.0).mean(axis=0)
         s, speed = s_all[-1], speed_all[-1]
         c = self.corners
         k = c.section(s)
@@ -200,8 +211,9 @@ class OracleTeacher(Teacher):
             LATERAL_ERROR_M
         before, after = TURN_IN_WINDOW_S
         turning = (to_turn_in <= speed * before) & (to_turn_in >= -speed * after)
-        out[INDEX["turn"]] = turning * (np.abs(self._at(self._r_line, s)) > 0.05) * \
+        out[INDEX["turn"]] = turning * (np.abs(self._at(self._r_line, s)) > 0.05) * (
             short / CURVATURE_ERROR_PM * np.minimum(off_line / LATE_OFF_LINE_M, 1.0)
+            + more / CURVATURE_ERROR_PM * np.minimum(inside / LATE_OFF_LINE_M, 1.0))
         return out
 
     def watch(self, obs, throttle, brake) -> list[Instruction]:

@@ -152,7 +152,8 @@ def test_turn_is_about_the_path_not_the_yaw_rate_of_a_slower_car(line) -> None:
     not turning in late: its turn score is nil. One a metre outside the line turning as the line
     did 25 m back is late and scores high; the same a metre inside it keeps away from the edge
     (a lateral matter, not its turn-in) and scores nil; one where the line is but turning as it
-    did 25 m back only lags it, and scores nil."""
+    did 25 m back only lags it, and scores nil. One a metre inside the line turning as the line
+    will 25 m on turned in early and scores high."""
     from coach.instructions import INDEX
 
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
@@ -188,9 +189,40 @@ def test_turn_is_about_the_path_not_the_yaw_rate_of_a_slower_car(line) -> None:
         teacher3 = OracleTeacher(line, length, 3)
         turn = teacher3.scores(stretch.transpose(2, 0, 1))[INDEX["turn"]]
         late_scores.append(turn[0])
-        assert turn[1] < 0.1
+        # (where the line turned more 25 m back than it does here, corners 0 and 7, the one
+        # inside it turns more than the line: turned in early, which it may be told)
+        kappa_on = np.interp(s, line.s_m, curvature, period=length)
+        if np.all(np.abs(kappa_late) <= np.abs(kappa_on)):
+            assert turn[1] < 0.1
         assert turn[2] < 0.1
     assert np.median(late_scores) > 1.0
+    # turned in early: a metre inside the line, turning as the line will 25 m on, scores high;
+    # the same a metre outside it (wide of the line, a lateral matter) and one inside it
+    # turning as the line does score nil
+    early_scores = []
+    for turn_in in corners.turn_in_s_m:
+        v_line = float(np.interp(turn_in, line.s_m, line.vx_mps, period=length))
+        s = np.mod(turn_in + 1.0 + np.arange(-int(JUDGE_S / DT), 1) * DT * v_line, length)
+        v = np.interp(s, line.s_m, line.vx_mps, period=length)
+        kappa_early = np.interp(s + 25.0, line.s_m, curvature, period=length)
+        kappa_on = np.interp(s, line.s_m, curvature, period=length)
+        n_on = np.interp(s, line.s_m, line.n_m, period=length)
+        inward = np.sign(kappa_on)
+        stretch = np.stack([np.stack([s, s, s]),
+                            np.stack([n_on + inward, n_on - inward, n_on + inward]),
+                            np.stack([v, v, v]),
+                            np.stack([v * kappa_early, v * kappa_early, v * kappa_on]),
+                            np.full((3, s.size), 0.5), np.zeros((3, s.size))])
+        turn = OracleTeacher(line, length, 3).scores(stretch.transpose(2, 0, 1))[INDEX["turn"]]
+        early_scores.append(turn[0])
+        # (where the line is still coming out of a bend the other way, corners 7 and 8, or
+        # turns less 25 m on, corner 0, the construction is not a clean one)
+        clean = np.all(np.abs(kappa_early) >= np.abs(kappa_on)) and \
+            np.all(np.sign(kappa_early) == inward) and np.all(inward == inward[-1])
+        if clean:
+            assert turn[1] < 0.1
+        assert turn[2] < 0.1
+    assert np.median(early_scores) > 1.0
 
 
 @pytest.mark.slow
