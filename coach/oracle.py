@@ -151,9 +151,10 @@ class OracleTeacher(Teacher):
         e_v = sign * (speed_all - self._at(self._v_line, s_all)).mean(axis=0)  # positive: faster
         kappa_line_all = self._at(self._kappa_line, s_all)
         kappa_all = r_all / speed_all
-        # turning less than the line (reversed: more)
-        short = np.maximum(sign * (np.abs(kappa_line_all) - kappa_all * np.sign(kappa_line_all)),
-                           0.0).mean(axis=0)
+        # turning less than the line (reversed: more), per sample; its other side, turning more
+        # (reversed: less), is ``more``
+        less = sign * (np.abs(kappa_line_all) - kappa_all * np.sign(kappa_line_all))
+        short = np.maximum(less, 0.0).mean(axis=0)
         # how far outside the line: a car that turns in late is still where the line was, on the
         # corner's outside of it (one on the line's path that turns less only lags it; one
         # inside it that turns less keeps away from the edge, and its line is a lateral matter:
@@ -161,13 +162,13 @@ class OracleTeacher(Teacher):
         # "turn in here" before their own turn-in, turned in earlier still, and lost 1.3 s a lap
         # over five laps where they learnt nothing else)
         outside = -np.sign(kappa_line_all) * (n_all - self._at(self._n_line, s_all))
-        off_line = np.maximum(sign * outside, 0.0).mean(axis=0)
+        wide = sign * outside  # its other side, inside the line (reversed: outside), ``inside``
+        off_line = np.maximum(wide, 0.0).mean(axis=0)
         # turning more than the line inside it is turning in early (reversed: less, outside,
         # which the oracle calls late: "turn" has no direction of its own, a student takes it
         # from where it hears it against its own turn-in, so the mirror says it as the oracle)
-        more = np.maximum(sign * (kappa_all * np.sign(kappa_line_all) - np.abs(kappa_line_all)),
-                          0.0).mean(axis=0)
-        inside = np.maximum(-sign * outside, 0.0).mean(axis=0)
+        more = np.maximum(-less, 0.0).mean(axis=0)
+        inside = np.maximum(-wide, 0.0).mean(axis=0)
         s, speed = s_all[-1], speed_all[-1]
         c = self.corners
         k = c.section(s)
