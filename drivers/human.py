@@ -46,9 +46,9 @@ program plans one car at a time, on one compiled solver shared by the batch.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
 from coach.instructions import Instruction, Student, category_index
 from drivers.corner_weights import (EXIT_AFTER_APEX_M, LANE_CHANGE_S, ease, lane_change_weight,
@@ -60,6 +60,7 @@ from drivers.learning import hear as heed
 from drivers.ocp_vehicle import OcpVehicle
 from drivers.profiles import DriverProfile, ProfileError
 from drivers.speed_passes import gather, slow_down
+from drivers.student_records import LapOutcome, Memory, Pending
 from sim.cars import Controls
 from sim.driver import Observation
 from tracks.corners import Corners, line_corners
@@ -132,58 +133,6 @@ def _arrays(profiles: list[DriverProfile]) -> dict[str, np.ndarray]:
             for f in dataclasses.fields(DriverProfile) if f.name != "name"}
 
 
-@dataclass
-class Memory:
-    """What each student drives this lap per corner, arrays [cars, corners]: its technique
-    (``drivers.learning.Knowledge``) plus its trial.
-
-    Attributes:
-      entry_n_m, apex_n_m, exit_n_m: its own lateral offset of its intended line from the
-        racing line's shape (positive left) from the braking point to the turn-in, at the apex
-        and at the exit.
-      grip: share of the line's cornering grip it uses.
-      brake_late_m: how much later than its own braking curve it brakes (negative: earlier).
-      turn_early_m: how much earlier than the racing line it turns in (negative: later).
-      throttle_late_m: how far past the apex it waits before it accelerates.
-    """
-
-    entry_n_m: np.ndarray
-    apex_n_m: np.ndarray
-    exit_n_m: np.ndarray
-    grip: np.ndarray
-    brake_late_m: np.ndarray
-    turn_early_m: np.ndarray
-    throttle_late_m: np.ndarray
-
-
-@dataclass
-class _Pending:
-    t_s: float
-    car: int
-    category: str
-    heard_s_m: float  # the station where the student heard it
-    braking: bool = False  # its foot was on the brake when it heard it
-
-
-@dataclass
-class LapOutcome:
-    """What one student did on one lap, per corner (arrays over corners).
-
-    Attributes:
-      car: the student.
-      lap: the lap just completed (0-based).
-      time_lost_s: time in each corner's section beyond the racing line's.
-      off_samples: samples with two or more wheels off in each section.
-      instructed: instructions acted on in each section.
-    """
-
-    car: int
-    lap: int
-    time_lost_s: np.ndarray
-    off_samples: np.ndarray
-    instructed: np.ndarray
-
-
 class HumanDriver(Student):
     """A batch of human-proxy students (one per car), with their memories, hearing and learning.
 
@@ -237,6 +186,10 @@ class HumanDriver(Student):
         wl, wr = track.widths(self._s)
         keep = params.chassis.width_m / 2 + EDGE_KEEP_M
         self._n_lo, self._n_hi = -(wr - keep), wl - keep
+        # how far its contact patches reach to either side of its centre (a wheel over an edge)
+        self._half_track_m = max(params.chassis.track_front_m, params.chassis.track_rear_m) / 2
+        # the room a student keeps from an edge ramps in and out over the way a line change takes
+        self._room_ramp = 2 * int(round(CHANGE_AHEAD_M / (track.length_m / self._s.size))) + 1
         self._line_section_s = np.bincount(self._section, weights=self._ds / self._v_line,
                                            minlength=self.corners.count)
         # where in each section the braking zone is (from the braking point to the apex)
@@ -321,7 +274,7 @@ class HumanDriver(Student):
         self._noise = np.zeros((3, self.n))
         self._noise_block = None
         self._noise_at = 0
-        self._pending: list[_Pending] = []
+        self._pending: list[Pending] = []
         self._heard_at = np.full(self.n, -np.inf)  # the onset of the last word each heard
         self._extra = int(round(ATTENTION_DELAY_S / self.dt))
         self._lap = None
@@ -331,6 +284,8 @@ class HumanDriver(Student):
         self._lap_off_side = np.zeros((self.n, k))
         self._lap_off_exit = np.zeros((self.n, k), dtype=bool)
         self._lap_edge = np.zeros((self.n, k, len(LATERAL)))  # Perception.edge_side
+        self._lap_over = np.zeros((self.n, k, 2))  # Perception.edge_over_m
+        self._edge_live = np.zeros(self.n, dtype=bool)  # a wheel over since it went over gripping
         self._wheels_off_before = np.zeros(self.n, dtype=int)  # at the sample before
         self._lap_heard = np.zeros((self.n, k))
         self._lap_told: list[list[Heard]] = [[] for _ in range(self.n)]
@@ -398,7 +353,8 @@ class HumanDriver(Student):
         at = np.mod(self._s[None, :] + early, self.track.length_m)
         base = np.array([np.interp(a, self._s, b, period=self.track.length_m)
                          for a, b in zip(at, base)])
-        hi, lo = self._n_hi - base, base - self._n_lo  # the room on either side
+        n_lo, n_hi = self._limits(cars)
+        hi, lo = n_hi - base, base - n_lo  # the room on either side
         entry, apex, out = (self._within_room(getattr(m, name)[cars], hi, lo, self._key[j])
                             for j, name in enumerate(("entry_n_m", "apex_n_m", "exit_n_m")))
         nxt = (sec + 1) % self.corners.count
@@ -407,7 +363,20 @@ class HumanDriver(Student):
             self._exit_weight * (out - apex) + self._lane_weight * (entry[:, nxt] - out)
         room = np.maximum(np.where(bias >= 0.0, hi, lo), 1e-3)
         bias = room * np.tanh(bias / room)  # about the bias with room to spare, the edge without
-        return np.clip(base + bias, self._n_lo, self._n_hi)
+        return np.clip(base + bias, n_lo, n_hi)
+
+    def _limits(self, cars: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The nearest to the right and the left edge [cars, stations] the lines of students
+        ``cars`` come: ``EDGE_KEEP_M`` inside them, and the room each learned to keep through each
+        corner (``Knowledge.edge_room_m``), eased in and out about the corner's ends."""
+        k = self.corners.count
+        room = np.stack([np.zeros((k, 2)) if self.knowledge[c].edge_room_m is None
+                         else self.knowledge[c].edge_room_m for c in cars])[:, self._section]
+        room = uniform_filter1d(maximum_filter1d(room, self._room_ramp, axis=1, mode="wrap"),
+                                self._room_ramp, axis=1, mode="wrap")
+        n_lo, n_hi = self._n_lo + room[..., 1], self._n_hi - room[..., 0]
+        mid = 0.5 * (n_lo + n_hi)  # a road narrower than both rooms: its middle
+        return np.minimum(n_lo, mid), np.maximum(n_hi, mid)
 
     def _cap(self, cars: np.ndarray, n_m: np.ndarray, grip: np.ndarray,
              curvature: np.ndarray) -> np.ndarray:
@@ -531,7 +500,7 @@ class HumanDriver(Student):
             if self._hear_rng[ins.car].uniform() < self.p["compliance"][ins.car]:
                 t = ins.t_s + self.p["instruction_latency_s"][ins.car]
                 where = float(self._seen[-1].position.s[ins.car]) if self._seen else np.nan
-                self._pending.append(_Pending(t, ins.car, ins.category, where,
+                self._pending.append(Pending(t, ins.car, ins.category, where,
                                               bool(self._brake[ins.car] > ON_BRAKE)))
 
     def know(self, judgements: list[Instruction]) -> None:
@@ -656,7 +625,8 @@ class HumanDriver(Student):
                           off_exit=self._lap_off_exit[car].copy(),
                           sector_s=self._lap_sector_s[car].copy() if self.sector_times else None,
                           sector_of=self._sector_of if self.sector_times else None,
-                          edge_side=self._lap_edge[car].copy())
+                          edge_side=self._lap_edge[car].copy(),
+                          edge_over_m=self._lap_over[car].copy())
         rng = self._lap_rng[car]
         self.knowledge[car] = learn(self.knowledge[car], seen, self.params[car], rng)
         self._tried[car] = explore(self.knowledge[car], self.params[car], rng)
@@ -667,6 +637,7 @@ class HumanDriver(Student):
         self._lap_off_side[car] = 0.0
         self._lap_off_exit[car] = False
         self._lap_edge[car] = 0.0
+        self._lap_over[car] = 0.0
         self._lap_heard[car] = 0.0
         self._lap_told[car] = []
         self._plan(np.array([car]))
@@ -717,6 +688,14 @@ class HumanDriver(Student):
         gripping = np.abs(vy_mps) < SLIDING_RAD * np.maximum(np.abs(vx_mps), 1.0)
         edge = (wheels_off >= 1) & (self._wheels_off_before == 0) & gripping
         self._wheels_off_before = np.asarray(wheels_off).copy()
+        # how far over it went, seen while the car still grips (its whole side over is an off)
+        self._edge_live = (self._edge_live | edge) & (np.asarray(wheels_off) >= 1)
+        for car in np.flatnonzero(self._edge_live & gripping):
+            left = n_m[car] >= 0.0
+            width = self.track.widths(s_m[car:car + 1])[0 if left else 1][0]
+            over = min(abs(float(n_m[car])) + self._half_track_m - width, self._half_track_m)
+            j, k = (0 if left else 1), int(sec_now[car])
+            self._lap_over[car, k, j] = max(self._lap_over[car, k, j], over)
         for car in np.flatnonzero(edge):
             s = float(s_m[car])
             k_now = int(sec_now[car])

@@ -20,7 +20,10 @@ less). After the lap it knows what it tried, and it perceives:
   and part of it, which side): it saw where it was, so unlike an off's side this one says
   something about its line, and it moves that part of its line away from that edge by its
   uncertainty about it (``edge_step``). A car already sliding when a wheel went over says
-  nothing of where it meant to be;
+  nothing of where it meant to be. It also saw how far the wheel went over, and from then on
+  keeps that much more room from that edge through that corner, whatever its technique or a
+  coach asks of its line (``Knowledge.edge_room_m``): the room its own precision needs, which
+  no instruction about where the line runs tells it;
 - its clean passes: familiarity shrinks its uncertainty about a corner, and where it stayed on it
   dares a little more (more grip, a later braking point), which is how an uncoached student gets
   faster until an off pushes it back;
@@ -138,6 +141,8 @@ class Knowledge:
       baseline_s: the lap time it expects of itself (NaN before its first lap).
       sector_baseline_s: [sectors] the time it expects of each sector of a lap-timer display
         (None until it has seen one).
+      edge_room_m: [corners, 2] the room it keeps from the left and the right edge through each
+        corner beyond what it started with (None: none yet), from how far its wheels went over.
     """
 
     technique: np.ndarray
@@ -147,6 +152,7 @@ class Knowledge:
     trust: float
     baseline_s: float = float("nan")
     sector_baseline_s: np.ndarray | None = None
+    edge_room_m: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -194,6 +200,8 @@ class Perception:
       edge_side: [corners, parts of ``LATERAL``] the edge a wheel first went over in each part
         of each corner while the car was not sliding (+1 the left, -1 the right, 0 none; None:
         none seen).
+      edge_over_m: [corners, 2] the furthest a wheel went over the left and the right edge in
+        each corner while the car was not sliding (m; 0: not over; None: none seen).
     """
 
     lap_time_s: float
@@ -205,6 +213,7 @@ class Perception:
     sector_s: np.ndarray | None = None
     sector_of: np.ndarray | None = None
     edge_side: np.ndarray | None = None
+    edge_over_m: np.ndarray | None = None
 
 
 def explore(knowledge: Knowledge, params: LearningParams, rng: np.random.Generator
@@ -287,6 +296,10 @@ def learn(knowledge: Knowledge, seen: Perception, params: LearningParams,
         lateral = [DIM[name] for name in LATERAL]
         technique[:, lateral] -= params.edge_step * np.asarray(seen.edge_side, dtype=float) * \
             sd[:, lateral]
+    room = knowledge.edge_room_m
+    if seen.edge_over_m is not None:
+        # and it keeps as much more room from that edge there as its wheel went over by
+        room = np.asarray(seen.edge_over_m, dtype=float) + (0.0 if room is None else room)
     # a clean pass: surer of the corner, and daring a little more there
     clean = seen.passed & ~off
     technique += np.where(clean[:, None], params.dare_step * DARE * sd, 0.0)
@@ -306,4 +319,4 @@ def learn(knowledge: Knowledge, seen: Perception, params: LearningParams,
         baseline = seen.lap_time_s if not np.isfinite(baseline) else \
             baseline + params.baseline_rate * (seen.lap_time_s - baseline)
     return replace(knowledge, technique=technique, sd=sd, explicit=explicit, trust=trust,
-                   baseline_s=baseline, sector_baseline_s=sectors)
+                   baseline_s=baseline, sector_baseline_s=sectors, edge_room_m=room)

@@ -466,6 +466,52 @@ def test_a_lap_timer_display_shows_the_student_its_sector_times(setup) -> None:
         HumanDriver(track, line, params, [profile("intermediate")], sector_times=-1)
 
 
+def test_how_far_a_wheel_went_over_is_the_room_it_keeps_from_that_edge_there(setup) -> None:
+    """A wheel over the right edge in a corner, the car gripping, is seen with how far it went
+    over (the car's offset beyond the edge less half its track, the furthest while it stays
+    over); after the lap the student's line keeps that much further from the right edge
+    through the corner, whatever its lateral positions ask, and nowhere else further from it
+    than the ease in and out about the corner's ends; the left edge is as it was."""
+    track, params, line = setup
+    student = _told_novice(setup)
+    c, k = student.corners, 3
+    s = np.array([float(c.brake_s_m[k]) + 1.0])
+    sec = c.section(s)
+    wr = float(track.widths(s)[1][0])
+    half = max(params.chassis.track_front_m, params.chassis.track_rear_m) / 2
+
+    def see(n_m, wheels_off, vy_mps=0.0):
+        student._see_edges(s, sec, np.array([n_m]), np.array([wheels_off]), np.array([30.0]),
+                           np.array([vy_mps]))
+
+    see(-(wr - half) - 0.1, 1)
+    see(-(wr - half) - 0.3, 2)
+    see(-(wr - half) - 0.9, 3, vy_mps=8.0)  # sliding: out of its hands
+    see(-(wr - half) - 0.2, 1)
+    assert student._lap_over[0, k] == pytest.approx([0.0, 0.3])
+    assert np.count_nonzero(student._lap_over) == 1
+    lo0, hi0 = student._limits(np.array([0]))
+    m = student.memory
+    m.apex_n_m[0, k] = m.entry_n_m[0, k] = m.exit_n_m[0, k] = -5.0  # as far right as it may
+    student._plan(np.array([0]))
+    before = student._intended[0].copy()
+    student._lap_time[0] = 10.0
+    student._learn(0, 1, 101.0)
+    assert not student._lap_over.any()
+    assert student.knowledge[0].edge_room_m[k] == pytest.approx([0.0, 0.3])
+    lo1, hi1 = student._limits(np.array([0]))
+    inside = (student._section == k) & (np.mod(student._s - c.brake_s_m[k], track.length_m)
+                                        > 40.0) & (np.mod(c.brake_s_m[(k + 1) % c.count] -
+                                                          student._s, track.length_m) > 40.0)
+    assert np.allclose((lo1 - lo0)[0, inside], 0.3)
+    assert np.all((lo1 - lo0)[0] >= -1e-12) and np.all((lo1 - lo0)[0] <= 0.3 + 1e-12)
+    assert np.array_equal(hi1, hi0)
+    m.apex_n_m[0, k] = m.entry_n_m[0, k] = m.exit_n_m[0, k] = -5.0
+    student._plan(np.array([0]))
+    assert np.all(student._intended[0] >= lo1[0] - 1e-9)
+    assert np.any(student._intended[0] > before + 0.2)  # it keeps away where it was at the edge
+
+
 def test_its_line_sits_at_its_own_entry_apex_and_exit_positions(setup) -> None:
     """Its lateral positions of a corner place its line: the entry position from the braking
     point to the turn-in, the apex position at the apex, the exit position at the exit; each

@@ -91,6 +91,25 @@ def test_a_wheel_over_an_edge_moves_that_part_of_its_line_away_from_it() -> None
     assert np.all(none.technique == 0.0)
 
 
+def test_a_wheel_over_an_edge_leaves_it_as_much_more_room_from_that_edge_there() -> None:
+    over = np.zeros((CORNERS, 2))
+    over[1, 1] = 0.35  # its wheel went 0.35 m over the right edge at corner 1
+    seen = Perception(100.0, np.zeros((CORNERS, len(TECHNIQUE))), np.zeros(CORNERS),
+                      np.ones(CORNERS, bool), edge_over_m=over)
+    first = learn(_knowledge(), seen, P, _rng())
+    assert first.edge_room_m[1, 1] == pytest.approx(0.35)
+    assert np.count_nonzero(first.edge_room_m) == 1
+    # it adds up, whatever it is sure of and whatever it means to do there
+    surer = _knowledge(sd=np.tile(FLOOR, (CORNERS, 1)), technique=np.ones((CORNERS,
+                                                                          len(TECHNIQUE))))
+    again = learn(replace(surer, edge_room_m=first.edge_room_m), seen, P, _rng())
+    assert again.edge_room_m[1, 1] == pytest.approx(0.7)
+    # nothing seen keeps what it had (none yet stays none)
+    assert learn(_knowledge(), _seen(), P, _rng()).edge_room_m is None
+    kept = learn(first, _seen(), P, _rng()).edge_room_m
+    assert np.array_equal(kept, first.edge_room_m)
+
+
 def test_clean_passes_make_it_surer_and_bolder_along_a_practice_curve() -> None:
     k = _knowledge()
     grips = []
