@@ -23,8 +23,9 @@ get on the throttle late (by their own spread, always that side), keep away from
 now and then mean to enter a corner too fast. What a student learns after each lap it learns from
 what it perceived (``drivers.learning.learn``): its own lap time at the line, its offs (where,
 which side, under braking or once turned in), where a wheel went over an edge while it was not
-sliding (which part of which corner, which side), the corners it drove cleanly, what it tried and
-what it was told. It is never given the racing line's times, the expert, the sign of an error or
+sliding (which part of which corner, which side, how far), the corners it drove cleanly, what it
+tried and what it was told. How far its wheels went over an edge in a corner it keeps as room
+from that edge there from then on, whatever it is told of its line (``_limits``). It is never given the racing line's times, the expert, the sign of an error or
 its own hidden best technique.
 
 An instruction it hears (``coach.instructions``) is acted on after a latency, with a probability
