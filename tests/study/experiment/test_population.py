@@ -81,9 +81,20 @@ def three_laps(tmp_path_factory):
 def test_coached_against_uncoached_the_instructions_move_the_student_their_way(
         three_laps) -> None:
     """The same students and seed, coached by the oracle: the summary, read from both runs'
-    logs, says what each instruction changed; after stay_left the line is further left, after
-    stay_right further right: pooled, each move signed by the way its word asked, at once and
-    the next lap, by the median move and by the share of words after which it moved that way.
+    logs, says what each instruction changed, at once and the next lap; the next lap, after
+    stay_left the line is further left, after stay_right further right: pooled, each move
+    signed by the way its word asked, by the median move and by the share of words after which
+    it moved that way.
+
+    Not at once: a lateral word heard in the braking zone of the corner it is about moves the
+    student's line from the apex on (it drives the corner as it began it, ``drivers.human``,
+    0d1dced), often past the stretch the column measures (20 to 150 m on), and what it does move
+    at once it eases in. On
+    this machine (AMD EPYC, 2026-12-24) the pooled move at once came out -0.01 m, 49% of 39
+    words the way asked, at 028516c as at 7ba65f1 (the same to the digit), where the machine of
+    2026-12-22 had it above 0: a coin toss, not a check. The move at once is tested against the
+    same drive without the word on one student in tests/drivers/test_human.py
+    (``test_stay_left_moves_its_line_left_and_brake_makes_it_brake_earlier``, 0.12 m or more).
 
     The direction, not a size: a student moves by its own uncertainty, which practice and
     earlier words have narrowed (an intermediate's step is a few centimetres by the third lap),
@@ -106,8 +117,8 @@ def test_coached_against_uncoached_the_instructions_move_the_student_their_way(
     pooled = rows["stay_left/right, their way"]
     assert int(pooled[0]) == int(left[0]) + int(right[0])
     # columns: offset move at once, its share the way asked, the same the next lap
-    for move, share in ((pooled[1], pooled[2]), (pooled[3], pooled[4])):
-        assert float(move) > 0.0 and float(share.rstrip("%")) > 50.0
+    assert np.isfinite(float(pooled[1])) and 0.0 <= float(pooled[2].rstrip("%")) <= 100.0
+    assert float(pooled[3]) > 0.0 and float(pooled[4].rstrip("%")) > 50.0
     assert "coached - uncoached" in md
 
 
