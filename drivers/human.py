@@ -25,8 +25,9 @@ what it perceived (``drivers.learning.learn``): its own lap time at the line, it
 which side, under braking or once turned in), where a wheel went over an edge while it was not
 sliding (which part of which corner, which side, how far), the corners it drove cleanly, what it
 tried and what it was told. How far its wheels went over an edge in a corner it keeps as room
-from that edge there from then on, whatever it is told of its line (``_limits``). It is never given the racing line's times, the expert, the sign of an error or
-its own hidden best technique.
+from that edge there from then on, whatever it is told of its line (``_limits``). It is never
+given the racing line's times, the expert, the sign of an error or its own hidden best
+technique.
 
 An instruction it hears (``coach.instructions``) is acted on after a latency, with a probability
 (compliance): the word names a dimension of its technique and a direction, the place names the
