@@ -7,10 +7,8 @@ the vocabulary gets a score, about 1 for a clear error:
 
 - ``brake``: faster than the line from the braking point to the apex, or off the brake where the
   line brakes hard and not slower than it;
-- ``accelerate``: slower than the line past the apex or on a straight, not at full throttle and
-  gaining less than half the speed the line gains over the same road (late on the throttle, not
-  out of a slower corner); or slower than the line and on the brake before the line's braking
-  point (braking early);
+- ``accelerate``: slower than the line past the apex or on a straight, and not at full throttle;
+  or slower than the line and on the brake before the line's braking point (braking early);
 - ``stay_left`` / ``stay_right``: right / left of the line by more than a dead band, more so
   where the line matters (from the braking point through the apex);
 - ``turn``: at turn-in, turning less than the line does (the curvature of its path, yaw rate
@@ -205,20 +203,8 @@ class OracleTeacher(Teacher):
         # mechanism_oracle before this, against 12 uncoached)
         early = (approach & ~braking_zone & on_where_it_does_not if sign > 0
                  else braking_zone & off_where_it_brakes)
-        # past the apex, slow on the throttle: gaining less than half the speed the line gains
-        # over the stations it covered (reversed: more than half again), where the line
-        # accelerates. A car at full pedal gains at least the line's over the same road (at a
-        # lower speed it has more power to spare and less drag); one slower than the line that
-        # gains as much came out of a slower corner (its grip), which "accelerate" (for the
-        # student, the throttle sooner) does not fix: told it whenever it was slower past the
-        # apex and not at full throttle, half the students' throttle points it moved were
-        # already at or before the apex
-        gain_line = self._at(self._v_line, s_all[-1]) - self._at(self._v_line, s_all[0])
-        e_gain = sign * (speed_all[-1] - speed_all[0] - gain_line)
-        slow_on_throttle = (gain_line > 0.0) & (e_gain < -0.5 * gain_line)
         out[INDEX["accelerate"]] = ((past_apex & ~approach) * (throttle.mean(axis=0) < 0.8)
-                                    * slow_on_throttle + early) * np.maximum(-e_v, 0.0) / \
-            SPEED_ERROR_MPS
+                                    + early) * np.maximum(-e_v, 0.0) / SPEED_ERROR_MPS
         where = np.where(braking_zone, 1.0, 0.5)  # the line matters most into a corner
         out[INDEX["stay_left"]] = where * np.maximum(-e_n - LATERAL_DEAD_BAND_M, 0.0) / \
             LATERAL_ERROR_M
