@@ -503,7 +503,7 @@ class HumanDriver(Student):
                 t = ins.t_s + self.p["instruction_latency_s"][ins.car]
                 where = float(self._seen[-1].position.s[ins.car]) if self._seen else np.nan
                 self._pending.append(Pending(t, ins.car, ins.category, where,
-                                              bool(self._brake[ins.car] > ON_BRAKE)))
+                                             bool(self._brake[ins.car] > ON_BRAKE)))
 
     def know(self, judgements: list[Instruction]) -> None:
         """The ablation (``knows_signs``): what a coach would say, handed to the students as
@@ -692,12 +692,15 @@ class HumanDriver(Student):
         self._wheels_off_before = np.asarray(wheels_off).copy()
         # how far over it went, seen while the car still grips (its whole side over is an off)
         self._edge_live = (self._edge_live | edge) & (np.asarray(wheels_off) >= 1)
-        for car in np.flatnonzero(self._edge_live & gripping):
-            left = n_m[car] >= 0.0
-            width = self.track.widths(s_m[car:car + 1])[0 if left else 1][0]
-            over = min(abs(float(n_m[car])) + self._half_track_m - width, self._half_track_m)
-            j, k = (0 if left else 1), int(sec_now[car])
-            self._lap_over[car, k, j] = max(self._lap_over[car, k, j], over)
+        live = np.flatnonzero(self._edge_live & gripping)
+        if live.size:
+            n = np.asarray(n_m, dtype=float)[live]
+            left = n >= 0.0
+            wl, wr = self.track.widths(np.asarray(s_m, dtype=float)[live])
+            over = np.minimum(np.abs(n) + self._half_track_m - np.where(left, wl, wr),
+                              self._half_track_m)
+            at = (live, np.asarray(sec_now)[live].astype(int), np.where(left, 0, 1))
+            self._lap_over[at] = np.maximum(self._lap_over[at], over)
         for car in np.flatnonzero(edge):
             s = float(s_m[car])
             k_now = int(sec_now[car])
