@@ -21,6 +21,7 @@ import contextlib
 import copy
 import hashlib
 import os
+import platform
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -49,6 +50,12 @@ PREDICT_DT_S = 0.02  # step of ``predicted``'s integration
 PREDICT_LOOKUP_M = 0.05  # spacing of ``predicted``'s curvature and road-profile lookups
 APPLIED_KEPT = 20  # plans whose controls ``predicted`` can replay
 FORMULATION = 5  # bump when the NMPC's problem changes: compiled solvers in the cache rebuild
+# the compiled solver's functions are built for the processor they run on: its vector and fused
+# multiply-add instructions took the solver's Hessian from 0.42 to 0.29 ms a solve (of 1.15) on
+# an AMD EPYC; a compiler that refuses the flags builds with PORTABLE_FLAGS
+JIT_FLAGS = ("-O2", "-march=native")
+COLD_BARRIER = 0.1  # FATROP's own first barrier parameter, for a plan from scratch
+PORTABLE_FLAGS = ("-O1",)
 
 
 def _split(fx_kn):
@@ -82,6 +89,14 @@ class ExpertSettings:
       grip_scale: the optimiser model's friction scale (as ``RacelineSettings.grip_scale``).
       max_iter: solver iterations per plan (a real-time cap; the warm start carries on).
       tol: solver tolerance.
+      barrier_init: the interior-point solver's first barrier parameter for a plan carried on
+        from the last, which starts close to its optimum: begun at FATROP's default
+        (``COLD_BARRIER``), the barrier took iterations to come down to the tolerance and many
+        of the students' solves ran into ``max_iter``; begun at the tolerance, few do, and a
+        solve takes less time (``trackcoach bench students``). A plan from scratch, far from
+        its optimum, keeps the default: begun low there too, the first plans of a standing
+        start came out poor, and a student's car was half as fast two seconds after it set off
+        (tests/drivers/test_expert.py).
       slip_limit: most slip planned on either axle, in units of the tyre's peak slip (beyond
         the peak a tyre only loses force; the racing line keeps its own margin below this).
       w_slack: price of the slack that softens the bounds and slip limits (linear; ten times it
@@ -107,6 +122,7 @@ class ExpertSettings:
     grip_scale: float = 0.91
     max_iter: int = 8
     tol: float = 1e-3
+    barrier_init: float = 1e-3
     compiled: bool = True
     slip_limit: float = 0.92
     w_slack: float = 10.0
@@ -138,6 +154,10 @@ def _time_model(v: OcpVehicle, substeps: int, dt: float, grip_scale: float) -> c
         k4 = rate(xk + h * k3)
         xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     _, _, g = spatial(x[[3, 4, 5, 1, 2]], u, kappa, road)
+    # the limits g and the first rate evaluate the same tyre forces at x: built twice, the
+    # solver's Hessian differentiated both (common subexpressions eliminated, the step is a
+    # quarter shorter)
+    xk, g = ca.cse([xk, g])
     return ca.Function("step", [x, uc, kappa, road], [xk, g])
 
 
@@ -253,8 +273,12 @@ class ExpertDriver(Driver):
             cost += settings.w_r * (xk[5] - xk[3] * ref[3, k]) ** 2
         opti.minimize(cost)
         inputs = [x0, u_prev, kap, road, ref, n_lo, n_hi]
-        self._solve = _cached_solver(opti, inputs, X, U, settings,
-                                     _cache_key(params, v, settings, margin_m))
+        key = _cache_key(params, v, settings, margin_m)
+        # a plan carried on from the last starts its barrier low (``barrier_init``); one from
+        # scratch (a standing start, back from an off) at FATROP's default
+        self._solve = _cached_solver(opti, inputs, X, U, settings, key, settings.barrier_init)
+        self._solve_cold = _cached_solver(opti, inputs, X, U, settings, key + "-cold",
+                                          COLD_BARRIER)
         self._half = half
         self._n = n
         # racing line as periodic functions of s
@@ -457,8 +481,9 @@ class ExpertDriver(Driver):
         xg[:, 0] = x0
         u_rows = np.hstack([self._u_prev[:, None], ug])  # the previous control of each stage
         start = time.perf_counter()
+        solve = self._solve_cold if self._x_guess is None else self._solve
         try:
-            xs, us = self._solve(x0, self._u_prev, kap, road, ref, lo, hi,
+            xs, us = solve(x0, self._u_prev, kap, road, ref, lo, hi,
                                  np.vstack([xg, u_rows]), np.vstack([ug, np.zeros((1, n))]))
             xs, us = np.asarray(xs), np.asarray(us)[:NC]  # the slacks are the solver's own
             ok = np.all(np.isfinite(us)) and np.all(np.isfinite(xs))
@@ -488,10 +513,24 @@ def _cache_key(params: VehicleParams, vehicle: OcpVehicle, settings: ExpertSetti
     # the model's constants (its fits too), the formulation's version and its source (this
     # module and the vehicle model's): a cached solver built from other code must not load,
     # even where a change forgot to bump FORMULATION
-    blob = repr((params, vehicle, settings, margin_m, FORMULATION, ca.__version__)).encode()
+    blob = repr((params, vehicle, settings, margin_m, FORMULATION, ca.__version__,
+                 _processor())).encode()
     for module in (__file__, ocp_vehicle.__file__):
         blob += Path(module).read_bytes()
     return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _processor() -> str:
+    """The processor the compiled solver is built for (``JIT_FLAGS`` target it): a cache shared
+    by machines of other processors must not hand one of them another's library."""
+    try:
+        with open("/proc/cpuinfo") as info:
+            for line in info:
+                if line.startswith("model name"):
+                    return f"{platform.machine()} {line.split(':', 1)[1].strip()}"
+    except OSError:
+        pass
+    return f"{platform.machine()} {platform.processor()}"
 
 
 def cache_dir() -> Path:
@@ -501,8 +540,9 @@ def cache_dir() -> Path:
 
 
 def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: ExpertSettings,
-                   key: str) -> ca.Function:
-    """The NMPC as one CasADi Function, compiled and cached on disk when ``settings.compiled``.
+                   key: str, barrier: float) -> ca.Function:
+    """The NMPC as one CasADi Function (its interior-point barrier starting at ``barrier``),
+    compiled and cached on disk when ``settings.compiled``.
 
     The cache holds the solver's description (``expert_nmpc_KEY.casadi``) and the shared library
     of its compiled functions (in ``jit/KEY-*/``), which the description links to by path:
@@ -516,22 +556,34 @@ def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: Expe
             path.unlink(missing_ok=True)  # a damaged entry or a library gone: build afresh
     options = {"expand": True, "structure_detection": "auto", "debug": False,
                "print_time": False, "fatrop.print_level": 0, "fatrop.max_iter": settings.max_iter,
-               "fatrop.tol": settings.tol}
+               "fatrop.tol": settings.tol, "fatrop.mu_init": barrier}
     x_all, u_all = ca.horzcat(*X), ca.horzcat(*U)
     root = cache_dir() / "jit"
     root.mkdir(parents=True, exist_ok=True)
     folder = Path(tempfile.mkdtemp(prefix=f"{key}-", dir=root)) if settings.compiled else None
     if settings.compiled:
         options.update({"jit": True, "compiler": "shell", "jit_serialize": "link",
-                        "jit_options": {"flags": ["-O1"], "verbose": False, "cleanup": False,
+                        "jit_options": {"verbose": False, "cleanup": False,
                                         "directory": str(folder) + os.sep}})
-    opti.solver("fatrop", options)
-    # CasADi writes the generated source to the working directory whatever the compiler's
-    # folder: build in the entry's folder, not the user's
-    with contextlib.chdir(folder or Path.cwd()):
-        solve = opti.to_function("expert_nmpc", inputs + [x_all, u_all], [x_all[:NS, :], u_all],
-                                 ["x0", "u_prev", "kappa", "road", "ref", "n_lo",
-                                  "n_hi", "x_guess", "u_guess"], ["x", "u"])
+
+    def build(flags: tuple[str, ...]) -> ca.Function:
+        if settings.compiled:
+            options["jit_options"]["flags"] = list(flags)
+        opti.solver("fatrop", options)
+        # CasADi writes the generated source to the working directory whatever the compiler's
+        # folder: build in the entry's folder, not the user's
+        with contextlib.chdir(folder or Path.cwd()):
+            return opti.to_function("expert_nmpc", inputs + [x_all, u_all],
+                                    [x_all[:NS, :], u_all],
+                                    ["x0", "u_prev", "kappa", "road", "ref", "n_lo", "n_hi",
+                                     "x_guess", "u_guess"], ["x", "u"])
+
+    try:
+        solve = build(JIT_FLAGS)
+    except RuntimeError:
+        if not settings.compiled:
+            raise
+        solve = build(PORTABLE_FLAGS)
     if settings.compiled:
         for leftover in folder.glob("*.o"):  # the library stays (the source is CasADi's to go)
             leftover.unlink(missing_ok=True)

@@ -38,8 +38,9 @@ def test_compiled_solver_is_cached(setup, tmp_path, monkeypatch) -> None:
     # default solver's time (which the session's cache compiles once for the other tests)
     short = ExpertSettings(horizon_steps=3)
     ExpertDriver(track, line, params, short)
-    assert len(list(cache_dir().glob("expert_nmpc_*.casadi"))) == 1
-    assert len(list((cache_dir() / "jit").glob("*/*.so"))) == 1  # the library it links to
+    # two solvers: a plan carried on from the last, and one from scratch (its own barrier)
+    assert len(list(cache_dir().glob("expert_nmpc_*.casadi"))) == 2
+    assert len(list((cache_dir() / "jit").glob("*/*.so"))) == 2  # the libraries they link to
     start = time.perf_counter()
     ExpertDriver(track, line, params, short)
     assert time.perf_counter() - start < 5.0  # loaded, not compiled again

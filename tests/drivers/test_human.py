@@ -144,6 +144,23 @@ def test_the_same_student_and_seed_drive_the_same(setup) -> None:
 
 
 @pytest.mark.slow
+def test_a_student_sets_off_from_rest_nearly_as_briskly_as_the_car_can(setup) -> None:
+    # its first plans are from scratch (nothing to carry on): begun with the low barrier of the
+    # plans carried on (drivers.expert.ExpertSettings.barrier_init), they came out poor and the
+    # car was at 4.3 m/s two seconds after setting off, against 8.9 to 9.7 m/s with FATROP's
+    # default (the car floored: 14.1 m/s)
+    from drivers.scripted import PedalSchedule
+
+    track, params, _ = setup
+    student, _ = _run(setup, 2.0)
+    floored = drive(build_world(track, params), PedalSchedule(lambda t: 1.0 + 0.0 * t),
+                    2.0).samples
+    # the student's speed plan from rest gathers speed as the car does at full pedal; the
+    # starter drives below 4 m/s and the motor program's lags and noise take their share
+    assert student["speed"][-1, 0] > 0.5 * floored["speed"][-1, 0]
+
+
+@pytest.mark.slow
 def test_stay_left_moves_its_line_left_and_brake_makes_it_brake_earlier(setup) -> None:
     track, params, line = setup
     quiet, _ = _run(setup, 30.0)
