@@ -26,6 +26,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
@@ -34,9 +35,11 @@ from sim.logs.schema import (LOG_TIME_COLUMN, METADATA_NAME, REQUIRED_FIELDS,
 
 DEFAULT_CHUNK_SIZE_BYTES = 1024 * 1024
 
-# allow_nan=False makes a NaN fail the fast path, so it is then written as null, never as the
-# bare NaN that Python's json emits and that other JSON readers (Foxglove's included) reject
-_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+# msgspec's encoder writes compact JSON at a fourteenth of the cost of Python's json (a state
+# message in 1.0 us against 14; the logging of a student lap was a tenth of its time) and a NaN
+# as null, never as the bare NaN that Python's json emits and that other JSON readers
+# (Foxglove's included) reject. Numpy values fail it with a TypeError and are unwrapped first
+_ENCODER = msgspec.json.Encoder()
 
 
 def _jsonable(value: Any) -> Any:
@@ -81,10 +84,10 @@ def _column_list(name: str, array: np.ndarray) -> list:
 
 def _encode(message: Mapping[str, Any]) -> bytes:
     try:
-        return _ENCODER.encode(message).encode()
-    except (TypeError, ValueError):
-        # numpy values or non-finite floats: convert, then encode again
-        return _ENCODER.encode(_jsonable(message)).encode()
+        return _ENCODER.encode(message)
+    except TypeError:
+        # numpy values: convert, then encode again
+        return _ENCODER.encode(_jsonable(message))
 
 
 def check_time_ns(t_ns: Any) -> int:
@@ -296,7 +299,7 @@ class LogWriter:
                     node[path[-1]] = value
             else:
                 message = dict(zip(names, row))
-            add(channel_id=channel_id, log_time=t, data=encode(message).encode(),
+            add(channel_id=channel_id, log_time=t, data=encode(message),
                 publish_time=t, sequence=sequence & 0xFFFFFFFF)
             sequence += 1
         self._sequence[topic] = sequence
