@@ -669,11 +669,12 @@ class HumanDriver(Student):
         busy = int(round(since / self.dt)) if 0.0 <= since < ATTENTION_DELAY_S - 1e-9 else 0
         back = min(int(self._delay[car]) + busy, len(self._seen) - 1)
         obs = self._seen[-1 - back]
-        one = lambda a: a[car:car + 1].copy() if isinstance(a, np.ndarray) and a.ndim else a  # noqa: E731
-        st = dataclasses.replace(obs.state, **{f.name: one(getattr(obs.state, f.name))
-                                               for f in dataclasses.fields(obs.state)})
-        pos = dataclasses.replace(obs.position, **{f.name: one(getattr(obs.position, f.name))
-                                                   for f in dataclasses.fields(obs.position)})
+        # its own car's row of every field (a copy: the motor program may keep it)
+        rows = slice(car, car + 1)
+        st = type(obs.state)(**{name: value[rows].copy() for name, value in
+                                vars(obs.state).items()})
+        pos = type(obs.position)(**{name: value[rows].copy() for name, value in
+                                    vars(obs.position).items()})
         lag = back * self.dt
         st.t = np.full(1, t_s)
         # the gear and revs it hears now (its feet work on the car as it is)
