@@ -282,6 +282,10 @@ def bench_students(students: int = 2, laps: int = 2, seed: int = 0) -> str:
     simulated = float(driven.result.samples["t"][-1, 0]) if driven.result.samples["t"].size \
         else 0.0
     per_lap = cpu_s / max(done, 1)
+    # the students' motor programs: the share of the lap their NMPC solves take
+    solve_ms = np.concatenate([np.asarray(st.solve_ms, dtype=float)
+                               for st in driven.driver.students.planner_stats])
+    solves_s = float(solve_ms.sum()) / 1e3
     ok = done > 0 and per_lap <= BUDGET_STUDENT_LAP_CORE_S
     return "\n".join([
         machine(),
@@ -290,6 +294,8 @@ def bench_students(students: int = 2, laps: int = 2, seed: int = 0) -> str:
         f"setup      {setup_s:.1f} s wall (imports, world, planner compiled or loaded; once a "
         f"worker)",
         f"driven     {cpu_s:.1f} core-s ({wall_s:.1f} s wall)",
+        f"solves     {solve_ms.size} NMPC solves, mean {solve_ms.mean() if solve_ms.size else 0:.2f} "
+        f"ms: {solves_s:.1f} s wall, {100 * solves_s / max(wall_s, 1e-9):.0f}% of the drive",
         f"per lap    {per_lap:.2f} core-s per student lap (budget {BUDGET_STUDENT_LAP_CORE_S:g}); "
         f"{'within budget' if ok else 'OVER BUDGET'}",
     ])
