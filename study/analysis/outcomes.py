@@ -56,6 +56,11 @@ class Trials:
       off_n_m: [S] per row, the car's lateral offset from the centreline at each of those
         onsets (left positive), m: which edge it went over.
       off_speed_mps: [S] per row, its speed at each of those onsets, m/s.
+      off_duration_s: [S] per row, how long each of those offs kept the car off the road: its
+        time with two or more wheels off from the onset to the next off's, s (an off that
+        ends in a lap's last samples of training counts its training time only).
+      off_far_m: [S] per row, the farthest from the centre line the car went in each of those
+        offs (|lateral offset|), m.
     """
 
     subject: np.ndarray
@@ -75,6 +80,8 @@ class Trials:
     off_s_m: list[np.ndarray] | None = None
     off_n_m: list[np.ndarray] | None = None
     off_speed_mps: list[np.ndarray] | None = None
+    off_duration_s: list[np.ndarray] | None = None
+    off_far_m: list[np.ndarray] | None = None
 
     def phase_means(self, outcome: str, phase: str) -> np.ndarray:
         """[S] each subject's mean of ``outcome`` over the phase's laps it drove."""
@@ -155,7 +162,8 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         diverged=np.array([r[7] for r in rows], dtype=bool), offs=[r[8] for r in rows],
         training_s=np.array([r[9] for r in rows]), word_s=[r[10] for r in rows],
         off_s_m=[r[11]["s"] for r in rows], off_n_m=[r[11]["n"] for r in rows],
-        off_speed_mps=[r[11]["speed"] for r in rows])
+        off_speed_mps=[r[11]["speed"] for r in rows],
+        off_duration_s=[r[11]["duration"] for r in rows], off_far_m=[r[11]["far"] for r in rows])
 
 
 OFF_AT = ("s", "n", "speed")  # what ``_offs`` keeps of the car at each off's onset
@@ -165,15 +173,17 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
           ) -> tuple[np.ndarray, float, np.ndarray, dict[str, np.ndarray]]:
     """A log's offs in training, each as the time since the last word heard before it (s; inf:
     none), its time in training (s), the onsets of the words heard in training (s) and the car
-    at each off's onset (``OFF_AT``: station and lateral offset, m, speed, m/s), given the
-    onsets of every word it heard, ``words`` (s, in order; read with its laps)."""
+    at each off's onset (``OFF_AT``: station and lateral offset, m, speed, m/s) with the off's
+    time off the road and how far from the centre line it went (``duration``, s; ``far``, m),
+    given the onsets of every word it heard, ``words`` (s, in order; read with its laps)."""
     try:
         state = read_numeric(path, {TOPIC_STATE: ("t", "wheels_off", "lap") + OFF_AT}
                              ).get(TOPIC_STATE)
     except LogFileError as exc:
         raise StudyError(str(exc)) from None
     if state is None or state["t"].size < 2:
-        return np.zeros(0), 0.0, np.zeros(0), {name: np.zeros(0) for name in OFF_AT}
+        return np.zeros(0), 0.0, np.zeros(0), {name: np.zeros(0)
+                                               for name in OFF_AT + ("duration", "far")}
     t, lap = state["t"], state["lap"].astype(int)
     phases = np.array(cfg.phase_of_lap() + [""], dtype=object)
     training = phases[np.clip(lap, 0, len(phases) - 1)] == "training"
@@ -188,8 +198,17 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
     last = words[np.maximum(before, 0)] if words.size else np.zeros(before.size)
     since = np.where(before >= 0, t[onset] - last, np.inf)
     heard = np.searchsorted(t, words).clip(0, t.size - 1)
-    return since, float(dt[training].sum()), words[training[heard]], \
-        {name: state[name][onset] for name in OFF_AT}
+    at = {name: state[name][onset] for name in OFF_AT}
+    # each sample off the road in training belongs to the last onset at or before it (an off
+    # that began in practice, before any onset, to none)
+    away = np.flatnonzero(off & training)
+    owner = np.searchsorted(onset, away, side="right") - 1
+    mine, away = owner[owner >= 0], away[owner >= 0]
+    at["duration"] = np.bincount(mine, weights=dt[away], minlength=onset.size)
+    far = np.zeros(onset.size)
+    np.maximum.at(far, mine, np.abs(state["n"][away]))
+    at["far"] = far
+    return since, float(dt[training].sum()), words[training[heard]], at
 
 
 def _row_mean(values: np.ndarray) -> np.ndarray:

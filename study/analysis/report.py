@@ -262,6 +262,16 @@ def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
                            "median ratio, and how many went off slower than the line (a teacher "
                            "that judges a student against the line cannot call those too "
                            "fast).")]
+    if trials.off_duration_s is not None:
+        out += [Block("h2", "Offs in training: how long off the road"),
+                Block("table", _off_long_rows(cfg, trials)),
+                Block("p", "Per group, over its subjects' training laps: the offs (as above), the "
+                           "time they kept the car off the road (two or more wheels off, from "
+                           "each off's onset to the next's), its median and longest per off, "
+                           f"the offs of {LONG_OFF_S:g} s or more and their share of that time, "
+                           "and the farthest from the centre line a car went: a few long "
+                           "excursions onto the grass can make up most of a group's time out of "
+                           "bounds.")]
     out += [Block("h2", "Laps not finished"), Block("table", _missing_rows(cfg, trials)),
             Block("p", "Per group: the laps its subjects did not finish in the simulation, the "
                        "runs the simulation declared diverged (the car left it: every lap from "
@@ -386,6 +396,27 @@ def _off_corner_rows(cfg: StudyConfig, trials: Trials, corners: Corners
         s = _pooled(trials, "off_s_m", mine)
         counts = np.bincount(corners.section(s), minlength=corners.count)
         rows.append([g.name, *(str(int(c)) for c in counts)])
+    return rows
+
+
+LONG_OFF_S = 10.0  # an off this long or longer is an excursion, not a wheel over an edge
+
+
+def _off_long_rows(cfg: StudyConfig, trials: Trials) -> list[list[str]]:
+    rows = [["group", "offs", "time off the road, s", "per off, median s", "longest, s",
+             f"offs of {LONG_OFF_S:g} s or more", "their share of the time",
+             "farthest from the centre line, m"]]
+    for g in cfg.groups:
+        mine = np.flatnonzero(trials.group == g.name)
+        took, far = (_pooled(trials, name, mine) for name in ("off_duration_s", "off_far_m"))
+        total = float(took.sum())
+        long = took >= LONG_OFF_S
+        rows.append([g.name, str(took.size), f"{total:.1f}",
+                     *((f"{float(np.median(took)):.1f}", f"{float(took.max()):.1f}")
+                       if took.size else ("n/a", "n/a")),
+                     str(int(long.sum())),
+                     f"{100.0 * float(took[long].sum()) / total:.0f}%" if total > 0 else "n/a",
+                     f"{float(far.max()):.1f}" if far.size else "n/a"])
     return rows
 
 

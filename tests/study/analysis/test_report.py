@@ -327,6 +327,10 @@ def test_offs_in_training_are_counted_by_the_time_since_the_last_word(tmp_path: 
     np.testing.assert_allclose(off_s, [150.0, 650.0], atol=1e-6)
     np.testing.assert_allclose(at["n"], [-5.0, 5.0])
     np.testing.assert_allclose(at["speed"], [20.0, 30.0])
+    # the first off's two runs of samples off the road are one off (0.5 and 0.2 s), 5 m from
+    # the centre line; the one in practice belongs to none
+    np.testing.assert_allclose(at["duration"], [0.7, 0.5], atol=1e-6)
+    np.testing.assert_allclose(at["far"], [5.0, 5.0])
     assert training_s == pytest.approx(10.0 * cfg.training, abs=0.05)
     np.testing.assert_allclose(word_s, [t0 + 1.0, t0 + 5.0])
     trials = read_trials(cfg, _write_paired_logs(cfg, tmp_path, _paired_lap_s))
@@ -376,8 +380,22 @@ def test_offs_in_training_are_counted_by_the_time_since_the_last_word(tmp_path: 
     assert rows[0][:4] == ["group", "offs", "over the outside edge", "over the inside edge"]
     assert next(r for r in rows if r[0] == "told") == ["told", "3", "2", "1", "0.80", "2"]
     assert next(r for r in rows if r[0] == "none") == ["none", "0", "0", "0", "n/a", "0"]
+    # how long: the told subjects' two offs of this log and one excursion of 12 s, 30 m out
+    from study.analysis.report import _off_long_rows
+
+    for k in range(trials.subject.size):
+        trials.off_duration_s[k] = trials.off_far_m[k] = np.zeros(0)
+    trials.off_duration_s[mine[0]], trials.off_far_m[mine[0]] = at["duration"], at["far"]
+    trials.off_duration_s[mine[1]], trials.off_far_m[mine[1]] = np.array([12.0]), np.array([30.0])
+    rows = _off_long_rows(cfg, trials)
+    assert rows[0][:3] == ["group", "offs", "time off the road, s"]
+    assert next(r for r in rows if r[0] == "told") == ["told", "3", "13.2", "0.7", "12.0", "1",
+                                                        "91%", "30.0"]
+    assert next(r for r in rows if r[0] == "none") == ["none", "0", "0.0", "n/a", "n/a", "0",
+                                                        "n/a", "n/a"]
     md, _ = write_report(cfg, trials, tmp_path / "report", software_version(), corners=corners,
                          line=line)
+    assert "Offs in training: how long off the road" in md.read_text()
     assert "Offs in training by corner" in md.read_text()
     assert "Offs in training: which edge, how fast" in md.read_text()
     md, _ = write_report(cfg, trials, tmp_path / "plain", software_version())
