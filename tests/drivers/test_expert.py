@@ -47,6 +47,18 @@ def test_compiled_solver_is_cached(setup, tmp_path, monkeypatch) -> None:
     assert list(work.iterdir()) == []  # nothing of the compiler's in the user's folder
 
 
+def test_a_compiler_that_refuses_the_processor_flags_builds_portably(setup, tmp_path,
+                                                                      monkeypatch) -> None:
+    import drivers.expert as expert
+
+    track, params, line = setup
+    monkeypatch.setenv("TRACKCOACH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(expert, "JIT_FLAGS", ("-fno-such-option-for-trackcoach",))
+    # gcc refuses an option it does not know: both solvers built with the portable flags
+    ExpertDriver(track, line, params, ExpertSettings(horizon_steps=3))
+    assert len(list(cache_dir().glob("expert_nmpc_*.casadi"))) == 2
+
+
 def test_drive_with_the_expert_attaches_its_line(setup, tmp_path) -> None:
     import subprocess
     import sys
