@@ -51,11 +51,12 @@ PREDICT_LOOKUP_M = 0.05  # spacing of ``predicted``'s curvature and road-profile
 APPLIED_KEPT = 20  # plans whose controls ``predicted`` can replay
 FORMULATION = 5  # bump when the NMPC's problem changes: compiled solvers in the cache rebuild
 # the compiled solver's functions are built for the processor they run on: its vector and fused
-# multiply-add instructions took the solver's Hessian from 0.42 to 0.29 ms a solve (of 1.15) on
-# an AMD EPYC; a compiler that refuses the flags builds with PORTABLE_FLAGS
+# multiply-add instructions took the Hessian's evaluations from 0.42 to 0.29 ms a solve on an
+# AMD EPYC (FATROP's own timings over a replay of a student's solves; -O3 alone changed
+# nothing); a compiler that refuses the flags builds with PORTABLE_FLAGS
 JIT_FLAGS = ("-O2", "-march=native")
-COLD_BARRIER = 0.1  # FATROP's own first barrier parameter, for a plan from scratch
 PORTABLE_FLAGS = ("-O1",)
+COLD_BARRIER = 0.1  # FATROP's own first barrier parameter, for a plan from scratch
 
 
 def _split(fx_kn):
@@ -484,7 +485,7 @@ class ExpertDriver(Driver):
         solve = self._solve_cold if self._x_guess is None else self._solve
         try:
             xs, us = solve(x0, self._u_prev, kap, road, ref, lo, hi,
-                                 np.vstack([xg, u_rows]), np.vstack([ug, np.zeros((1, n))]))
+                           np.vstack([xg, u_rows]), np.vstack([ug, np.zeros((1, n))]))
             xs, us = np.asarray(xs), np.asarray(us)[:NC]  # the slacks are the solver's own
             ok = np.all(np.isfinite(us)) and np.all(np.isfinite(xs))
         except RuntimeError:
