@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from study.analysis.outcomes import LABELS, OUTCOMES, Trials
-from study.analysis.statistics import (POWER_CAP, Ordering, Slope, compare, effect_slope,
-                                      mean_interval, paired_compare, rank_correlation)
+from study.analysis.statistics import (POWER_CAP, Ordering, PairedComparison, Slope, compare,
+                                      effect_slope, mean_interval, paired_compare,
+                                      rank_correlation)
 from study.experiment.protocol import COACHED_PHASE, PHASES, StudyConfig
 from tracks.corners import Corners
 from tracks.racing_line import RacingLine
@@ -284,6 +285,46 @@ def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
     return out
 
 
+def per_trial(cfg: StudyConfig, trials: Trials, group: str
+              ) -> list[tuple[int, PairedComparison, float]]:
+    """``group`` against its control trial by trial over the coached and retention phases:
+    (trial number from 1, the paired comparison of the normalised lap time, the median of the
+    subjects' differences)."""
+    g = next(x for x in cfg.groups if x.name == group)
+    mine, control = _paired_rows(cfg, trials, group), _paired_rows(cfg, trials, cfg.control_of(g))
+    out = []
+    for lap in np.flatnonzero(trials.phase != PHASES[0]):
+        a, b = _pick(trials.lap_time[:, lap], mine), _pick(trials.lap_time[:, lap], control)
+        both = np.isfinite(a) & np.isfinite(b)
+        out.append((int(lap) + 1, paired_compare(a, b, seed=cfg.seed * 1000 + int(lap)),
+                    float(np.median(a[both] - b[both])) if both.any() else math.nan))
+    return out
+
+
+def _per_trial_blocks(cfg: StudyConfig, trials: Trials) -> list[Block]:
+    laps = np.flatnonzero(trials.phase != PHASES[0])
+    if laps.size == 0:
+        return []
+    rows = [["condition", "against", "statistic",
+             *(f"trial {k + 1} ({trials.phase[k]})" for k in laps)]]
+    for g in cfg.groups:
+        if g.name == cfg.control:
+            continue
+        each = per_trial(cfg, trials, g.name)
+        rows.append([g.name, cfg.control_of(g), "mean [95% CI]",
+                     *(f"{_num(c.difference)} [{_num(c.ci_low)}, {_num(c.ci_high)}]"
+                       for _, c, _ in each)])
+        rows.append([g.name, cfg.control_of(g), "median", *(_num(m) for _, _, m in each)])
+    return [Block("h2", "Within subjects, trial by trial: normalised lap time"),
+            Block("table", rows),
+            Block("p", "Per trial of the coached and retention phases, the subjects' paired "
+                       "differences (condition minus control): their mean with its bootstrap "
+                       "95% interval over subjects, and their median. A lap with a long "
+                       "excursion off the road moves one subject's difference by several "
+                       "percent, and with it the mean of a few subjects; the median shows the "
+                       "typical subject. The comparisons above are of the means.")]
+
+
 def _paired_tables(cfg: StudyConfig, trials: Trials, results: dict) -> list[Block]:
     out = []
     for outcome in OUTCOMES:
@@ -300,6 +341,7 @@ def _paired_tables(cfg: StudyConfig, trials: Trials, results: dict) -> list[Bloc
                              f"[{_num(c.ci_low)}, {_num(c.ci_high)}]", _num(c.cohen_dz, 2),
                              _p(c.sign_flip_p)])
         out.append(Block("table", rows))
+    out += _per_trial_blocks(cfg, trials)
     out.append(Block("h2", "The training effect against skill"))
     rows = [["condition", "subjects", "slope per s of practice lap time", "95% CI"]]
     for name, sl in slopes(cfg, trials).items():

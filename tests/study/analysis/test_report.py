@@ -227,6 +227,20 @@ def test_a_paired_study_compares_each_subject_with_itself(tmp_path: Path) -> Non
     # 0.5% a number, about 1 s a number (the practice laps' noise moves each pace 0.3 s)
     assert slope.slope == pytest.approx(-0.005, rel=0.15)
     assert abs(slopes(cfg, trials)["reversed"].slope) < 0.01 * abs(slope.slope)  # alike
+    # trial by trial: every training trial the told subjects' -(1% + 0.5% x number) (mean over
+    # the numbers 0 to 7: -2.75%, the median of the middle two the same), the retention trials
+    # nothing
+    from study.analysis.report import per_trial
+
+    each = per_trial(cfg, trials, "told")
+    assert [k for k, _, _ in each] == list(range(3, 11))  # after the 2 practice trials
+    for k, c, median in each:
+        if k <= 8:
+            assert c.difference == pytest.approx(-0.0275, rel=3e-3) and c.ci_high < 0
+            assert median == pytest.approx(-0.0275, rel=1e-2)  # its noise: within 0.3%
+        else:
+            assert c.difference == 0.0 and median == 0.0
+    assert "trial by trial" in text
 
 
 ACCURACIES = PAIRED.split("[[groups]]")[0] + "".join(
