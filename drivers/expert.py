@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import functools
 import hashlib
 import os
 import platform
@@ -57,10 +58,6 @@ FORMULATION = 5  # bump when the NMPC's problem changes: compiled solvers in the
 JIT_FLAGS = ("-O2", "-march=native")
 PORTABLE_FLAGS = ("-O1",)
 COLD_BARRIER = 0.1  # FATROP's own first barrier parameter, for a plan from scratch
-# the compiled solvers this process has loaded, by cache entry: every session of a worker builds
-# its students' planner again, and loading the two solvers took 0.3 s of a two-lap session's
-# 12 core-s (the drivers share a solver as a batch's clones do)
-_LOADED: dict[str, ca.Function] = {}
 
 
 def _split(fx_kn):
@@ -525,6 +522,15 @@ def _cache_key(params: VehicleParams, vehicle: OcpVehicle, settings: ExpertSetti
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
+@functools.cache
+def _load(path: str) -> ca.Function:
+    """A cache entry's solver, loaded once a process: every session of a worker builds its
+    students' planner again, and loading the two solvers took 0.3 s of a two-lap session's 12
+    core-s (the drivers share a solver as a batch's clones do; a failed load is not kept)."""
+    return ca.Function.load(path)
+
+
+@functools.cache
 def _processor() -> str:
     """The processor the compiled solver is built for (``JIT_FLAGS`` target it): a cache shared
     by machines of other processors must not hand one of them another's library."""
@@ -554,12 +560,9 @@ def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: Expe
     loading only reads, so processes starting side by side can share one entry.
     """
     path = cache_dir() / f"expert_nmpc_{key}.casadi"
-    if settings.compiled and str(path) in _LOADED and path.exists():
-        return _LOADED[str(path)]
     if settings.compiled and path.exists():
         try:
-            solve = _LOADED[str(path)] = ca.Function.load(str(path))
-            return solve
+            return _load(str(path))
         except RuntimeError:
             path.unlink(missing_ok=True)  # a damaged entry or a library gone: build afresh
     options = {"expand": True, "structure_detection": "auto", "debug": False,
@@ -597,5 +600,4 @@ def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: Expe
             leftover.unlink(missing_ok=True)
         with atomic_output(path) as tmp:  # never a half-written cache entry
             solve.save(str(tmp))
-        _LOADED[str(path)] = solve
     return solve

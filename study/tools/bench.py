@@ -294,8 +294,9 @@ def bench_students(students: int = 2, laps: int = 2, seed: int = 0) -> str:
         f"setup      {setup_s:.1f} s wall (imports, world, planner compiled or loaded; once a "
         f"worker)",
         f"driven     {cpu_s:.1f} core-s ({wall_s:.1f} s wall)",
-        f"solves     {solve_ms.size} NMPC solves, mean {solve_ms.mean() if solve_ms.size else 0:.2f} "
-        f"ms: {solves_s:.1f} s wall, {100 * solves_s / max(wall_s, 1e-9):.0f}% of the drive",
+        f"solves     {solve_ms.size} NMPC solves, mean "
+        f"{solve_ms.mean() if solve_ms.size else 0:.2f} ms: {solves_s:.1f} s wall, "
+        f"{100 * solves_s / max(wall_s, 1e-9):.0f}% of the drive",
         f"per lap    {per_lap:.2f} core-s per student lap (budget {BUDGET_STUDENT_LAP_CORE_S:g}); "
         f"{'within budget' if ok else 'OVER BUDGET'}",
     ])
