@@ -14,13 +14,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
+import numpy as np
+
 from sim.driver import Driver
 from sim.logs.schema import INSTRUCTION_CATEGORIES, INSTRUCTION_SOURCES
 
 if TYPE_CHECKING:
-    import numpy as np
-
     from sim.driver import Observation
+
+# No teacher speaks to a car that slides this much (its sideslip, the lateral over the forward
+# speed; a road car's sideslip at its cornering limit is a few degrees, this is about 8.5): a word
+# takes the central stage of attention whatever it says (``drivers.human.ATTENTION_DELAY_S``), and
+# a driver catching a slide needs every glance. In the mechanism_oracle sessions at d48b5c6 (its
+# 16 subjects under the oracle, driven in-process by a scratch script that kept every word, over
+# the training laps), 6 of the 21 words heard in a slide were followed by a spin (sideslip over
+# 0.3 rad above 10 m/s) within 3 s, 18 of 784 heard on the brake, 3 of 2462 others; with the
+# attention cost removed (its 8 even-numbered subjects), none of the 7 heard in a slide. Silent
+# on the brake too (tried the same way), a teacher never says "brake later" (the oracle's
+# "accelerate" to a student braking early), and its students spun no less often in all: 20
+# spins, against 22 under the oracle as it was and 19 with this rule (11 uncoached). Every
+# teacher keeps the rule, the controls as the oracle, so that no arm is spared a cost another
+# pays.
+SLIDING_RAD = 0.15
 
 CATEGORIES: tuple[str, ...] = INSTRUCTION_CATEGORIES
 INDEX: dict[str, int] = {name: i for i, name in enumerate(CATEGORIES)}
@@ -29,6 +44,12 @@ SOURCES: tuple[str, ...] = INSTRUCTION_SOURCES
 
 class InstructionError(ValueError):
     """An instruction outside the vocabulary."""
+
+
+def sliding(vx_mps, vy_mps) -> np.ndarray:
+    """Which cars slide (``SLIDING_RAD``), from their forward and lateral speeds (arrays)."""
+    vx, vy = np.asarray(vx_mps, dtype=float), np.asarray(vy_mps, dtype=float)
+    return np.abs(vy) >= SLIDING_RAD * np.maximum(np.abs(vx), 1.0)
 
 
 def category_index(category: str) -> int:

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from coach.features import HISTORY_STEPS, RATE_HZ, history_features, line_errors, local_map
-from coach.instructions import CATEGORIES, Instruction, Teacher
+from coach.instructions import CATEGORIES, Instruction, Teacher, sliding
 from coach.checkpoint import Checkpoint, load_checkpoint
 
 if TYPE_CHECKING:
@@ -116,4 +116,6 @@ class ModelTeacher(Teacher):
                                     b[2][:, -1])
         self.last_window = (t, history, polylines)  # what the coach saw (for review and tests)
         probs = self.coach.probabilities(history, polylines, mask)
-        return self.coach.choose(probs, t)
+        # no word to a car that slides, as from no teacher (``coach.instructions.SLIDING_RAD``)
+        steady = np.flatnonzero(~sliding(st.vx, st.vy))
+        return self.coach.choose(probs[steady], t, steady)

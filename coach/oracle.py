@@ -25,7 +25,9 @@ error, as the paper's semi-synthetic teachers weigh the skill vector against the
 0 speaks about what just happened, 1 about what the student usually does wrong (where it applies
 now). The most urgent category is spoken when its weighted score clears a bar that the teacher
 moves to speak about once every ``interval_s`` on average (lowered while silent, raised after
-speaking), and never within ``min_gap_s`` of its last instruction.
+speaking), and never within ``min_gap_s`` of its last instruction. It says nothing to a car far
+off the line or crawling (off the road, recovering), nor to one that slides
+(``coach.instructions.SLIDING_RAD``: its driver is catching it, and a word then costs the most).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coach.instructions import CATEGORIES, INDEX, Instruction, Teacher
+from coach.instructions import CATEGORIES, INDEX, Instruction, Teacher, sliding
 from tracks.corners import Corners, line_corners
 
 if TYPE_CHECKING:
@@ -221,12 +223,14 @@ class OracleTeacher(Teacher):
         """One simulation sample of every car with the pedals applied at it (the ``Teacher``
         contract)."""
         st, pos = obs.state, obs.position
-        return self.observe(float(st.t[0]), pos.s, pos.n, st.vx, st.yaw_rate, throttle, brake)
+        return self.observe(float(st.t[0]), pos.s, pos.n, st.vx, st.yaw_rate, throttle, brake,
+                            st.vy)
 
-    def observe(self, t_s: float, s_m, n_m, vx_mps, yaw_rate_radps, throttle, brake
-                ) -> list[Instruction]:
-        """One sample of every car (arrays over cars; s is the lap station); returns the
-        instructions spoken at this sample (at most one per car)."""
+    def observe(self, t_s: float, s_m, n_m, vx_mps, yaw_rate_radps, throttle, brake,
+                vy_mps=None) -> list[Instruction]:
+        """One sample of every car (arrays over cars; s is the lap station; ``vy_mps`` their
+        lateral speeds, None: none slides); returns the instructions spoken at this sample (at
+        most one per car)."""
         sample = np.vstack([np.mod(np.asarray(s_m, dtype=float), self.length_m), n_m, vx_mps,
                             yaw_rate_radps, throttle, brake]).astype(float)
         if sample.shape[1] != self.n:
@@ -255,6 +259,8 @@ class OracleTeacher(Teacher):
         latest = self._samples[-1][1]
         off_line = np.abs(latest[1] - self._at(self._n_line, latest[0])) > self.cfg.silent_offset_m
         lost = off_line | (latest[2] < self.cfg.silent_speed_mps)
+        if vy_mps is not None:  # nor does a car that slides (``coach.instructions.SLIDING_RAD``)
+            lost = lost | sliding(vx_mps, vy_mps)
         ready = (t_s - self._last_spoken >= self.cfg.min_gap_s - 1e-9) & (score > self._bar) & \
             ~lost
         out = []

@@ -52,7 +52,7 @@ import dataclasses
 import numpy as np
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
-from coach.instructions import Instruction, Student, category_index
+from coach.instructions import Instruction, Student, category_index, sliding
 from drivers.corner_weights import (EXIT_AFTER_APEX_M, LANE_CHANGE_S, ease, lane_change_weight,
                                     lateral_weights, turn_in_weight)
 from drivers.expert import ExpertDriver, ExpertSettings
@@ -90,10 +90,6 @@ KEY_ROOM_M = 10.0
 CURVATURE_SMOOTH_M = 10.0  # a line's curvature is judged over this length
 GRIP_FLOOR = 0.5
 RECOVERING_M = 1.5  # this far off its own line, a student is getting back to it, not placing it
-# a car sliding this much (its sideslip, the lateral over the forward speed) is out of its
-# driver's hands: where a wheel of it goes over the edge then says nothing about the line it meant
-# (a road car's sideslip at its cornering limit is a few degrees; this is about 8.5)
-SLIDING_RAD = 0.15
 # each word heard costs attention, whatever it says: the psychological refractory period
 # measured in simulated driving (Levy, Pashler and Boer, Psychological Science 17(3), 2006),
 # brake reactions 174 ms slower with a concurrent auditory task at the same moment than 350 ms
@@ -688,7 +684,9 @@ class HumanDriver(Student):
         the first in each part of each corner of the lap, by its side (``Perception.edge_side``).
         A car rejoining from the grass crosses an edge too, but that says where it went off, which
         its off already told it, not where its line runs close."""
-        gripping = np.abs(vy_mps) < SLIDING_RAD * np.maximum(np.abs(vx_mps), 1.0)
+        # a sliding car (``coach.instructions.SLIDING_RAD``) is out of its driver's hands: where
+        # a wheel of it goes over the edge then says nothing about the line it meant
+        gripping = ~sliding(vx_mps, vy_mps)
         edge = (wheels_off >= 1) & (self._wheels_off_before == 0) & gripping
         self._wheels_off_before = np.asarray(wheels_off).copy()
         # how far over it went, seen while the car still grips (its whole side over is an off)

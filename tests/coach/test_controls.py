@@ -121,8 +121,9 @@ def test_the_oracle_at_an_accuracy_keeps_that_share_and_replaces_the_rest_evenly
     assert {i.source for i in said} == {"oracle"}
 
 
-def _obs(t, cars, wheels_off=None, vx=25.0):
-    return SimpleNamespace(state=SimpleNamespace(t=np.full(cars, t), vx=np.full(cars, vx)),
+def _obs(t, cars, wheels_off=None, vx=25.0, vy=None):
+    return SimpleNamespace(state=SimpleNamespace(t=np.full(cars, t), vx=np.full(cars, vx),
+                                                 vy=np.zeros(cars) if vy is None else vy),
                            position=SimpleNamespace(wheels_off=np.zeros(cars, int)
                                                     if wheels_off is None else wheels_off))
 
@@ -160,6 +161,14 @@ def test_the_placebo_at_random_times_says_nothing_to_a_car_off_the_road() -> Non
     teacher = RandomPlacebo(2, seed=0)
     for step in range(int(200.0 / DT)):
         teacher.watch(_obs(step * DT, 2, wheels_off=np.array([0, 3])), None, None)
+    assert {i.car for i in teacher.spoken} == {0}
+
+
+def test_the_placebo_at_random_times_says_nothing_to_a_car_that_slides() -> None:
+    # car 1 slides at 0.2 rad (5 m/s sideways at 25 m/s), car 0 at 0.1 rad: the one still grips
+    teacher = RandomPlacebo(2, seed=0)
+    for step in range(int(200.0 / DT)):
+        teacher.watch(_obs(step * DT, 2, vy=np.array([2.5, 5.0])), None, None)
     assert {i.car for i in teacher.spoken} == {0}
 
 

@@ -3,6 +3,8 @@ loop equal those cut from the session's own log at the same time."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from coach.features import HISTORY_FEATURES
@@ -58,3 +60,39 @@ def test_the_online_window_is_the_logged_one(tmp_path) -> None:
         np.testing.assert_allclose(p[0], windows.map[i], atol=1e-6)
         compared += 1
     assert compared >= 3
+
+
+
+class _Heard(Driver):
+    """A path follower with the coach watching it, seen sliding (its lateral speed a fifth of
+    its forward) where ``sliding``; keeps what the coach said."""
+
+    def __init__(self, follower, teacher, sliding: bool) -> None:
+        self.follower, self.teacher, self.sliding, self.name = follower, teacher, sliding, \
+            "path_follower"
+        self.said = []
+
+    def act(self, obs):
+        u = self.follower.act(obs)
+        if self.sliding:
+            obs = type(obs)(dataclasses.replace(obs.state, vy=0.2 * np.abs(obs.state.vx)),
+                            obs.position)
+        self.said += self.teacher.watch(obs, u.throttle, u.brake)
+        return u
+
+
+def test_the_model_says_nothing_to_a_car_that_slides() -> None:
+    track, params = load_track("thunderhill_west"), load_vehicle()
+    line = read_raceline_csv(shipped_path(track.name, params.name))
+    k = len(HISTORY_FEATURES)
+    norm = Normaliser(np.zeros(k), np.ones(k), np.zeros(4), np.ones(4), 50.0, 30.0, 10.0)
+    said = {}
+    for sliding in (False, True):
+        # a threshold of 0: it speaks whenever its minimum interval allows
+        teacher = ModelTeacher(Coach(Checkpoint(CoachNet(ModelConfig()).eval(), norm, 0.5, {}),
+                                     n_cars=1, threshold=0.0), track, line)
+        driver = _Heard(PathFollower(track, speed_mps=30.0, lateral_g=0.6,
+                                     wheelbase_m=params.chassis.wheelbase_m), teacher, sliding)
+        drive(build_world(track, params), driver, 10.0)
+        said[sliding] = len(driver.said)
+    assert said[False] >= 1 and said[True] == 0

@@ -20,11 +20,12 @@ def line():
 
 
 def _drive(line, seconds, offset=lambda s, t: 0.0 * s, faster=lambda s, t: 0.0 * s,
-           cars=1, settings=OracleSettings(), braking=lambda accel: accel < -3.0):
+           cars=1, settings=OracleSettings(), braking=lambda accel: accel < -3.0,
+           sideslip_rad=None):
     """A synthetic student per car: the racing line's path and speed, plus an offset (m, left
     positive) and a speed error (m/s) as functions of station and time, on the brake where
-    ``braking`` of the line's acceleration says (where the line brakes hard); returns the
-    teacher."""
+    ``braking`` of the line's acceleration says (where the line brakes hard), sliding at
+    ``sideslip_rad`` (per car; None: no lateral speed given); returns the teacher."""
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
     teacher = OracleTeacher(line, length, cars, settings)
     teacher.trace = []  # (t, stations) of the drive, for where an instruction was spoken
@@ -38,7 +39,8 @@ def _drive(line, seconds, offset=lambda s, t: 0.0 * s, faster=lambda s, t: 0.0 *
         accel = np.interp(s, line.s_m, line.ax_mps2, period=length)
         throttle = np.where(accel > 0.5, 1.0, 0.2)
         brake = np.where(braking(accel), 0.6, 0.0)
-        teacher.observe(t, s, n, v, r, throttle, brake)
+        vy = None if sideslip_rad is None else v * np.tan(sideslip_rad)
+        teacher.observe(t, s, n, v, r, throttle, brake, vy)
         teacher.trace.append((t, s.copy()))
         s = np.mod(s + v * DT, length)
     return teacher
@@ -281,6 +283,13 @@ def test_a_car_off_the_road_or_crawling_hears_nothing(line) -> None:
     assert {i.car for i in far.spoken} == {1}
     slow = _drive(line, 60.0, offset=lambda s, t: -2.0 + 0.0 * s, faster=lambda s, t: -40.0 + 0 * s)
     assert slow.spoken == []  # at 3 m/s, a car recovering from an off
+
+
+def test_a_car_that_slides_hears_nothing(line) -> None:
+    # both right of the line; car 1 slides at 0.2 rad, car 0 at 0.1 (a car at its limit)
+    said = _drive(line, 60.0, offset=lambda s, t: -2.0 + 0.0 * s, cars=2,
+                  sideslip_rad=np.array([0.1, 0.2]))
+    assert {i.car for i in said.spoken} == {0}
 
 
 def test_off_the_brake_where_the_line_brakes_is_braking_late_only_if_not_slower(line) -> None:
