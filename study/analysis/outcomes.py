@@ -19,7 +19,8 @@ import numpy as np
 
 from sim.logs.columns import read_numeric
 from sim.logs.reader import read_log
-from sim.logs.schema import TOPIC_INSTRUCTION, TOPIC_LAP, TOPIC_STATE, LogFileError
+from coach.instructions import sliding
+from sim.logs.schema import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_LAP, TOPIC_STATE, LogFileError
 from study.experiment.protocol import PHASES, StudyConfig, StudyError
 
 OUTCOMES = ("lap_time", "out_of_bounds")
@@ -27,6 +28,14 @@ LABELS = {"lap_time": "normalised lap time (own practice mean = 1)",
           "out_of_bounds": "time out of bounds, points over own practice mean"}
 OFF_WHEELS = 2  # an off: this many wheels off the road
 OFF_APART_S = 1.0  # a new off begins after at least this long with fewer wheels off
+# a spin: the car's sideslip (its lateral over its forward speed) over this, faster than
+# SPIN_MIN_MPS (a car at its cornering limit slides a few degrees; this is about 17); a new
+# spin only SPIN_APART_S after the last sample of the one before
+SPIN_RAD = 0.3
+SPIN_MIN_MPS = 10.0
+SPIN_APART_S = 5.0
+BRAKING = 0.05  # a brake pedal above this is a foot on the brake (the oracle's off-the-brake)
+WORD_STATES = ("sliding", "braking", "neither")  # a student's state as it heard a word
 
 
 @dataclass
@@ -61,6 +70,11 @@ class Trials:
         ends in a lap's last samples of training counts its training time only).
       off_far_m: [S] per row, the farthest from the centre line the car went in each of those
         offs (|lateral offset|), m.
+      spins: [S] per row, the onsets of its spins in training (``SPIN_RAD``), s.
+      word_state: [S] per row, for each word it heard in training (as ``word_s``), the index in
+        ``WORD_STATES`` of what it was doing at the sample it heard it: its car sliding
+        (``coach.instructions.SLIDING_RAD``), else its foot on the brake (``BRAKING``), else
+        neither.
     """
 
     subject: np.ndarray
@@ -82,6 +96,8 @@ class Trials:
     off_speed_mps: list[np.ndarray] | None = None
     off_duration_s: list[np.ndarray] | None = None
     off_far_m: list[np.ndarray] | None = None
+    spins: list[np.ndarray] | None = None
+    word_state: list[np.ndarray] | None = None
 
     def phase_means(self, outcome: str, phase: str) -> np.ndarray:
         """[S] each subject's mean of ``outcome`` over the phase's laps it drove."""
@@ -163,7 +179,8 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         training_s=np.array([r[9] for r in rows]), word_s=[r[10] for r in rows],
         off_s_m=[r[11]["s"] for r in rows], off_n_m=[r[11]["n"] for r in rows],
         off_speed_mps=[r[11]["speed"] for r in rows],
-        off_duration_s=[r[11]["duration"] for r in rows], off_far_m=[r[11]["far"] for r in rows])
+        off_duration_s=[r[11]["duration"] for r in rows], off_far_m=[r[11]["far"] for r in rows],
+        spins=[r[11]["spins"] for r in rows], word_state=[r[11]["word_state"] for r in rows])
 
 
 OFF_AT = ("s", "n", "speed")  # what ``_offs`` keeps of the car at each off's onset
@@ -175,15 +192,19 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
     none), its time in training (s), the onsets of the words heard in training (s) and the car
     at each off's onset (``OFF_AT``: station and lateral offset, m, speed, m/s) with the off's
     time off the road and how far from the centre line it went (``duration``, s; ``far``, m),
-    given the onsets of every word it heard, ``words`` (s, in order; read with its laps)."""
+    its spins in training (``spins``, their onsets, s) and the state it heard each word of
+    training in (``word_state``, indices in ``WORD_STATES``), given the onsets of every word it
+    heard, ``words`` (s, in order; read with its laps)."""
     try:
-        state = read_numeric(path, {TOPIC_STATE: ("t", "wheels_off", "lap") + OFF_AT}
-                             ).get(TOPIC_STATE)
+        topics = read_numeric(path, {TOPIC_STATE: ("t", "wheels_off", "lap", "vx", "vy")
+                                     + OFF_AT, TOPIC_CONTROLS: ("t", "brake")})
     except LogFileError as exc:
         raise StudyError(str(exc)) from None
+    state = topics.get(TOPIC_STATE)
     if state is None or state["t"].size < 2:
-        return np.zeros(0), 0.0, np.zeros(0), {name: np.zeros(0)
-                                               for name in OFF_AT + ("duration", "far")}
+        return np.zeros(0), 0.0, np.zeros(0), {
+            **{name: np.zeros(0) for name in OFF_AT + ("duration", "far", "spins")},
+            "word_state": np.zeros(0, dtype=int)}
     t, lap = state["t"], state["lap"].astype(int)
     phases = np.array(cfg.phase_of_lap() + [""], dtype=object)
     training = phases[np.clip(lap, 0, len(phases) - 1)] == "training"
@@ -208,7 +229,23 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
     far = np.zeros(onset.size)
     np.maximum.at(far, mine, np.abs(state["n"][away]))
     at["far"] = far
-    return since, float(dt[training].sum()), words[training[heard]], at
+    # spins: sideslip over SPIN_RAD at speed, a new one SPIN_APART_S after the last
+    spun = (np.abs(state["vy"]) > SPIN_RAD * np.maximum(np.abs(state["vx"]), 1.0)) & \
+        (state["speed"] > SPIN_MIN_MPS)
+    was_spun = np.maximum.accumulate(np.concatenate([[-np.inf],
+                                                     np.where(spun, t, -np.inf)[:-1]]))
+    at["spins"] = t[spun & training & (t - was_spun >= SPIN_APART_S)]
+    # what it was doing as it heard each word of training: the sample at or before the word
+    said = words[training[heard]]
+    i = (np.searchsorted(t, said, side="right") - 1).clip(0, t.size - 1)
+    controls = topics.get(TOPIC_CONTROLS)
+    braking = np.zeros(said.size, dtype=bool)
+    if controls is not None and controls["t"].size:
+        j = (np.searchsorted(controls["t"], said, side="right") - 1).clip(0)
+        braking = controls["brake"][j] > BRAKING
+    at["word_state"] = np.where(sliding(state["vx"][i], state["vy"][i]), 0,
+                                np.where(braking, 1, 2))
+    return since, float(dt[training].sum()), said, at
 
 
 def _row_mean(values: np.ndarray) -> np.ndarray:

@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from study.analysis.outcomes import LABELS, OUTCOMES, Trials
+from coach.instructions import SLIDING_RAD
+from study.analysis.outcomes import (LABELS, OUTCOMES, SPIN_APART_S, SPIN_MIN_MPS, SPIN_RAD,
+                                     WORD_STATES, Trials)
 from study.analysis.statistics import (POWER_CAP, Ordering, PairedComparison, Slope, compare,
                                       effect_slope, mean_interval, paired_compare,
                                       rank_correlation)
@@ -273,6 +275,19 @@ def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
                            "and the farthest from the centre line a car went: a few long "
                            "excursions onto the grass can make up most of a group's time out of "
                            "bounds.")]
+    if trials.spins is not None:
+        out += [Block("h2", "Spins in training and the words before them"),
+                Block("table", _spin_rows(cfg, trials)),
+                Block("p", "Per group, over its subjects' training laps: the spins (the car's "
+                           f"sideslip over {SPIN_RAD:g} rad faster than {SPIN_MIN_MPS:g} m/s, a "
+                           f"new one {SPIN_APART_S:g} s after the last), and the words its "
+                           "students heard by what they were doing as they heard them: the car "
+                           "sliding (sideslip over the teachers' "
+                           f"{SLIDING_RAD:g} rad, to which no teacher speaks), else a foot on "
+                           "the brake, else neither; in brackets, how many of those words a "
+                           f"spin followed within {SPIN_AFTER_S:g} s. A word takes a moment's "
+                           "attention whatever it says: where it falls says what it can "
+                           "cost.")]
     out += [Block("h2", "Laps not finished"), Block("table", _missing_rows(cfg, trials)),
             Block("p", "Per group: the laps its subjects did not finish in the simulation, the "
                        "runs the simulation declared diverged (the car left it: every lap from "
@@ -438,6 +453,32 @@ def _off_corner_rows(cfg: StudyConfig, trials: Trials, corners: Corners
         s = _pooled(trials, "off_s_m", mine)
         counts = np.bincount(corners.section(s), minlength=corners.count)
         rows.append([g.name, *(str(int(c)) for c in counts)])
+    return rows
+
+
+SPIN_AFTER_S = 3.0  # a spin this soon after a word is counted after it
+
+
+def _spin_rows(cfg: StudyConfig, trials: Trials) -> list[list[str]]:
+    rows = [["group", "spins", "spins per subject",
+             *(f"words heard {name} (a spin within {SPIN_AFTER_S:g} s)"
+               for name in WORD_STATES)]]
+    for g in cfg.groups:
+        mine = np.flatnonzero(trials.group == g.name)
+        spins = sum(trials.spins[k].size for k in mine)
+        heard = np.zeros(len(WORD_STATES), dtype=int)
+        followed = np.zeros(len(WORD_STATES), dtype=int)
+        for k in mine:
+            words, state, spun = trials.word_s[k], trials.word_state[k], trials.spins[k]
+            # the first spin at or after each word, within SPIN_AFTER_S of it
+            soon = np.zeros(words.size, dtype=bool)
+            if spun.size:
+                nxt = np.minimum(np.searchsorted(spun, words, side="left"), spun.size - 1)
+                soon = (spun[nxt] >= words) & (spun[nxt] - words <= SPIN_AFTER_S)
+            heard += np.bincount(state, minlength=len(WORD_STATES))
+            followed += np.bincount(state[soon], minlength=len(WORD_STATES))
+        rows.append([g.name, str(spins), _num(spins / max(mine.size, 1), 2),
+                     *(f"{h} ({f})" for h, f in zip(heard, followed))])
     return rows
 
 

@@ -352,6 +352,7 @@ def test_offs_in_training_are_counted_by_the_time_since_the_last_word(tmp_path: 
     assert rows[0][:4] == ["group", "offs", "offs per subject", "0 to 1 s after a word"]
     mine = np.flatnonzero(trials.group == "told")
     trials.offs[mine[0]], trials.word_s[mine[0]] = since, word_s
+    trials.word_state[mine[0]] = at["word_state"]
     trials.training_s[mine] = training_s
     told = next(r for r in _off_rows(cfg, trials) if r[0] == "told")
     assert told[1:7] == ["2", _num_str(2 / mine.size), "1", "1", "0", "0"]
@@ -415,6 +416,69 @@ def test_offs_in_training_are_counted_by_the_time_since_the_last_word(tmp_path: 
     md, _ = write_report(cfg, trials, tmp_path / "plain", software_version())
     assert "Offs in training by corner" not in md.read_text()
     assert "which edge" not in md.read_text()
+
+
+def test_spins_and_the_state_each_word_was_heard_in_are_read_from_the_log(tmp_path: Path
+                                                                         ) -> None:
+    """A spin is a run of samples sliding over SPIN_RAD faster than SPIN_MIN_MPS, a new one
+    only SPIN_APART_S after the last; each training word is filed by what the student was doing
+    as it heard it (sliding, on the brake, neither), and the table counts the words a spin
+    followed within SPIN_AFTER_S."""
+    from sim.logs.schema import REQUIRED_FIELDS, TOPIC_CONTROLS, TOPIC_STATE
+    from study.analysis.outcomes import _offs
+    from study.analysis.report import _spin_rows
+
+    (tmp_path / "twins.toml").write_text(PAIRED)
+    cfg = load_study(tmp_path / "twins.toml")
+    phases = cfg.phase_of_lap()
+    t0 = 10.0 * phases.index("training")
+    t = np.arange(0.0, 10.0 * len(phases), 0.02)
+    vy = np.zeros(t.size)
+    vx = np.full(t.size, 20.0)
+    for start, end, slip in ((t0 + 1.0, t0 + 1.2, 0.2),  # a slide (a word in it), no spin
+                             (t0 + 3.0, t0 + 4.0, 0.5),  # a spin, 2 s after the word braking
+                             (t0 + 6.0, t0 + 6.5, 0.5),  # 2 s after it ended: the same spin
+                             (t0 + 12.0, t0 + 12.5, 0.5),  # a new one, alone
+                             (3.0, 3.5, 0.5)):  # in practice: not counted
+        vy[(t >= start) & (t < end)] = slip * 20.0
+    # a spin at crawling speed is not one
+    slow = (t >= t0 + 30.0) & (t < t0 + 31.0)
+    vx[slow], vy[slow] = 5.0, 4.0
+    brake = np.where((t >= t0 + 0.9) & (t < t0 + 1.5), 0.3, 0.0)  # braking in the slide too
+    brake[(t >= t0 + 2.9) & (t < t0 + 3.1)] = 0.3
+    # heard: in practice; in the slide; braking after it; braking; and twice neither
+    words = np.array([2.0, t0 + 1.1, t0 + 1.4, t0 + 2.95, t0 + 8.0, t0 + 29.5])
+    state = {name: np.zeros(t.size) for name in REQUIRED_FIELDS[TOPIC_STATE]}
+    state.update(t=t, lap=(t // 10.0), vx=vx, vy=vy, speed=np.hypot(vx, vy))
+    controls = {name: np.zeros(t.size) for name in REQUIRED_FIELDS[TOPIC_CONTROLS]}
+    controls.update(t=t, brake=brake)
+    path = tmp_path / "one.mcap"
+    meta = {"track": "thunderhill_west", "vehicle": "lc500", "driver": "human", "coach": "oracle",
+            "seed": "0", "software_version": "test"}
+    stamps = np.round(t * 1e9).astype(np.int64)
+    with LogWriter(path, meta) as log:
+        log.write_many(TOPIC_STATE, stamps, state)
+        log.write_many(TOPIC_CONTROLS, stamps, controls)
+    _, _, word_s, at = _offs(path, cfg, words)
+    np.testing.assert_allclose(at["spins"], [t0 + 3.0, t0 + 12.0], atol=1e-6)
+    np.testing.assert_allclose(word_s, words[1:])
+    # in the slide (braking as well), braking (the slide over), braking, neither, neither
+    assert at["word_state"].tolist() == [0, 1, 1, 2, 2]
+    trials = read_trials(cfg, _write_paired_logs(cfg, tmp_path, _paired_lap_s))
+    mine = np.flatnonzero(trials.group == "told")
+    for k in range(trials.subject.size):
+        trials.spins[k], trials.word_s[k] = np.zeros(0), np.zeros(0)
+        trials.word_state[k] = np.zeros(0, dtype=int)
+    trials.spins[mine[0]], trials.word_s[mine[0]] = at["spins"], word_s
+    trials.word_state[mine[0]] = at["word_state"]
+    rows = _spin_rows(cfg, trials)
+    assert rows[0][:3] == ["group", "spins", "spins per subject"]
+    # the spin at t0 + 3 follows the words at t0 + 1.1 (1.9 s), t0 + 1.4 and t0 + 2.95; the one
+    # at t0 + 12 follows none within 3 s (the word at t0 + 8 is 4 s before it)
+    assert next(r for r in rows if r[0] == "told") == [
+        "told", "2", _num_str(2 / mine.size), "1 (1)", "2 (2)", "2 (0)"]
+    assert next(r for r in rows if r[0] == "none") == ["none", "0", _num_str(0.0), "0 (0)",
+                                                       "0 (0)", "0 (0)"]
 
 
 def _num_str(x: float) -> str:
