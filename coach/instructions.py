@@ -25,16 +25,14 @@ if TYPE_CHECKING:
 # No teacher speaks to a car that slides this much (its sideslip, the lateral over the forward
 # speed; a road car's sideslip at its cornering limit is a few degrees, this is about 8.5): a word
 # takes the central stage of attention whatever it says (``drivers.human.ATTENTION_DELAY_S``), and
-# a driver catching a slide needs every glance. In the mechanism_oracle sessions at d48b5c6 (its
-# 16 subjects under the oracle, driven in-process by a scratch script that kept every word, over
-# the training laps), 6 of the 21 words heard in a slide were followed by a spin (sideslip over
-# 0.3 rad above 10 m/s) within 3 s, 18 of 784 heard on the brake, 3 of 2462 others; with the
-# attention cost removed (its 8 even-numbered subjects), none of the 7 heard in a slide. Silent
-# on the brake too (tried the same way), a teacher never says "brake later" (the oracle's
-# "accelerate" to a student braking early), and its students spun no less often in all: 20
-# spins, against 22 under the oracle as it was and 19 with this rule (11 uncoached). Every
-# teacher keeps the rule, the controls as the oracle, so that no arm is spared a cost another
-# pays.
+# a driver catching a slide needs every glance. `trackcoach study --config mechanism_oracle`
+# driven at d48b5c6, before this rule (its report written at 2ccbc4b, whose table "Spins in
+# training and the words before them" files each word by what its student was doing), has 6 of
+# the oracle's 21 words to a sliding car followed by a spin within 3 s, against 18 of 784 heard
+# on the brake and 3 of 2462 heard neither. Every teacher keeps the rule, the controls as the
+# oracle, so that no arm is spared a cost another pays. (A teacher silent on the brake as well
+# never says "brake later", the oracle's "accelerate" to a student braking early; tried, its
+# students did not spin less in all.)
 SLIDING_RAD = 0.15
 
 CATEGORIES: tuple[str, ...] = INSTRUCTION_CATEGORIES
