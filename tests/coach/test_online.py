@@ -62,7 +62,6 @@ def test_the_online_window_is_the_logged_one(tmp_path) -> None:
     assert compared >= 3
 
 
-
 class _Heard(Driver):
     """A path follower with the coach watching it, seen sliding (its lateral speed a fifth of
     its forward) where ``sliding``; keeps what the coach said."""
