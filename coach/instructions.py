@@ -34,6 +34,11 @@ if TYPE_CHECKING:
 # never says "brake later", the oracle's "accelerate" to a student braking early; tried, its
 # students did not spin less in all.)
 SLIDING_RAD = 0.15
+# A car at its limit: its combined acceleration, what an instructor in the passenger seat feels,
+# at or above the lower end of the LC500's plausible steady-state grip (shared/reference/lc500.md:
+# 0.90 to 1.05 g); its driver's hands are full (``Seat``), and the study report files the words
+# heard there apart (``study.analysis.outcomes.WORD_STATES``).
+AT_LIMIT_MPS2 = 0.90 * 9.81
 
 CATEGORIES: tuple[str, ...] = INSTRUCTION_CATEGORIES
 INDEX: dict[str, int] = {name: i for i, name in enumerate(CATEGORIES)}
@@ -48,6 +53,37 @@ def sliding(vx_mps, vy_mps) -> np.ndarray:
     """Which cars slide (``SLIDING_RAD``), from their forward and lateral speeds (arrays)."""
     vx, vy = np.asarray(vx_mps, dtype=float), np.asarray(vy_mps, dtype=float)
     return np.abs(vy) >= SLIDING_RAD * np.maximum(np.abs(vx), 1.0)
+
+
+def at_limit(accel_mps2) -> np.ndarray:
+    """Which cars are at their limit (``AT_LIMIT_MPS2``), from their combined accelerations."""
+    return np.asarray(accel_mps2, dtype=float) >= AT_LIMIT_MPS2
+
+
+class Seat:
+    """What an instructor in the passenger seat of each car of a batch feels: its combined
+    acceleration, longitudinal from the change of its forward speed since it last felt it (a
+    teacher feels at each of its decisions) and lateral from its speed and yaw rate; and
+    whether its driver's hands are full (``sliding`` or ``at_limit``)."""
+
+    def __init__(self) -> None:
+        self._t_s: float | None = None
+        self._vx: np.ndarray | None = None
+
+    def accel_mps2(self, t_s: float, vx_mps, yaw_rate_radps) -> np.ndarray:
+        """The cars' combined accelerations now (the longitudinal part 0 at the first feel)."""
+        vx = np.asarray(vx_mps, dtype=float)
+        lateral = vx * np.asarray(yaw_rate_radps, dtype=float)
+        longitudinal = np.zeros_like(vx)
+        if self._t_s is not None and t_s > self._t_s + 1e-9:
+            longitudinal = (vx - self._vx) / (t_s - self._t_s)
+        self._t_s, self._vx = float(t_s), vx.copy()
+        return np.hypot(longitudinal, lateral)
+
+    def hands_full(self, t_s: float, vx_mps, vy_mps, yaw_rate_radps) -> np.ndarray:
+        """Which cars slide or are at their limit now (``vy_mps`` None: none slides)."""
+        full = at_limit(self.accel_mps2(t_s, vx_mps, yaw_rate_radps))
+        return full if vy_mps is None else full | sliding(vx_mps, vy_mps)
 
 
 def category_index(category: str) -> int:

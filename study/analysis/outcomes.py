@@ -19,7 +19,7 @@ import numpy as np
 
 from sim.logs.columns import read_numeric
 from sim.logs.reader import read_log
-from coach.instructions import sliding
+from coach.instructions import at_limit, sliding
 from sim.logs.schema import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_LAP, TOPIC_STATE, LogFileError
 from study.experiment.protocol import PHASES, StudyConfig, StudyError
 
@@ -35,7 +35,8 @@ SPIN_RAD = 0.3
 SPIN_MIN_MPS = 10.0
 SPIN_APART_S = 5.0
 BRAKING = 0.05  # a brake pedal above this is a foot on the brake (the oracle's off-the-brake)
-WORD_STATES = ("sliding", "braking", "neither")  # a student's state as it heard a word
+# a student's state as it heard a word
+WORD_STATES = ("sliding", "at the limit", "braking", "neither")
 
 
 @dataclass
@@ -73,8 +74,9 @@ class Trials:
       spins: [S] per row, the onsets of its spins in training (``SPIN_RAD``), s.
       word_state: [S] per row, for each word it heard in training (as ``word_s``), the index in
         ``WORD_STATES`` of what it was doing at the sample it heard it: its car sliding
-        (``coach.instructions.SLIDING_RAD``), else its foot on the brake (``BRAKING``), else
-        neither.
+        (``coach.instructions.SLIDING_RAD``), else at its limit (its logged combined
+        acceleration, ``coach.instructions.AT_LIMIT_MPS2``), else its foot on the brake
+        (``BRAKING``), else neither.
     """
 
     subject: np.ndarray
@@ -196,8 +198,9 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
     training in (``word_state``, indices in ``WORD_STATES``), given the onsets of every word it
     heard, ``words`` (s, in order; read with its laps)."""
     try:
-        topics = read_numeric(path, {TOPIC_STATE: ("t", "wheels_off", "lap", "vx", "vy")
-                                     + OFF_AT, TOPIC_CONTROLS: ("t", "brake")})
+        topics = read_numeric(path, {TOPIC_STATE: ("t", "wheels_off", "lap", "vx", "vy", "ax",
+                                                   "ay") + OFF_AT,
+                                     TOPIC_CONTROLS: ("t", "brake")})
     except LogFileError as exc:
         raise StudyError(str(exc)) from None
     state = topics.get(TOPIC_STATE)
@@ -243,8 +246,9 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
     if controls is not None and controls["t"].size:
         j = (np.searchsorted(controls["t"], said, side="right") - 1).clip(0)
         braking = controls["brake"][j] > BRAKING
-    at["word_state"] = np.where(sliding(state["vx"][i], state["vy"][i]), 0,
-                                np.where(braking, 1, 2))
+    limit = at_limit(np.hypot(state["ax"][i], state["ay"][i]))
+    at["word_state"] = np.select([sliding(state["vx"][i], state["vy"][i]), limit, braking],
+                                 [0, 1, 2], 3)
     return since, float(dt[training].sum()), said, at
 
 

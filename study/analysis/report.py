@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coach.instructions import SLIDING_RAD
+from coach.instructions import AT_LIMIT_MPS2, SLIDING_RAD
 from study.analysis.outcomes import (LABELS, OUTCOMES, SPIN_APART_S, SPIN_MIN_MPS, SPIN_RAD,
                                      WORD_STATES, Trials)
 from study.analysis.statistics import (POWER_CAP, Ordering, PairedComparison, Slope, compare,
@@ -283,7 +283,10 @@ def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
                            f"new one {SPIN_APART_S:g} s after the last), and the words its "
                            "students heard by what they were doing as they heard them: the car "
                            "sliding (sideslip over the teachers' "
-                           f"{SLIDING_RAD:g} rad, to which no teacher speaks), else a foot on "
+                           f"{SLIDING_RAD:g} rad), else at its limit (the logged combined "
+                           f"acceleration at or above the teachers' {AT_LIMIT_MPS2:.2f} m/s^2; "
+                           "no teacher speaks to a car that slides or is at its limit, which "
+                           "it feels over a tenth of a second), else a foot on "
                            "the brake, else neither; in brackets, how many of those words a "
                            f"spin followed within {SPIN_AFTER_S:g} s. A word takes a moment's "
                            "attention whatever it says: where it falls says what it can "

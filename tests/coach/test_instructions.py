@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from coach.instructions import (CATEGORIES, Instruction, InstructionError, category_index)
@@ -32,3 +33,25 @@ def test_the_logs_know_the_same_vocabulary() -> None:
     from coach.instructions import SOURCES
 
     assert INSTRUCTION_CATEGORIES == CATEGORIES and INSTRUCTION_SOURCES == SOURCES
+
+
+def test_the_seat_feels_braking_and_cornering_together() -> None:
+    """Four cars at 30 m/s, felt twice a tenth of a second apart: one cruising, one braking at
+    0.8 g, one turning at 0.8 g, one doing both (1.13 g together): only the last is at its
+    limit; a fifth, sliding, has its hands full as well."""
+    from coach.instructions import Seat
+
+    seat = Seat()
+    g = 9.81
+    vx = np.full(5, 30.0)
+    yaw_rate = np.array([0.0, 0.0, 0.8 * g / 30.0, 0.8 * g / 30.0, 0.0])
+    vy = np.array([0.0, 0.0, 0.0, 0.0, 6.0])
+    first = seat.hands_full(0.0, vx, vy, yaw_rate)
+    assert first.tolist() == [False, False, False, False, True]  # nothing felt of braking yet
+    braked = vx - np.array([0.0, 0.8, 0.0, 0.8, 0.0]) * g * 0.1
+    np.testing.assert_allclose(seat.accel_mps2(0.1, braked, yaw_rate * 30.0 / braked)[:4],
+                               np.array([0.0, 0.8, 0.8, 0.8 * np.sqrt(2.0)]) * g)
+    seat = Seat()
+    seat.hands_full(0.0, vx, vy, yaw_rate)
+    assert seat.hands_full(0.1, braked, vy, yaw_rate * 30.0 / braked).tolist() == [
+        False, False, False, True, True]

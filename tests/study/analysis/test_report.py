@@ -422,7 +422,8 @@ def test_spins_and_the_state_each_word_was_heard_in_are_read_from_the_log(tmp_pa
                                                                          ) -> None:
     """A spin is a run of samples sliding over SPIN_RAD faster than SPIN_MIN_MPS, a new one
     only SPIN_APART_S after the last; each training word is filed by what the student was doing
-    as it heard it (sliding, on the brake, neither), and the table counts the words a spin
+    as it heard it (sliding, at its limit, on the brake, neither), and the table counts the
+    words a spin
     followed within SPIN_AFTER_S."""
     from sim.logs.schema import REQUIRED_FIELDS, TOPIC_CONTROLS, TOPIC_STATE
     from study.analysis.outcomes import _offs
@@ -446,10 +447,13 @@ def test_spins_and_the_state_each_word_was_heard_in_are_read_from_the_log(tmp_pa
     vx[slow], vy[slow] = 5.0, 4.0
     brake = np.where((t >= t0 + 0.9) & (t < t0 + 1.5), 0.3, 0.0)  # braking in the slide too
     brake[(t >= t0 + 2.9) & (t < t0 + 3.1)] = 0.3
-    # heard: in practice; in the slide; braking after it; braking; and twice neither
+    # a hard turn: 0.97 g sideways (the limit is 0.9 g), 0.4 g before it
+    ay = np.where((t >= t0 + 7.9) & (t < t0 + 8.1), 9.5, 0.0)
+    ay[(t >= t0 + 29.0) & (t < t0 + 30.0)] = 4.0
+    # heard: in practice; in the slide; braking after it; braking; at the limit; neither
     words = np.array([2.0, t0 + 1.1, t0 + 1.4, t0 + 2.95, t0 + 8.0, t0 + 29.5])
     state = {name: np.zeros(t.size) for name in REQUIRED_FIELDS[TOPIC_STATE]}
-    state.update(t=t, lap=(t // 10.0), vx=vx, vy=vy, speed=np.hypot(vx, vy))
+    state.update(t=t, lap=(t // 10.0), vx=vx, vy=vy, ay=ay, speed=np.hypot(vx, vy))
     controls = {name: np.zeros(t.size) for name in REQUIRED_FIELDS[TOPIC_CONTROLS]}
     controls.update(t=t, brake=brake)
     path = tmp_path / "one.mcap"
@@ -462,8 +466,8 @@ def test_spins_and_the_state_each_word_was_heard_in_are_read_from_the_log(tmp_pa
     _, _, word_s, at = _offs(path, cfg, words)
     np.testing.assert_allclose(at["spins"], [t0 + 3.0, t0 + 12.0], atol=1e-6)
     np.testing.assert_allclose(word_s, words[1:])
-    # in the slide (braking as well), braking (the slide over), braking, neither, neither
-    assert at["word_state"].tolist() == [0, 1, 1, 2, 2]
+    # in the slide (braking as well), braking (the slide over), braking, at the limit, neither
+    assert at["word_state"].tolist() == [0, 2, 2, 1, 3]
     trials = read_trials(cfg, _write_paired_logs(cfg, tmp_path, _paired_lap_s))
     mine = np.flatnonzero(trials.group == "told")
     for k in range(trials.subject.size):
@@ -476,9 +480,9 @@ def test_spins_and_the_state_each_word_was_heard_in_are_read_from_the_log(tmp_pa
     # the spin at t0 + 3 follows the words at t0 + 1.1 (1.9 s), t0 + 1.4 and t0 + 2.95; the one
     # at t0 + 12 follows none within 3 s (the word at t0 + 8 is 4 s before it)
     assert next(r for r in rows if r[0] == "told") == [
-        "told", "2", _num_str(2 / mine.size), "1 (1)", "2 (2)", "2 (0)"]
+        "told", "2", _num_str(2 / mine.size), "1 (1)", "1 (0)", "2 (2)", "1 (0)"]
     assert next(r for r in rows if r[0] == "none") == ["none", "0", _num_str(0.0), "0 (0)",
-                                                       "0 (0)", "0 (0)"]
+                                                       "0 (0)", "0 (0)", "0 (0)"]
 
 
 def _num_str(x: float) -> str:
