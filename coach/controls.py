@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from coach.instructions import CATEGORIES, Instruction, Teacher, car_stream, sliding
+from coach.instructions import CATEGORIES, Instruction, Seat, Teacher, car_stream
 from coach.oracle import OracleSettings, OracleTeacher
 
 if TYPE_CHECKING:
@@ -80,9 +80,9 @@ class RandomPlacebo(Teacher):
 
     Each car's gaps are the oracle's minimum gap plus an exponential draw, so they average the
     oracle's ``interval_s``; it considers speaking at the oracle's ``decide_hz``. Like the oracle
-    it says nothing to a car off the road (two wheels or more), sliding
-    (``coach.instructions.SLIDING_RAD``) or crawling, and speaks at the first moment it may once
-    it is due.
+    it says nothing to a car off the road (two wheels or more), sliding or at its limit
+    (``coach.instructions.Seat``) or crawling, and speaks at the first moment it may once it is
+    due.
     """
 
     source = "random"
@@ -96,6 +96,7 @@ class RandomPlacebo(Teacher):
         self._next_decision_s = -np.inf
         # the first instruction at a random moment of the first interval
         self._due_s = np.array([r.uniform(0.0, self.cfg.interval_s) for r in self._rng])
+        self._seat = Seat()
         self.spoken: list[Instruction] = []
 
     def _gap(self, car: int) -> float:
@@ -110,7 +111,7 @@ class RandomPlacebo(Teacher):
         self._next_decision_s = t + self._period_s
         quiet = (np.asarray(obs.position.wheels_off) >= 2) | \
             (np.asarray(obs.state.vx) < self.cfg.silent_speed_mps) | \
-            sliding(obs.state.vx, obs.state.vy)
+            self._seat.hands_full(t, obs.state.vx, obs.state.vy, obs.state.yaw_rate)
         out = []
         for car in np.flatnonzero((t >= self._due_s - 1e-9) & ~quiet):
             rng = self._rng[car]

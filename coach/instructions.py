@@ -34,10 +34,14 @@ if TYPE_CHECKING:
 # never says "brake later", the oracle's "accelerate" to a student braking early; tried, its
 # students did not spin less in all.)
 SLIDING_RAD = 0.15
-# A car at its limit: its combined acceleration, what an instructor in the passenger seat feels,
-# at or above the lower end of the LC500's plausible steady-state grip (shared/reference/lc500.md:
-# 0.90 to 1.05 g); its driver's hands are full (``Seat``), and the study report files the words
-# heard there apart (``study.analysis.outcomes.WORD_STATES``).
+# Nor does any teacher speak to a car at its limit: its combined acceleration, what an instructor
+# in the passenger seat feels (``Seat``), at or above the lower end of the LC500's plausible
+# steady-state grip (shared/reference/lc500.md: 0.90 to 1.05 g). A word there costs its driver
+# the glance it needs most, as in a slide: `trackcoach study --config mechanism` driven at
+# 50c2b7f, before this rule (its report written at 93928b8, which files words heard at the limit
+# apart), has 15 of the oracle's 753 training words heard at the limit followed by a spin within
+# 3 s, against 4 of 503 heard on the brake below it and none of 2005 heard neither (its students
+# spun 19 times in training, the uncoached 11). The controls keep the rule as well.
 AT_LIMIT_MPS2 = 0.90 * 9.81
 
 CATEGORIES: tuple[str, ...] = INSTRUCTION_CATEGORIES
@@ -64,7 +68,7 @@ class Seat:
     """What an instructor in the passenger seat of each car of a batch feels: its combined
     acceleration, longitudinal from the change of its forward speed since it last felt it (a
     teacher feels at each of its decisions) and lateral from its speed and yaw rate; and
-    whether its driver's hands are full (``sliding`` or ``at_limit``)."""
+    whether its driver's hands are full (``sliding`` or ``at_limit``), when no teacher speaks."""
 
     def __init__(self) -> None:
         self._t_s: float | None = None

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from coach.features import HISTORY_STEPS, RATE_HZ, history_features, line_errors, local_map
-from coach.instructions import CATEGORIES, Instruction, Teacher, sliding
+from coach.instructions import CATEGORIES, Instruction, Seat, Teacher
 from coach.checkpoint import Checkpoint, load_checkpoint
 
 if TYPE_CHECKING:
@@ -88,6 +88,7 @@ class ModelTeacher(Teacher):
         self._next_t = 0.0
         self._yaw_prev = None
         self._yaw_turns = np.zeros(self.n)
+        self._seat = Seat()
         self.last_window: tuple[float, np.ndarray, np.ndarray] | None = None
 
     def watch(self, obs, throttle, brake) -> list[Instruction]:
@@ -116,6 +117,7 @@ class ModelTeacher(Teacher):
                                     b[2][:, -1])
         self.last_window = (t, history, polylines)  # what the coach saw (for review and tests)
         probs = self.coach.probabilities(history, polylines, mask)
-        # no word to a car that slides, as from no teacher (``coach.instructions.SLIDING_RAD``)
-        steady = np.flatnonzero(~sliding(st.vx, st.vy))
+        # no word to a car that slides or is at its limit, as from no teacher
+        # (``coach.instructions.Seat``)
+        steady = np.flatnonzero(~self._seat.hands_full(t, st.vx, st.vy, st.yaw_rate))
         return self.coach.choose(probs[steady], t, steady)

@@ -26,8 +26,8 @@ error, as the paper's semi-synthetic teachers weigh the skill vector against the
 now). The most urgent category is spoken when its weighted score clears a bar that the teacher
 moves to speak about once every ``interval_s`` on average (lowered while silent, raised after
 speaking), and never within ``min_gap_s`` of its last instruction. It says nothing to a car far
-off the line or crawling (off the road, recovering), nor to one that slides
-(``coach.instructions.SLIDING_RAD``: its driver is catching it, and a word then costs the most).
+off the line or crawling (off the road, recovering), nor to one that slides or is at its limit
+(``coach.instructions.Seat``: its driver's hands are full, and a word then costs the most).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coach.instructions import CATEGORIES, INDEX, Instruction, Teacher, sliding
+from coach.instructions import CATEGORIES, INDEX, Instruction, Seat, Teacher
 from tracks.corners import Corners, line_corners
 
 if TYPE_CHECKING:
@@ -133,6 +133,7 @@ class OracleTeacher(Teacher):
         self._skill = np.zeros((len(CATEGORIES), self.n))
         self._bar = np.full(self.n, self.cfg.start_bar)
         self._last_spoken = np.full(self.n, -np.inf)
+        self._seat = Seat()
         self.spoken: list[Instruction] = []
 
     def _at(self, values: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -230,7 +231,7 @@ class OracleTeacher(Teacher):
                 vy_mps=None) -> list[Instruction]:
         """One sample of every car (arrays over cars; s is the lap station; ``vy_mps`` their
         lateral speeds, None: none slides); returns the instructions spoken at this sample (at
-        most one per car)."""
+        most one per car). It feels the cars' accelerations at its decisions (``Seat``)."""
         sample = np.vstack([np.mod(np.asarray(s_m, dtype=float), self.length_m), n_m, vx_mps,
                             yaw_rate_radps, throttle, brake]).astype(float)
         if sample.shape[1] != self.n:
@@ -259,8 +260,8 @@ class OracleTeacher(Teacher):
         latest = self._samples[-1][1]
         off_line = np.abs(latest[1] - self._at(self._n_line, latest[0])) > self.cfg.silent_offset_m
         lost = off_line | (latest[2] < self.cfg.silent_speed_mps)
-        if vy_mps is not None:  # nor does a car that slides (``coach.instructions.SLIDING_RAD``)
-            lost = lost | sliding(vx_mps, vy_mps)
+        # nor does a car that slides or is at its limit (``coach.instructions.Seat``)
+        lost = lost | self._seat.hands_full(t_s, vx_mps, vy_mps, yaw_rate_radps)
         ready = (t_s - self._last_spoken >= self.cfg.min_gap_s - 1e-9) & (score > self._bar) & \
             ~lost
         out = []

@@ -121,9 +121,11 @@ def test_the_oracle_at_an_accuracy_keeps_that_share_and_replaces_the_rest_evenly
     assert {i.source for i in said} == {"oracle"}
 
 
-def _obs(t, cars, wheels_off=None, vx=25.0, vy=None):
+def _obs(t, cars, wheels_off=None, vx=25.0, vy=None, yaw_rate=None):
     return SimpleNamespace(state=SimpleNamespace(t=np.full(cars, t), vx=np.full(cars, vx),
-                                                 vy=np.zeros(cars) if vy is None else vy),
+                                                 vy=np.zeros(cars) if vy is None else vy,
+                                                 yaw_rate=np.zeros(cars) if yaw_rate is None
+                                                 else yaw_rate),
                            position=SimpleNamespace(wheels_off=np.zeros(cars, int)
                                                     if wheels_off is None else wheels_off))
 
@@ -169,6 +171,14 @@ def test_the_placebo_at_random_times_says_nothing_to_a_car_that_slides() -> None
     teacher = RandomPlacebo(2, seed=0)
     for step in range(int(200.0 / DT)):
         teacher.watch(_obs(step * DT, 2, vy=np.array([2.5, 5.0])), None, None)
+    assert {i.car for i in teacher.spoken} == {0}
+
+
+def test_the_placebo_at_random_times_says_nothing_to_a_car_at_its_limit() -> None:
+    # at 25 m/s, car 1 turns at 0.37 rad/s (9.25 m/s^2 sideways, 0.94 g), car 0 at 0.3 (0.76 g)
+    teacher = RandomPlacebo(2, seed=0)
+    for step in range(int(200.0 / DT)):
+        teacher.watch(_obs(step * DT, 2, yaw_rate=np.array([0.3, 0.37])), None, None)
     assert {i.car for i in teacher.spoken} == {0}
 
 

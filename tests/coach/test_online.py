@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from coach.features import HISTORY_FEATURES
 from coach.model import CoachNet, ModelConfig, Normaliser
@@ -63,35 +64,46 @@ def test_the_online_window_is_the_logged_one(tmp_path) -> None:
 
 
 class _Heard(Driver):
-    """A path follower with the coach watching it, seen sliding (its lateral speed a fifth of
-    its forward) where ``sliding``; keeps what the coach said."""
+    """A path follower with the coach watching it, seen as ``seen`` makes its state (None: as
+    it is); keeps what the coach said."""
 
-    def __init__(self, follower, teacher, sliding: bool) -> None:
-        self.follower, self.teacher, self.sliding, self.name = follower, teacher, sliding, \
+    def __init__(self, follower, teacher, seen=None) -> None:
+        self.follower, self.teacher, self.seen, self.name = follower, teacher, seen, \
             "path_follower"
         self.said = []
 
     def act(self, obs):
         u = self.follower.act(obs)
-        if self.sliding:
-            obs = type(obs)(dataclasses.replace(obs.state, vy=0.2 * np.abs(obs.state.vx)),
-                            obs.position)
+        if self.seen is not None:
+            obs = type(obs)(self.seen(obs.state), obs.position)
         self.said += self.teacher.watch(obs, u.throttle, u.brake)
         return u
 
 
-def test_the_model_says_nothing_to_a_car_that_slides() -> None:
+def _sliding(state):
+    """Its lateral speed a fifth of its forward: a slide."""
+    return dataclasses.replace(state, vy=0.2 * np.abs(state.vx))
+
+
+def _at_limit(state):
+    """Turning at the yaw rate that pulls 0.95 g sideways at its speed: at its limit."""
+    return dataclasses.replace(state, yaw_rate=0.95 * 9.81 / np.maximum(state.vx, 1.0))
+
+
+@pytest.mark.parametrize("seen", [_sliding, _at_limit], ids=["slides", "is_at_its_limit"])
+def test_the_model_says_nothing_to_a_car_that(seen) -> None:
     track, params = load_track("thunderhill_west"), load_vehicle()
     line = read_raceline_csv(shipped_path(track.name, params.name))
     k = len(HISTORY_FEATURES)
     norm = Normaliser(np.zeros(k), np.ones(k), np.zeros(4), np.ones(4), 50.0, 30.0, 10.0)
     said = {}
-    for sliding in (False, True):
+    for changed in (False, True):
         # a threshold of 0: it speaks whenever its minimum interval allows
         teacher = ModelTeacher(Coach(Checkpoint(CoachNet(ModelConfig()).eval(), norm, 0.5, {}),
                                      n_cars=1, threshold=0.0), track, line)
         driver = _Heard(PathFollower(track, speed_mps=30.0, lateral_g=0.6,
-                                     wheelbase_m=params.chassis.wheelbase_m), teacher, sliding)
+                                     wheelbase_m=params.chassis.wheelbase_m), teacher,
+                        seen if changed else None)
         drive(build_world(track, params), driver, 10.0)
-        said[sliding] = len(driver.said)
+        said[changed] = len(driver.said)
     assert said[False] >= 1 and said[True] == 0

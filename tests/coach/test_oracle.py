@@ -21,11 +21,13 @@ def line():
 
 def _drive(line, seconds, offset=lambda s, t: 0.0 * s, faster=lambda s, t: 0.0 * s,
            cars=1, settings=OracleSettings(), braking=lambda accel: accel < -3.0,
-           sideslip_rad=None):
+           sideslip_rad=None, lateral_mps2=None):
     """A synthetic student per car: the racing line's path and speed, plus an offset (m, left
     positive) and a speed error (m/s) as functions of station and time, on the brake where
     ``braking`` of the line's acceleration says (where the line brakes hard), sliding at
-    ``sideslip_rad`` (per car; None: no lateral speed given); returns the teacher."""
+    ``sideslip_rad`` (per car; None: no lateral speed given), turning at the yaw rate that
+    makes ``lateral_mps2`` (per car; None: the line's path at its own speed); returns the
+    teacher."""
     length = float(line.s_m[-1] + (line.s_m[1] - line.s_m[0]))
     teacher = OracleTeacher(line, length, cars, settings)
     teacher.trace = []  # (t, stations) of the drive, for where an instruction was spoken
@@ -36,6 +38,8 @@ def _drive(line, seconds, offset=lambda s, t: 0.0 * s, faster=lambda s, t: 0.0 *
         v = np.maximum(v_line + faster(s, t), 3.0)
         n = np.interp(s, line.s_m, line.n_m, period=length) + offset(s, t)
         r = v * np.interp(s, line.s_m, line.r_radps / line.vx_mps, period=length)
+        if lateral_mps2 is not None:
+            r = lateral_mps2 / v
         accel = np.interp(s, line.s_m, line.ax_mps2, period=length)
         throttle = np.where(accel > 0.5, 1.0, 0.2)
         brake = np.where(braking(accel), 0.6, 0.0)
@@ -63,9 +67,17 @@ def test_a_student_too_fast_into_one_corner_is_told_to_brake_there(line) -> None
     k = int(np.argmin(teacher.corners.apex_speed_mps))  # the slowest corner
     brake_s, apex_s = teacher.corners.brake_s_m[k], teacher.corners.apex_s_m[k]
 
+    # from the line's braking point it brakes at 0.3 g where the line brakes at up to 0.8 g
+    # (faster than the line into the corner, and within its grip until it nears the apex: no
+    # teacher speaks to a car at its limit)
+    v_brake = float(np.interp(brake_s, line.s_m, line.vx_mps, period=length))
+
     def faster(s, t):
-        into = np.mod(s - brake_s, length) <= np.mod(apex_s - brake_s, length)
-        return np.where(into, 6.0, 0.0)
+        past = np.mod(s - brake_s, length)
+        into = past <= np.mod(apex_s - brake_s, length)
+        v_line = np.interp(s, line.s_m, line.vx_mps, period=length)
+        mine = np.sqrt(np.maximum(v_brake ** 2 - 2.0 * 3.0 * past, 0.0))
+        return np.where(into, np.maximum(mine - v_line, 0.0), 0.0)
 
     teacher = _drive(line, 300.0, faster=faster)
     brakes = [i for i in teacher.spoken if i.category == "brake"]
@@ -289,6 +301,13 @@ def test_a_car_that_slides_hears_nothing(line) -> None:
     # both right of the line; car 1 slides at 0.2 rad, car 0 at 0.1 (a car at its limit)
     said = _drive(line, 60.0, offset=lambda s, t: -2.0 + 0.0 * s, cars=2,
                   sideslip_rad=np.array([0.1, 0.2]))
+    assert {i.car for i in said.spoken} == {0}
+
+
+def test_a_car_at_its_limit_hears_nothing(line) -> None:
+    # both right of the line; car 1 pulls 0.95 g sideways, car 0 0.6 g
+    said = _drive(line, 60.0, offset=lambda s, t: -2.0 + 0.0 * s, cars=2,
+                  lateral_mps2=np.array([0.6, 0.95]) * 9.81)
     assert {i.car for i in said.spoken} == {0}
 
 
