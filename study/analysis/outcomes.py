@@ -72,6 +72,7 @@ class Trials:
       off_far_m: [S] per row, the farthest from the centre line the car went in each of those
         offs (|lateral offset|), m.
       spins: [S] per row, the onsets of its spins in training (``SPIN_RAD``), s.
+      spins_retention: [S] per row, the onsets of its spins in retention, s.
       word_state: [S] per row, for each word it heard in training (as ``word_s``), the index in
         ``WORD_STATES`` of what it was doing at the sample it heard it: its car sliding
         (``coach.instructions.SLIDING_RAD``), else at its limit (its logged combined
@@ -100,6 +101,7 @@ class Trials:
     off_far_m: list[np.ndarray] | None = None
     spins: list[np.ndarray] | None = None
     word_state: list[np.ndarray] | None = None
+    spins_retention: list[np.ndarray] | None = None
 
     def phase_means(self, outcome: str, phase: str) -> np.ndarray:
         """[S] each subject's mean of ``outcome`` over the phase's laps it drove."""
@@ -182,7 +184,8 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         off_s_m=[r[11]["s"] for r in rows], off_n_m=[r[11]["n"] for r in rows],
         off_speed_mps=[r[11]["speed"] for r in rows],
         off_duration_s=[r[11]["duration"] for r in rows], off_far_m=[r[11]["far"] for r in rows],
-        spins=[r[11]["spins"] for r in rows], word_state=[r[11]["word_state"] for r in rows])
+        spins=[r[11]["spins"] for r in rows], word_state=[r[11]["word_state"] for r in rows],
+        spins_retention=[r[11]["spins_retention"] for r in rows])
 
 
 OFF_AT = ("s", "n", "speed")  # what ``_offs`` keeps of the car at each off's onset
@@ -194,9 +197,9 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
     none), its time in training (s), the onsets of the words heard in training (s) and the car
     at each off's onset (``OFF_AT``: station and lateral offset, m, speed, m/s) with the off's
     time off the road and how far from the centre line it went (``duration``, s; ``far``, m),
-    its spins in training (``spins``, their onsets, s) and the state it heard each word of
-    training in (``word_state``, indices in ``WORD_STATES``), given the onsets of every word it
-    heard, ``words`` (s, in order; read with its laps)."""
+    its spins in training and in retention (``spins``, ``spins_retention``, their onsets, s) and
+    the state it heard each word of training in (``word_state``, indices in ``WORD_STATES``),
+    given the onsets of every word it heard, ``words`` (s, in order; read with its laps)."""
     try:
         topics = read_numeric(path, {TOPIC_STATE: ("t", "wheels_off", "lap", "vx", "vy", "ax",
                                                    "ay") + OFF_AT,
@@ -206,7 +209,8 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
     state = topics.get(TOPIC_STATE)
     if state is None or state["t"].size < 2:
         return np.zeros(0), 0.0, np.zeros(0), {
-            **{name: np.zeros(0) for name in OFF_AT + ("duration", "far", "spins")},
+            **{name: np.zeros(0) for name in OFF_AT + ("duration", "far", "spins",
+                                                        "spins_retention")},
             "word_state": np.zeros(0, dtype=int)}
     t, lap = state["t"], state["lap"].astype(int)
     phases = np.array(cfg.phase_of_lap() + [""], dtype=object)
@@ -237,7 +241,11 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
         (state["speed"] > SPIN_MIN_MPS)
     was_spun = np.maximum.accumulate(np.concatenate([[-np.inf],
                                                      np.where(spun, t, -np.inf)[:-1]]))
-    at["spins"] = t[spun & training & (t - was_spun >= SPIN_APART_S)]
+    new_spin = spun & (t - was_spun >= SPIN_APART_S)
+    at["spins"] = t[new_spin & training]
+    # and in retention, where nobody speaks: what the students learnt, not what a word cost
+    at["spins_retention"] = t[new_spin & (phases[np.clip(lap, 0, len(phases) - 1)]
+                                          == "retention")]
     # what it was doing as it heard each word of training: the sample at or before the word
     said = words[training[heard]]
     i = (np.searchsorted(t, said, side="right") - 1).clip(0, t.size - 1)

@@ -288,9 +288,10 @@ def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
                            "no teacher speaks to a car that slides or is at its limit, which "
                            "it feels over a tenth of a second), else a foot on "
                            "the brake, else neither; in brackets, how many of those words a "
-                           f"spin followed within {SPIN_AFTER_S:g} s. A word takes a moment's "
+                           f"spin followed within {SPIN_AFTER_S:g} s; and the spins in "
+                           "retention, where nobody speaks. A word takes a moment's "
                            "attention whatever it says: where it falls says what it can "
-                           "cost.")]
+                           "cost; a spin in retention comes from what the students learnt.")]
     out += [Block("h2", "Laps not finished"), Block("table", _missing_rows(cfg, trials)),
             Block("p", "Per group: the laps its subjects did not finish in the simulation, the "
                        "runs the simulation declared diverged (the car left it: every lap from "
@@ -465,7 +466,7 @@ SPIN_AFTER_S = 3.0  # a spin this soon after a word is counted after it
 def _spin_rows(cfg: StudyConfig, trials: Trials) -> list[list[str]]:
     rows = [["group", "spins", "spins per subject",
              *(f"words heard {name} (a spin within {SPIN_AFTER_S:g} s)"
-               for name in WORD_STATES)]]
+               for name in WORD_STATES), "spins in retention"]]
     for g in cfg.groups:
         mine = np.flatnonzero(trials.group == g.name)
         spins = sum(trials.spins[k].size for k in mine)
@@ -481,7 +482,8 @@ def _spin_rows(cfg: StudyConfig, trials: Trials) -> list[list[str]]:
             heard += np.bincount(state, minlength=len(WORD_STATES))
             followed += np.bincount(state[soon], minlength=len(WORD_STATES))
         rows.append([g.name, str(spins), _num(spins / max(mine.size, 1), 2),
-                     *(f"{h} ({f})" for h, f in zip(heard, followed))])
+                     *(f"{h} ({f})" for h, f in zip(heard, followed)),
+                     str(sum(trials.spins_retention[k].size for k in mine))])
     return rows
 
 

@@ -440,7 +440,9 @@ def test_spins_and_the_state_each_word_was_heard_in_are_read_from_the_log(tmp_pa
                              (t0 + 3.0, t0 + 4.0, 0.5),  # a spin, 2 s after the word braking
                              (t0 + 6.0, t0 + 6.5, 0.5),  # 2 s after it ended: the same spin
                              (t0 + 12.0, t0 + 12.5, 0.5),  # a new one, alone
-                             (3.0, 3.5, 0.5)):  # in practice: not counted
+                             (3.0, 3.5, 0.5),  # in practice: not counted
+                             (10.0 * phases.index("retention") + 5.0,
+                              10.0 * phases.index("retention") + 5.5, 0.5)):  # in retention
         vy[(t >= start) & (t < end)] = slip * 20.0
     # a spin at crawling speed is not one
     slow = (t >= t0 + 30.0) & (t < t0 + 31.0)
@@ -465,6 +467,8 @@ def test_spins_and_the_state_each_word_was_heard_in_are_read_from_the_log(tmp_pa
         log.write_many(TOPIC_CONTROLS, stamps, controls)
     _, _, word_s, at = _offs(path, cfg, words)
     np.testing.assert_allclose(at["spins"], [t0 + 3.0, t0 + 12.0], atol=1e-6)
+    np.testing.assert_allclose(at["spins_retention"], [10.0 * phases.index("retention") + 5.0],
+                               atol=1e-6)
     np.testing.assert_allclose(word_s, words[1:])
     # in the slide (braking as well), braking (the slide over), braking, at the limit, neither
     assert at["word_state"].tolist() == [0, 2, 2, 1, 3]
@@ -473,16 +477,18 @@ def test_spins_and_the_state_each_word_was_heard_in_are_read_from_the_log(tmp_pa
     for k in range(trials.subject.size):
         trials.spins[k], trials.word_s[k] = np.zeros(0), np.zeros(0)
         trials.word_state[k] = np.zeros(0, dtype=int)
+        trials.spins_retention[k] = np.zeros(0)
     trials.spins[mine[0]], trials.word_s[mine[0]] = at["spins"], word_s
+    trials.spins_retention[mine[0]] = at["spins_retention"]
     trials.word_state[mine[0]] = at["word_state"]
     rows = _spin_rows(cfg, trials)
     assert rows[0][:3] == ["group", "spins", "spins per subject"]
     # the spin at t0 + 3 follows the words at t0 + 1.1 (1.9 s), t0 + 1.4 and t0 + 2.95; the one
     # at t0 + 12 follows none within 3 s (the word at t0 + 8 is 4 s before it)
     assert next(r for r in rows if r[0] == "told") == [
-        "told", "2", _num_str(2 / mine.size), "1 (1)", "1 (0)", "2 (2)", "1 (0)"]
+        "told", "2", _num_str(2 / mine.size), "1 (1)", "1 (0)", "2 (2)", "1 (0)", "1"]
     assert next(r for r in rows if r[0] == "none") == ["none", "0", _num_str(0.0), "0 (0)",
-                                                       "0 (0)", "0 (0)", "0 (0)"]
+                                                       "0 (0)", "0 (0)", "0 (0)", "0"]
 
 
 def _num_str(x: float) -> str:
