@@ -214,7 +214,8 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
             "word_state": np.zeros(0, dtype=int)}
     t, lap = state["t"], state["lap"].astype(int)
     phases = np.array(cfg.phase_of_lap() + [""], dtype=object)
-    training = phases[np.clip(lap, 0, len(phases) - 1)] == "training"
+    phase = phases[np.clip(lap, 0, len(phases) - 1)]
+    training = phase == "training"
     dt = np.diff(t, prepend=t[0])
     off = state["wheels_off"] >= OFF_WHEELS
     begins = off & np.concatenate([[True], ~off[:-1]])
@@ -244,8 +245,7 @@ def _offs(path: Path, cfg: StudyConfig, words: np.ndarray
     new_spin = spun & (t - was_spun >= SPIN_APART_S)
     at["spins"] = t[new_spin & training]
     # and in retention, where nobody speaks: what the students learnt, not what a word cost
-    at["spins_retention"] = t[new_spin & (phases[np.clip(lap, 0, len(phases) - 1)]
-                                          == "retention")]
+    at["spins_retention"] = t[new_spin & (phase == "retention")]
     # what it was doing as it heard each word of training: the sample at or before the word
     said = words[training[heard]]
     i = (np.searchsorted(t, said, side="right") - 1).clip(0, t.size - 1)
