@@ -1,10 +1,11 @@
 """Coach checkpoints: the weights as safetensors and a JSON config, written atomically, checked on load against this software.
 
 A checkpoint folder holds ``model.safetensors`` and ``config.json`` (the architecture, the
-vocabulary, the window layout, the normaliser, the decision thresholds and what the coach was
-trained on). The config is written last: a folder without it is not a checkpoint. Loading
-refuses another format, vocabulary, layout or architecture with a ``CheckpointError`` naming the
-file and what differs.
+vocabulary, the window layout, the normaliser, the class weights its teacher head was trained
+with, the decision thresholds and what the coach was trained on). The config is written last: a folder without it is not a checkpoint. Loading
+refuses another format, vocabulary, layout or architecture, and a checkpoint without its class
+weights (whose outputs cannot be read as probabilities, ``coach.model.calibrated``), with a
+``CheckpointError`` naming the file and the field.
 """
 
 from __future__ import annotations
@@ -24,7 +25,9 @@ from tracks.files import atomic_output, atomic_write_text, read_json
 if TYPE_CHECKING:
     from coach.train import TrainResult
 
-CHECKPOINT_FORMAT = 1
+# 2: the class weights of the teacher head's loss are stored, and the thresholds are on the
+# calibrated probabilities
+CHECKPOINT_FORMAT = 2
 WEIGHTS = "model.safetensors"
 CONFIG = "config.json"
 
@@ -46,6 +49,7 @@ def save_checkpoint(result: TrainResult, directory: str | Path, data_digest: str
         "format": CHECKPOINT_FORMAT, "architecture": result.cfg.model.to_dict(),
         "vocabulary": list(CATEGORIES), "layout": layout(),
         "normaliser": result.norm.to_dict(),
+        "class_weights": dict(zip(CATEGORIES, (float(w) for w in result.pos_weight))),
         "thresholds": dict(zip(CATEGORIES, (float(t) for t in result.thresholds))),
         "training": {**{k: v for k, v in asdict(result.cfg).items() if k != "model"},
                      "best_epoch": result.best_epoch, "seconds": round(result.seconds, 1),
@@ -62,12 +66,14 @@ def save_checkpoint(result: TrainResult, directory: str | Path, data_digest: str
 @dataclass
 class Checkpoint:
     """A loaded coach: the network in eval mode, its normaliser, its decision thresholds (one
-    per category, or one for all) and config."""
+    per category, or one for all) on calibrated probabilities, the class weights of its
+    training loss (``coach.model.calibrated`` reads its outputs with them) and config."""
 
     net: CoachNet
     norm: Normaliser
     threshold: np.ndarray | float
     config: dict
+    class_weights: np.ndarray
 
 
 def load_checkpoint(directory: str | Path) -> Checkpoint:
@@ -81,6 +87,10 @@ def load_checkpoint(directory: str | Path) -> Checkpoint:
     config = read_json(config_path, CheckpointError, "no such file (not a coach checkpoint)")
     if not isinstance(config, dict):
         raise CheckpointError(f"{config_path}: not a checkpoint config")
+    if config.get("format") == 1 and "class_weights" not in config:
+        raise CheckpointError(f"{config_path}: class_weights: missing (format 1, written before "
+                              "checkpoints kept the class weights that calibrate their outputs; "
+                              "train it again)")
     if config.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{config_path}: format {config.get('format')!r}, this software "
                               f"reads {CHECKPOINT_FORMAT}")
@@ -120,9 +130,18 @@ def load_checkpoint(directory: str | Path) -> Checkpoint:
         norm = Normaliser.from_dict(config["normaliser"])
     except (KeyError, TypeError) as exc:
         raise CheckpointError(f"{config_path}: normaliser: missing {exc}") from None
+    weights = config.get("class_weights")
+    if weights is None:
+        raise CheckpointError(f"{config_path}: class_weights: missing (the outputs cannot be "
+                              "read as probabilities without them)")
+    if not isinstance(weights, dict) or list(weights) != list(CATEGORIES) or not all(
+            isinstance(v, (int, float)) and np.isfinite(v) and v > 0.0 for v in weights.values()):
+        raise CheckpointError(f"{config_path}: class_weights {weights!r} are not one positive "
+                              f"number per category of {list(CATEGORIES)}")
     held = config.get("thresholds")
     if not isinstance(held, dict) or list(held) != list(CATEGORIES) or not all(
             isinstance(v, (int, float)) and 0.0 < v < 1.0 for v in held.values()):
         raise CheckpointError(f"{config_path}: thresholds {held!r} are not one per category of "
                               f"{list(CATEGORIES)} in (0, 1)")
-    return Checkpoint(net, norm, np.array([float(v) for v in held.values()]), config)
+    return Checkpoint(net, norm, np.array([float(v) for v in held.values()]), config,
+                      np.array([float(v) for v in weights.values()]))

@@ -4,7 +4,10 @@ The teacher-action metrics are those of the paper: Hamming loss and F1 weighted 
 support (``MultilabelHammingDistance`` and ``MultilabelF1Score(average="weighted")``). The
 weighted-random baseline says each instruction with its prevalence among the labelled training
 windows, independently per window. The minimum over modes of the average displacement error is
-both the trajectory head's training loss and its held-out error.
+both the trajectory head's training loss and its held-out error. A coach's probabilities are
+judged for calibration per category by the expected calibration error
+(``BinaryCalibrationError``: the support-weighted gap between the mean probability and the
+share of positives over equal-width bins).
 """
 
 from __future__ import annotations
@@ -13,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torchmetrics.classification import MultilabelF1Score, MultilabelHammingDistance
+from torchmetrics.classification import (BinaryCalibrationError, MultilabelF1Score,
+                                         MultilabelHammingDistance)
 
 from coach.instructions import CATEGORIES
 
@@ -50,6 +54,19 @@ def score(predicted: np.ndarray, labels: np.ndarray) -> Scores:
     per_class = MultilabelF1Score(num_labels=k, average="none", zero_division=0)(p, t)
     return Scores(int(p.shape[0]), float(hamming), float(weighted),
                   [float(v) for v in per_class])
+
+
+CALIBRATION_BINS = 10
+
+
+def calibration_errors(probabilities: np.ndarray, labels: np.ndarray) -> list[float]:
+    """The expected calibration error of each category's probabilities [N, 5] against labels
+    [N, 5], over ``CALIBRATION_BINS`` equal-width bins (0: a probability of p comes true a share
+    p of the time)."""
+    p = torch.as_tensor(np.asarray(probabilities), dtype=torch.float32)
+    t = torch.as_tensor(np.asarray(labels), dtype=torch.long)
+    return [float(BinaryCalibrationError(n_bins=CALIBRATION_BINS, norm="l1")(p[:, k], t[:, k]))
+            for k in range(len(CATEGORIES))]
 
 
 THRESHOLD_GRID = np.round(np.arange(0.1, 0.91, 0.05), 2)

@@ -222,11 +222,24 @@ class Normaliser:
                           float(d["line_speed_std_mps"]))
 
 
+def calibrated(logits: torch.Tensor, class_weights) -> torch.Tensor:
+    """Instruction probabilities from the teacher head's logits, trained with binary
+    cross-entropy whose positives weigh ``class_weights`` [5] each (``coach.train.pos_weights``).
+    That loss is least where sigmoid(logit) = w p / (w p + 1 - p), i.e. at logit(p) + log(w): a
+    raw output overstates each class by its weight (about 40 for brake, 1.5 for accelerate), so
+    a rare class wins an argmax. Taking log(w) away gives back p, the probability the ranking
+    and the thresholds mean."""
+    shift = torch.log(torch.as_tensor(np.asarray(class_weights, dtype=np.float32)))
+    return torch.sigmoid(logits - shift.to(logits.dtype))
+
+
 @torch.no_grad()
 def predict(net: CoachNet, norm: Normaliser, history: np.ndarray, polylines: np.ndarray,
-            mask: np.ndarray, batch: int = 4096) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Instruction probabilities [N, 5], trajectories [N, Q, F, 2] (m) and skill [N, 4] of
-    windows, in batches."""
+            mask: np.ndarray, class_weights, batch: int = 4096
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Calibrated instruction probabilities [N, 5] (``calibrated``, with the class weights the
+    network was trained with), trajectories [N, Q, F, 2] (m) and skill [N, 4] of windows, in
+    batches."""
     net.eval()
     probs, trajs, skills = [], [], []
     for k in range(0, history.shape[0], batch):
@@ -234,7 +247,7 @@ def predict(net: CoachNet, norm: Normaliser, history: np.ndarray, polylines: np.
         p = torch.from_numpy(norm.polylines(polylines[k:k + batch]))
         m = torch.from_numpy(np.asarray(mask[k:k + batch], dtype=bool))
         logits, traj, skill = net(h, p, m)
-        probs.append(torch.sigmoid(logits).numpy())
+        probs.append(calibrated(logits, class_weights).numpy())
         trajs.append(traj.numpy() * norm.position_scale_m)
         skills.append(norm.skill_back(skill.numpy()))
     return np.concatenate(probs), np.concatenate(trajs), np.concatenate(skills)

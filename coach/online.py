@@ -1,12 +1,14 @@
 """The trained coach in the loop: its decision rule, and a teacher that watches the cars at 10 Hz and speaks.
 
-``Coach.decide`` turns one window's inputs into an instruction or none: the categories whose
-probability is above the checkpoint's decision threshold (one per category, chosen on the
-validation drivers), the most probable of those, and never
-within ``min_interval_s`` of the coach's previous instruction to that car. ``ModelTeacher`` keeps
-each car's last 4 s at 10 Hz (``coach.features``, the layout the coach was trained on), builds
-every car's window and local map at each 10 Hz tick, runs the network once for the whole batch
-and applies the same rule per car.
+``Coach.choose`` turns each car's instruction probabilities at a decision into an instruction or
+none, as the oracle does with its judged errors: the most probable category (by calibrated
+probability: the network's outputs less its training loss's class weights,
+``coach.model.calibrated``) is spoken when that probability clears the car's speaking bar, the
+oracle's own rule (``coach.speaking``: a bar that falls while silent and rises after each word, so that it
+speaks once every 4 s on average, and never within 1.5 s of its last word). ``ModelTeacher``
+keeps each car's last 4 s at 10 Hz (``coach.features``, the layout the coach was trained on),
+builds every car's window and local map at each 10 Hz tick, runs the network once for the whole
+batch and applies the rule per car.
 """
 
 from __future__ import annotations
@@ -19,61 +21,67 @@ import torch
 from coach.features import HISTORY_STEPS, RATE_HZ, history_features, line_errors, local_map
 from coach.instructions import CATEGORIES, Instruction, Seat, Teacher
 from coach.checkpoint import Checkpoint, load_checkpoint
+from coach.model import calibrated
+from coach.oracle import OracleSettings
+from coach.speaking import SpeakingBar, SpeakingSettings
 
 if TYPE_CHECKING:
     from tracks.geometry import Track
     from tracks.racing_line import RacingLine
 
-MIN_INTERVAL_S = 4.0  # the oracle's mean interval: a coach that spoke more would be a different teacher
-
-
 class Coach:
     """A checkpoint's network with its decision rule, for ``n_cars`` students."""
 
     def __init__(self, checkpoint: Checkpoint | str, n_cars: int = 1,
-                 min_interval_s: float = MIN_INTERVAL_S, threshold: float | None = None) -> None:
+                 speaking: SpeakingSettings | None = None) -> None:
+        """``speaking``: the rule's settings (by default the oracle's, ``OracleSettings``)."""
         self.ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else \
             load_checkpoint(checkpoint)
-        self.threshold = np.asarray(self.ckpt.threshold if threshold is None else threshold,
-                                    dtype=float)
-        self.min_interval_s = float(min_interval_s)
         self.n = n_cars
-        self._last = np.full(n_cars, -np.inf)
+        self.speaking = SpeakingBar(n_cars, OracleSettings().speaking if speaking is None
+                                    else speaking)
+        self._last_t = None
 
     @torch.inference_mode()
     def probabilities(self, history: np.ndarray, polylines: np.ndarray,
                       mask: np.ndarray | None = None) -> np.ndarray:
-        """Instruction probabilities [N, 5] of windows [N, H, 10] and maps [N, 4, P, 2]."""
+        """Calibrated instruction probabilities [N, 5] (``coach.model.calibrated``) of windows
+        [N, H, 10] and maps [N, 4, P, 2]."""
         norm = self.ckpt.norm
         mask = np.ones(polylines.shape[:3], dtype=bool) if mask is None else mask
         logits, _, _ = self.ckpt.net(torch.from_numpy(norm.history(history)),
                                      torch.from_numpy(norm.polylines(polylines)),
                                      torch.from_numpy(np.asarray(mask, dtype=bool)))
-        return torch.sigmoid(logits).numpy()
+        return calibrated(logits, self.ckpt.class_weights).numpy()
 
-    def choose(self, probabilities: np.ndarray, t_s: float, cars=None) -> list[Instruction]:
-        """The rule, over cars: the most probable of the categories above their thresholds, if
-        the car's last instruction is ``min_interval_s`` old."""
-        out = []
-        cars = range(probabilities.shape[0]) if cars is None else cars
-        for row, car in zip(probabilities, cars):
-            if t_s - self._last[car] < self.min_interval_s - 1e-9:
-                continue
-            above = row >= self.threshold
-            best = int(np.argmax(np.where(above, row, -1.0)))
-            if above[best]:
-                self._last[car] = t_s
-                out.append(Instruction(t_s, int(car), CATEGORIES[best], "model",
-                                       tuple(float(p) for p in row)))
-        return out
+    def choose(self, probabilities: np.ndarray, t_s: float,
+               quiet: np.ndarray | None = None) -> list[Instruction]:
+        """The rule at one decision of every car (``probabilities`` [cars, 5]; ``quiet`` [cars]
+        marks cars no word may go to): each car's most probable category, spoken where its
+        probability clears the car's bar (``coach.speaking``). A probability is on the oracle's
+        scale of scores, 1 for a certain error, so the bar's limits and its start mean the same
+        for both teachers."""
+        probabilities = np.asarray(probabilities, dtype=float)
+        if probabilities.shape != (self.n, len(CATEGORIES)):
+            raise ValueError(f"coach: probabilities of shape {probabilities.shape}, "
+                             f"{(self.n, len(CATEGORIES))} expected")
+        dt = 0.0 if self._last_t is None else float(t_s) - self._last_t
+        self._last_t = float(t_s)
+        best = np.argmax(probabilities, axis=1)
+        p = probabilities[np.arange(self.n), best]
+        return [Instruction(float(t_s), int(car), CATEGORIES[best[car]], "model",
+                            tuple(float(x) for x in probabilities[car]))
+                for car in self.speaking.speak(float(t_s), dt, p, quiet)]
 
     def decide(self, history: np.ndarray, polylines: np.ndarray, t_s: float = 0.0,
-               car: int = 0, mask: np.ndarray | None = None) -> Instruction | None:
-        """One window (history [H, 12], map [4, P, 3]) of car ``car`` at time ``t_s``: an
+               mask: np.ndarray | None = None) -> Instruction | None:
+        """One window (history [H, 12], map [4, P, 3]) of a coach for one car at time ``t_s``: an
         instruction, or None."""
+        if self.n != 1:
+            raise ValueError(f"coach.decide: one window, but the coach is for {self.n} cars")
         probs = self.probabilities(history[None], polylines[None],
                                    None if mask is None else mask[None])
-        said = self.choose(probs, t_s, [car])
+        said = self.choose(probs, t_s)
         return said[0] if said else None
 
 
@@ -119,5 +127,4 @@ class ModelTeacher(Teacher):
         probs = self.coach.probabilities(history, polylines, mask)
         # no word to a car that slides or is at its limit, as from no teacher
         # (``coach.instructions.Seat``)
-        steady = np.flatnonzero(~self._seat.hands_full(t, st.vx, st.vy, st.yaw_rate))
-        return self.coach.choose(probs[steady], t, steady)
+        return self.coach.choose(probs, t, self._seat.hands_full(t, st.vx, st.vy, st.yaw_rate))

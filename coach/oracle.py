@@ -25,7 +25,8 @@ error, as the paper's semi-synthetic teachers weigh the skill vector against the
 0 speaks about what just happened, 1 about what the student usually does wrong (where it applies
 now). The most urgent category is spoken when its weighted score clears a bar that the teacher
 moves to speak about once every ``interval_s`` on average (lowered while silent, raised after
-speaking), and never within ``min_gap_s`` of its last instruction. It says nothing to a car far
+speaking), and never within ``min_gap_s`` of its last instruction (``coach.speaking``, the rule
+the trained coach shares). It says nothing to a car far
 off the line or crawling (off the road, recovering), nor to one that slides or is at its limit
 (``coach.instructions.Seat``: its driver's hands are full, and a word then costs the most).
 """
@@ -39,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coach.instructions import CATEGORIES, INDEX, Instruction, Seat, Teacher
+from coach.speaking import SpeakingBar, SpeakingSettings
 from tracks.corners import Corners, line_corners
 
 if TYPE_CHECKING:
@@ -61,7 +63,6 @@ APPROACH_S = 1.5  # the approach to a braking point, in time at the student's sp
 # (said up to 0.8 s before it, students who had turned in early heard "turn in here" ahead of
 # their own turn-in and turned in earlier still, lap after lap)
 TURN_IN_WINDOW_S = (0.0, 0.4)
-BAR_LIMITS = (0.05, 20.0)  # the speaking bar stays within these scores
 
 
 @dataclass(frozen=True)
@@ -93,16 +94,20 @@ class OracleSettings:
     silent_speed_mps: float = 8.0
 
     def validate(self) -> OracleSettings:
-        checks = {"gamma": 0.0 <= self.gamma <= 1.0, "interval_s": self.interval_s > 0.0,
-                  "min_gap_s": 0.0 <= self.min_gap_s < self.interval_s,
+        checks = {"gamma": 0.0 <= self.gamma <= 1.0,
                   "decide_hz": 0.5 <= self.decide_hz <= 100.0,
-                  "skill_memory_s": self.skill_memory_s > 0.0, "bar_step": self.bar_step > 0.0,
-                  "start_bar": BAR_LIMITS[0] <= self.start_bar <= BAR_LIMITS[1]}
+                  "skill_memory_s": self.skill_memory_s > 0.0}
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f"oracle settings: {name} = {getattr(self, name)!r} is out of "
                                  "range")
+        self.speaking.validate("oracle")
         return self
+
+    @property
+    def speaking(self) -> SpeakingSettings:
+        """Its speaking rule (``coach.speaking``)."""
+        return SpeakingSettings(self.interval_s, self.min_gap_s, self.bar_step, self.start_bar)
 
 
 class OracleTeacher(Teacher):
@@ -131,8 +136,7 @@ class OracleTeacher(Teacher):
         self._next_t = -np.inf
         self._samples: list[tuple[float, np.ndarray]] = []  # judged stretch: (t, [fields, cars])
         self._skill = np.zeros((len(CATEGORIES), self.n))
-        self._bar = np.full(self.n, self.cfg.start_bar)
-        self._last_spoken = np.full(self.n, -np.inf)
+        self._speaking = SpeakingBar(self.n, self.cfg.speaking)
         self._seat = Seat()
         self.spoken: list[Instruction] = []
 
@@ -253,8 +257,6 @@ class OracleTeacher(Teacher):
         weighted = (1.0 - g) * now + g * self._skill * applies
         best = np.argmax(weighted, axis=0)
         score = weighted[best, np.arange(self.n)]
-        # the bar falls while silent, so that it speaks every interval_s on average
-        self._bar *= np.exp(-self.cfg.bar_step * dt / self.cfg.interval_s)
         # a car off the road or crawling back to it hears nothing (its errors are not ones a
         # line, brake or throttle instruction fixes)
         latest = self._samples[-1][1]
@@ -262,17 +264,12 @@ class OracleTeacher(Teacher):
         lost = off_line | (latest[2] < self.cfg.silent_speed_mps)
         # nor does a car that slides or is at its limit (``coach.instructions.Seat``)
         lost = lost | self._seat.hands_full(t_s, vx_mps, vy_mps, yaw_rate_radps)
-        ready = (t_s - self._last_spoken >= self.cfg.min_gap_s - 1e-9) & (score > self._bar) & \
-            ~lost
+        # the most urgent category, where its score clears the car's bar (``coach.speaking``)
         out = []
-        for car in np.flatnonzero(ready):
+        for car in self._speaking.speak(t_s, dt, score, lost):
             total = float(weighted[:, car].sum())
             probs = tuple(float(x) for x in weighted[:, car] / total)
-            ins = Instruction(t_s=float(t_s), car=int(car), category=CATEGORIES[best[car]],
-                              source=self.source, probabilities=probs)
-            out.append(ins)
-            self._last_spoken[car] = t_s
-            self._bar[car] *= np.exp(self.cfg.bar_step)
-        np.clip(self._bar, *BAR_LIMITS, out=self._bar)
+            out.append(Instruction(t_s=float(t_s), car=int(car), category=CATEGORIES[best[car]],
+                                   source=self.source, probabilities=probs))
         self.spoken.extend(out)
         return out

@@ -273,9 +273,11 @@ def train(data, cfg: TrainConfig, progress=None) -> TrainResult:
                 break
     net.load_state_dict(best_state)
     net.eval()
-    # the decision thresholds are the validation drivers' (never the test drivers')
+    # the decision thresholds are the validation drivers' (never the test drivers'), on the
+    # calibrated probabilities
     probs, _, _ = predict(net, norm, np.asarray(data.history)[val_lab],
-                          np.asarray(data.map)[val_lab], np.asarray(data.map_mask)[val_lab])
+                          np.asarray(data.map)[val_lab], np.asarray(data.map_mask)[val_lab],
+                          weight)
     thresholds = choose_thresholds(probs, np.asarray(data.labels)[val_lab])
     return TrainResult(net, norm, cfg, split, lab_train, record, best_epoch,
                        time.perf_counter() - started, weight, thresholds)

@@ -49,13 +49,16 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"{args.checkpoint}: none of its held-out drivers is in {', '.join(dirs)}")
     train_idx = np.flatnonzero(~np.isin(data.driver, held_out) & data.labelled)
     prevalence = data.labels[train_idx].mean(axis=0)
-    ev = evaluate(ckpt.net, ckpt.norm, ckpt.threshold, data, idx, prevalence)
+    ev = evaluate(ckpt.net, ckpt.norm, ckpt.threshold, ckpt.class_weights, data, idx,
+                  prevalence)
     print(f"held out   {len(ev.drivers)} drivers, {ev.coach.windows} labelled windows")
     print(f"coach      weighted F1 {ev.coach.weighted_f1:.3f}, Hamming loss "
           f"{ev.coach.hamming_loss:.3f}; per class " + ", ".join(
               f"{c} {f:.2f}" for c, f in zip(CATEGORIES, ev.coach.per_class_f1)))
     print(f"baseline   weighted random: weighted F1 {ev.baseline.weighted_f1:.3f}, Hamming loss "
           f"{ev.baseline.hamming_loss:.3f}")
+    print("calibrated expected calibration error per class: " + ", ".join(
+        f"{c} {e:.3f}" for c, e in zip(CATEGORIES, ev.calibration_error)))
     print(f"auxiliary  trajectory min ADE {ev.min_ade_m:.2f} m; skill RMSE " +
           ", ".join(f"{v:.3f}" for v in ev.skill_rmse))
     if args.out:

@@ -58,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
     from coach.checkpoint import CONFIG, save_checkpoint
     from coach.datasets import load_windows, manifest_digest
+    from coach.instructions import CATEGORIES
     from study.experiment.training import train_and_evaluate
 
     cfg = train_config(args)
@@ -84,5 +85,7 @@ def run(args: argparse.Namespace) -> int:
           f"weighted F1 {c.weighted_f1:.3f}, Hamming loss {c.hamming_loss:.3f} (weighted random "
           f"{b.weighted_f1:.3f}, {b.hamming_loss:.3f}); trajectory min ADE "
           f"{evaluation.min_ade_m:.2f} m")
+    print("calibrated expected calibration error per class: " + ", ".join(
+        f"{k} {e:.3f}" for k, e in zip(CATEGORIES, evaluation.calibration_error)))
     print(f"checkpoint {out}")
     return 0

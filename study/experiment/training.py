@@ -33,8 +33,8 @@ def train_and_evaluate(data, cfg, progress=None):
 
     result = train(data, cfg, progress=progress)
     prevalence = np.asarray(data.labels)[result.labelled_train].mean(axis=0)
-    evaluation = evaluate(result.net, result.norm, result.thresholds, data, result.split.test,
-                          prevalence, seed=cfg.seed)
+    evaluation = evaluate(result.net, result.norm, result.thresholds, result.pos_weight, data,
+                          result.split.test, prevalence, seed=cfg.seed)
     return result, evaluation
 
 

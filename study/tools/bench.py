@@ -185,13 +185,14 @@ def bench_coach(checkpoint: str | None = None) -> str:
     else:
         k = len(HISTORY_FEATURES)
         norm = Normaliser(np.zeros(k), np.ones(k), np.zeros(4), np.ones(4), 50.0, 30.0, 10.0)
-        ckpt, source = Checkpoint(CoachNet(ModelConfig()).eval(), norm, 0.5, {}), \
+        # untrained: its outputs mean nothing, so none are corrected (class weights of 1)
+        ckpt, source = Checkpoint(CoachNet(ModelConfig()).eval(), norm, 0.5, {}, np.ones(5)), \
             "an untrained network of the default architecture"
     rng = np.random.default_rng(0)
     history = rng.standard_normal((HISTORY_STEPS, len(HISTORY_FEATURES)))
     polylines = 30.0 * rng.standard_normal((len(POLYLINES), MAP_POINTS, len(MAP_FEATURES)))
     torch.set_num_threads(1)
-    coach = Coach(ckpt, min_interval_s=0.0, threshold=2.0)  # never speaks: every call decides
+    coach = Coach(ckpt)  # every call decides (the network and the rule)
     for _ in range(50):
         coach.decide(history, polylines)
     ms = []
@@ -208,7 +209,7 @@ def bench_coach(checkpoint: str | None = None) -> str:
     timer = LapTimer(track, 1)
     follower = PathFollower(track, speed_mps=30.0, lateral_g=0.6,
                             wheelbase_m=params.chassis.wheelbase_m)
-    teacher = ModelTeacher(Coach(ckpt, min_interval_s=0.0, threshold=2.0), track, line)
+    teacher = ModelTeacher(Coach(ckpt), track, line)
     loop_ms = []
     for k in range(HISTORY_STEPS + 300):
         for step in range(5):  # five control periods of 20 ms: the next 10 Hz tick
@@ -231,9 +232,10 @@ def bench_coach(checkpoint: str | None = None) -> str:
     n = 20_000
     hist = rng.standard_normal((n, HISTORY_STEPS, len(HISTORY_FEATURES)))
     maps = 30.0 * rng.standard_normal((n, len(POLYLINES), MAP_POINTS, len(MAP_FEATURES)))
-    predict(ckpt.net, ckpt.norm, hist[:4096], maps[:4096], np.ones(maps.shape[:3], bool)[:4096])
+    predict(ckpt.net, ckpt.norm, hist[:4096], maps[:4096], np.ones(maps.shape[:3], bool)[:4096],
+            ckpt.class_weights)
     start = time.perf_counter()
-    predict(ckpt.net, ckpt.norm, hist, maps, np.ones(maps.shape[:3], bool))
+    predict(ckpt.net, ckpt.norm, hist, maps, np.ones(maps.shape[:3], bool), ckpt.class_weights)
     per_s = n / (time.perf_counter() - start)
     ok = np.median(loop_ms) <= BUDGET_COACH_DECISION_MS and per_s >= BUDGET_COACH_BATCH_PER_S
     return "\n".join([

@@ -11,12 +11,13 @@ import pytest
 import torch
 from sklearn.metrics import f1_score, hamming_loss
 
-from coach.metrics import choose_thresholds, score, weighted_random
+from coach.metrics import calibration_errors, choose_thresholds, score, weighted_random
 from coach.features import (FUTURE_STEPS, HISTORY_FEATURES, HISTORY_STEPS, MAP_FEATURES,
                             MAP_POINTS)
 from coach.instructions import CATEGORIES
-from coach.model import CoachNet, ModelConfig, Normaliser
+from coach.model import CoachNet, ModelConfig, Normaliser, calibrated
 from coach.online import Coach
+from coach.oracle import OracleSettings
 from coach.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from coach.metrics import min_ade
 from coach.train import TrainConfig, pos_weights, split_by_driver, train
@@ -131,7 +132,8 @@ def test_training_learns_labels_that_follow_from_the_inputs(trained) -> None:
 
     data, cfg, result = trained
     prevalence = data.labels[result.labelled_train].mean(axis=0)
-    ev = evaluate(result.net, result.norm, 0.5, data, result.split.test, prevalence)
+    ev = evaluate(result.net, result.norm, 0.5, result.pos_weight, data, result.split.test,
+                  prevalence)
     assert set(ev.drivers) == set(result.split.test_drivers)
     # brake from the pedal in the history, stay_left from where the map's racing line lies
     assert ev.coach.per_class_f1[0] > 0.9 and ev.coach.per_class_f1[2] > 0.9
@@ -150,7 +152,7 @@ def test_the_auxiliary_heads_learn_the_future_and_the_skill() -> None:
     first, last = result.history[0], result.history[-1]
     assert last["val_trajectory"] < 0.5 * first["val_trajectory"]
     assert last["val_skill"] < first["val_skill"]
-    ev = evaluate(result.net, result.norm, 0.5, data, result.split.test,
+    ev = evaluate(result.net, result.norm, 0.5, result.pos_weight, data, result.split.test,
                   data.labels.mean(axis=0))
     travelled = np.linalg.norm(data.future[:, -1], axis=1).mean()
     assert ev.min_ade_m < 0.15 * travelled
@@ -176,10 +178,12 @@ def test_a_checkpoint_round_trips_and_a_mismatch_is_named(trained, tmp_path) -> 
     a = Coach(ckpt).probabilities(h, p)
     norm = result.norm
     with torch.no_grad():
-        b = torch.sigmoid(result.net(torch.from_numpy(norm.history(h)),
-                                     torch.from_numpy(norm.polylines(p)),
-                                     torch.ones(8, 4, MAP_POINTS, dtype=torch.bool))[0]).numpy()
+        logits = result.net(torch.from_numpy(norm.history(h)), torch.from_numpy(norm.polylines(p)),
+                            torch.ones(8, 4, MAP_POINTS, dtype=torch.bool))[0].numpy()
+    # the outputs less the log of the class weights the loss gave the positives
+    b = 1.0 / (1.0 + np.exp(-(logits - np.log(result.pos_weight))))
     np.testing.assert_allclose(a, b, atol=1e-6)
+    np.testing.assert_allclose(ckpt.class_weights, result.pos_weight)
     np.testing.assert_allclose(ckpt.threshold, result.thresholds)
     config = json.loads((path / "config.json").read_text())
 
@@ -198,12 +202,54 @@ def test_a_checkpoint_round_trips_and_a_mismatch_is_named(trained, tmp_path) -> 
              (lambda c: c["architecture"].update(encoder="transformer"), "another architecture"),
              (lambda c: c["architecture"].update(depth=3), "depth"),
              (lambda c: c.update(format=99), "format"),
-             (lambda c: c.update(thresholds={"brake": 0.5}), "thresholds")]
+             (lambda c: c.update(thresholds={"brake": 0.5}), "thresholds"),
+             (lambda c: c.pop("class_weights"), "class_weights: missing"),
+             (lambda c: (c.pop("class_weights"), c.update(format=1)), "class_weights: missing"),
+             (lambda c: c["class_weights"].update(brake=0.0), "class_weights")]
     for edit, field in cases:
         with pytest.raises(CheckpointError, match=field):
             load_checkpoint(broken(edit))
     with pytest.raises(CheckpointError, match="not a coach checkpoint"):
         load_checkpoint(tmp_path / "nothing")
+
+
+def test_calibrated_outputs_give_back_the_probability_a_weighted_loss_inflates() -> None:
+    # one logit per class fitted by the weighted loss to labels of known prevalence: its raw
+    # sigmoid is w p / (w p + 1 - p), and only the calibrated output is p (a rare class with a
+    # weight of 19 would otherwise read 0.5 at a prevalence of 0.05)
+    rng = np.random.default_rng(3)
+    prevalence = np.array([0.05, 0.5, 0.2, 0.2, 0.1])
+    labels = (rng.uniform(size=(20_000, 5)) < prevalence).astype(np.float32)
+    weights = pos_weights(labels)
+    logit = torch.zeros(5, requires_grad=True)
+    loss_fn = torch.nn.BCEWithLogitsLoss(pos_weight=torch.tensor(weights, dtype=torch.float32))
+    optimiser = torch.optim.LBFGS([logit], max_iter=200)
+    target = torch.from_numpy(labels)
+
+    def closure():
+        optimiser.zero_grad()
+        loss = loss_fn(logit.expand_as(target), target)
+        loss.backward()
+        return loss
+
+    optimiser.step(closure)
+    with torch.no_grad():
+        raw = torch.sigmoid(logit).numpy()
+        calibrated_p = calibrated(logit, weights).numpy()
+    seen = labels.mean(axis=0)
+    np.testing.assert_allclose(calibrated_p, seen, atol=2e-3)
+    assert raw[0] > 0.4 and abs(raw[0] - seen[0]) > 0.3
+
+
+def test_the_calibration_error_is_the_gap_between_probability_and_frequency() -> None:
+    rng = np.random.default_rng(4)
+    probs = rng.uniform(size=(50_000, 5))
+    labels = (rng.uniform(size=probs.shape) < probs).astype(int)  # true to their word
+    labels[:, 2] = rng.uniform(size=50_000) < 0.1  # category 2 said at any probability
+    probs[:, 2] = 0.9
+    errors = calibration_errors(probs, labels)
+    assert max(errors[k] for k in (0, 1, 3, 4)) < 0.02
+    assert errors[2] == pytest.approx(0.8, abs=0.01)
 
 
 def test_thresholds_are_chosen_per_category_for_its_own_f1() -> None:
@@ -220,25 +266,50 @@ def test_thresholds_are_chosen_per_category_for_its_own_f1() -> None:
     assert np.all((th >= 0.1) & (th <= 0.9))
 
 
-def test_the_decision_rule_picks_the_most_probable_above_threshold_with_an_interval(trained):
+def test_the_coach_speaks_its_most_probable_category_by_the_oracles_rule(trained) -> None:
     _, _, result = trained
-    coach = Coach(_checkpoint(result), n_cars=2, min_interval_s=4.0, threshold=0.5)
-    probs = np.array([[0.2, 0.7, 0.9, 0.1, 0.0], [0.4, 0.3, 0.2, 0.1, 0.45]])
-    said = coach.choose(probs, 10.0)
-    assert [(i.car, i.category, i.source) for i in said] == [(0, "stay_left", "model")]
-    assert said[0].probabilities == pytest.approx(tuple(probs[0]))
-    assert coach.choose(probs, 13.9) == []  # car 0 spoke 3.9 s ago; car 1 is below threshold
-    assert [i.car for i in coach.choose(probs, 14.0)] == [0]
-    # per-category thresholds: the most probable of those above their own
-    per = Coach(_checkpoint(result), n_cars=1, threshold=np.array([0.3, 0.8, 0.95, 0.5, 0.5]))
-    said = per.choose(np.array([[0.4, 0.7, 0.9, 0.1, 0.0]]), 0.0)
-    assert [i.category for i in said] == ["brake"]
+    coach = Coach(_checkpoint(result), n_cars=2)
+    rule = OracleSettings().speaking
+    assert coach.speaking.cfg == rule and rule.interval_s == 4.0 and rule.min_gap_s == 1.5
+    probs = np.array([[0.2, 0.7, 0.9, 0.1, 0.0], [0.25, 0.2, 0.1, 0.1, 0.1]])
+    first: dict[int, float] = {}
+    for k in range(300):  # 10 Hz from t = 10 s
+        for ins in coach.choose(probs, 10.0 + 0.1 * k):
+            first.setdefault(ins.car, ins.t_s - 10.0)
+            if ins.car == 0:
+                assert (ins.category, ins.source) == ("stay_left", "model")
+                assert ins.probabilities == pytest.approx(tuple(probs[0]))
+    # silent, a car's bar falls from its start (1, a certain error) by bar_step every mean
+    # interval until its most probable category's probability clears it
+    for car, p in ((0, 0.9), (1, 0.25)):
+        assert first[car] == pytest.approx(np.log(1.0 / p) / rule.bar_step * rule.interval_s,
+                                           abs=0.11)
+    # within the minimum gap a car says nothing, however sure; past it, it can speak again
+    sure = np.array([[0.99, 0.0, 0.0, 0.0, 0.0]] * 2)
+    assert [i.car for i in coach.choose(sure, 50.0)] == [0, 1]
+    assert coach.choose(sure, 51.4) == []
+    assert [i.car for i in coach.choose(sure, 51.5)] == [0, 1]
+    # a car no word may go to hears nothing
+    assert coach.choose(sure, 53.0, quiet=np.array([True, False]))[0].car == 1
+    with pytest.raises(ValueError, match="shape"):
+        coach.choose(probs[:1], 80.0)
+
+
+def test_the_coach_speaks_at_the_oracles_mean_rate(trained) -> None:
+    _, _, result = trained
+    coach = Coach(_checkpoint(result), n_cars=50)
+    rng = np.random.default_rng(5)
+    spoken, seconds = 0, 600.0
+    for k in range(int(seconds * 10)):
+        spoken += len(coach.choose(rng.uniform(size=(50, 5)) ** 3, 0.1 * k))
+    interval = 50 * seconds / spoken
+    assert interval == pytest.approx(4.0, rel=0.1)
 
 
 def _checkpoint(result):
     from coach.checkpoint import Checkpoint
 
-    return Checkpoint(result.net, result.norm, 0.5, {})
+    return Checkpoint(result.net, result.norm, 0.5, {}, result.pos_weight)
 
 
 def test_normaliser_round_trips() -> None:

@@ -12,6 +12,7 @@ from coach.features import HISTORY_FEATURES
 from coach.model import CoachNet, ModelConfig, Normaliser
 from coach.online import Coach, ModelTeacher
 from coach.checkpoint import Checkpoint
+from coach.speaking import BAR_LIMITS, SpeakingSettings
 from tracks.racing_line import read_raceline_csv, shipped_path
 from drivers.scripted import PathFollower
 from sim.driver import Driver
@@ -44,8 +45,9 @@ def test_the_online_window_is_the_logged_one(tmp_path) -> None:
     line = read_raceline_csv(shipped_path(track.name, params.name))
     k = len(HISTORY_FEATURES)
     ckpt = Checkpoint(CoachNet(ModelConfig()).eval(),
-                      Normaliser(np.zeros(k), np.ones(k), np.zeros(4), np.ones(4), 50.0, 30.0, 10.0), 0.5, {})
-    teacher = ModelTeacher(Coach(ckpt, n_cars=1, threshold=2.0), track, line)
+                      Normaliser(np.zeros(k), np.ones(k), np.zeros(4), np.ones(4), 50.0, 30.0, 10.0), 0.5, {},
+                      np.ones(5))
+    teacher = ModelTeacher(Coach(ckpt, n_cars=1), track, line)
     driver = _Watched(PathFollower(track, speed_mps=30.0, lateral_g=0.6,
                                    wheelbase_m=params.chassis.wheelbase_m), teacher)
     log_path = tmp_path / "watched.mcap"
@@ -98,9 +100,11 @@ def test_the_model_says_nothing_to_a_car_that(seen) -> None:
     norm = Normaliser(np.zeros(k), np.ones(k), np.zeros(4), np.ones(4), 50.0, 30.0, 10.0)
     said = {}
     for changed in (False, True):
-        # a threshold of 0: it speaks whenever its minimum interval allows
-        teacher = ModelTeacher(Coach(Checkpoint(CoachNet(ModelConfig()).eval(), norm, 0.5, {}),
-                                     n_cars=1, threshold=0.0), track, line)
+        # its bar at the lowest: it speaks whenever its minimum gap allows
+        teacher = ModelTeacher(Coach(Checkpoint(CoachNet(ModelConfig()).eval(), norm, 0.5, {},
+                                                np.ones(5)),
+                                     n_cars=1, speaking=SpeakingSettings(start_bar=BAR_LIMITS[0])),
+                               track, line)
         driver = _Heard(PathFollower(track, speed_mps=30.0, lateral_g=0.6,
                                      wheelbase_m=params.chassis.wheelbase_m), teacher,
                         seen if changed else None)
