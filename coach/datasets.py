@@ -115,6 +115,18 @@ def manifest_digest(directories: list[str | Path]) -> str:
     return h.hexdigest()[:16]
 
 
+def session_logs(directories: list[str | Path]) -> dict[str, Path]:
+    """The kept session log of each driver of the data sets (``study.experiment.dataset``), by
+    driver name; sets made before logs were kept have none."""
+    out = {}
+    for d in directories:
+        for entry in read_manifest(d)["shards"].values():
+            for name, rel in (entry.get("logs") or {}).items():
+                if (Path(d) / rel).exists():
+                    out[name] = Path(d) / rel
+    return out
+
+
 def load_dataset(directory: str | Path) -> Windows:
     """Every shard of a data set, concatenated."""
     manifest = read_manifest(directory)

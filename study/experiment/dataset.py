@@ -6,8 +6,10 @@ and window count) and one shard file per shard (``coach.datasets``). Shard ``k``
 ``students`` students sampled from the proxy population with seed ``(seed, k)`` driving
 ``laps`` laps together (batched), taught by the oracle in a teaching set or by nobody; in a
 non-interactive set, shard 0 also holds ``expert_laps`` laps of the expert (who drives the same
-lap every time: one session of it, not one per shard). Every session is logged as MCAP in a
-scratch folder, read back and cut into windows. A shard is
+lap every time: one session of it, not one per shard). Every session is logged as MCAP, read
+back and cut into windows, and its logs are kept (``logs/shard-K/carNN.mcap``, named per driver
+in the manifest): a coach's decisions can be replayed on them at the rate it decides, which
+windows a second apart cannot show. A shard is
 deterministic per ``(seed, k)``. Shards are written atomically and the manifest after each one,
 so a killed job resumes where it stopped: shards already there are kept, none is written twice;
 a folder that holds another data set's manifest is refused, never overwritten.
@@ -19,6 +21,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -92,29 +95,44 @@ def build_shard(cfg: DatasetConfig, index: int, directory: str | Path, line: str
     seed = cfg.seed * 100_003 + index
     profiles = sample_population(cfg.students, seed=seed)
     parts = []
-    with tempfile.TemporaryDirectory(prefix="trackcoach-shard-") as scratch:
-        logs = [Path(scratch) / f"car{car:02d}.mcap" for car in range(cfg.students)]
+    kept = Path(directory) / "logs"
+    kept.mkdir(parents=True, exist_ok=True)
+    final = kept / f"shard-{index:05d}"
+    # driven into a scratch folder beside the kept logs, put in place whole before the shard
+    # is written (a shard on disk has its logs; logs without their shard are driven again)
+    scratch = Path(tempfile.mkdtemp(prefix=f".shard-{index:05d}-", dir=kept))
+    try:
+        logs = [scratch / f"car{car:02d}.mcap" for car in range(cfg.students)]
         drive_session(Session(track=cfg.track, vehicle=cfg.vehicle, line=line,
                               profiles=tuple(profiles), coach=cfg.coach, gamma=cfg.gamma,
                               laps=cfg.laps, seed=seed, logs=tuple(map(str, logs))))
+        names = {}
         for car, path in enumerate(logs):
             if not path.exists():  # a diverged run keeps its .partial: what it drove counts
                 path = path.with_name(path.name + ".partial")
             parts.append(cut_windows(read_log(path), track, racing_line, stride_s=cfg.stride_s,
                                      driver=profiles[car].name))
+            names[profiles[car].name] = path.name
         drivers = [p.name for p in profiles]
         if cfg.expert_laps and index == 0:
-            path = Path(scratch) / "expert.mcap"
+            path = scratch / "expert.mcap"
             drive_session(Session(track=cfg.track, vehicle=cfg.vehicle, line=line,
                                   driver="expert", laps=cfg.expert_laps, seed=cfg.seed,
                                   logs=(str(path),)))
             parts.append(cut_windows(read_log(path), track, racing_line, stride_s=cfg.stride_s,
                                      driver="expert"))
             drivers.append("expert")
+            names["expert"] = path.name
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(scratch, final)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
     windows = Windows.concatenate(parts)
     write_shard(windows, directory, index)
     return {"windows": windows.count, "seed": [cfg.seed, index], "drivers": drivers,
-            "labelled": int(windows.labelled.sum())}
+            "labelled": int(windows.labelled.sum()),
+            "logs": {name: f"logs/{final.name}/{file}" for name, file in names.items()}}
 
 
 def _build(args, queue=None) -> tuple[int, dict]:

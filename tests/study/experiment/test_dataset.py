@@ -10,7 +10,8 @@ import json
 import numpy as np
 import pytest
 
-from coach.datasets import DatasetError, load_dataset, read_manifest
+from coach.datasets import DatasetError, load_dataset, read_manifest, session_logs
+from sim.logs.reader import read_log
 from study.experiment.dataset import DatasetConfig, generate
 from coach.datasets import list_shards, read_shard
 
@@ -38,6 +39,38 @@ def test_the_manifest_says_what_the_shards_hold(built) -> None:
     assert windows.labelled.all() and windows.labels.sum(axis=0).max() > 0
     drivers = {d for e in manifest["shards"].values() for d in e["drivers"]}
     assert set(np.unique(windows.driver)) == drivers
+    # each driver's session log is kept, whole, with the words the oracle spoke in it
+    logs = session_logs([directory])
+    assert set(logs) == drivers
+    for name, path in logs.items():
+        log = read_log(path, topics=["/coach/instruction", "/lap"])
+        assert len(log.topics["/coach/instruction"]["t"]) > 0
+    assert not [p for p in (directory / "logs").iterdir() if p.name.startswith(".")]
+
+
+@pytest.mark.slow
+def test_a_kept_session_replays_through_the_coach_at_its_decision_rate(built) -> None:
+    from coach.checkpoint import load_checkpoint
+    from coach.coaching import shipped_coach
+    from coach.online import coach_rule
+    from coach.replay import compare, replay_session
+    from study.experiment.session import resolve_line
+    from tracks.catalog import load_track
+    from tracks.racing_line import read_raceline_csv
+
+    directory, _ = built
+    name, path = sorted(session_logs([directory]).items())[0]
+    track = load_track(CFG.track)
+    line = read_raceline_csv(resolve_line(CFG.track, CFG.vehicle))
+    replay = replay_session(load_checkpoint(shipped_coach()), path, track, line, name)
+    # a window every 0.1 s from the first with 4 s behind it to the last with 4 s ahead
+    assert np.allclose(np.diff(replay.t_s), 0.1)
+    assert replay.probabilities.shape == (replay.t_s.size, 5)
+    said = read_log(path, topics=["/coach/instruction"]).topics["/coach/instruction"]
+    inside = (said["t"] >= replay.t_s[0]) & (said["t"] <= replay.t_s[-1])
+    np.testing.assert_allclose(replay.oracle_t_s, said["t"][inside])
+    got = compare([replay], np.zeros(5), coach_rule())
+    assert got.words > 0 and got.oracle_words == int(inside.sum())
 
 
 @pytest.mark.slow
