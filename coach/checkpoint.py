@@ -11,7 +11,7 @@ weights (whose outputs cannot be read as probabilities, ``coach.model.calibrated
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -20,6 +20,7 @@ import numpy as np
 from coach.features import layout, layout_difference
 from coach.instructions import CATEGORIES
 from coach.model import CoachNet, ModelConfig, Normaliser
+from coach.speaking import SpeakingSettings
 from tracks.files import atomic_output, atomic_write_text, read_json
 
 if TYPE_CHECKING:
@@ -38,9 +39,11 @@ class CheckpointError(ValueError):
 
 
 def save_checkpoint(result: TrainResult, directory: str | Path, data_digest: str,
-                    metrics: dict | None = None) -> Path:
+                    metrics: dict | None = None, speaking: dict | None = None) -> Path:
     """The weights (safetensors) and a JSON config, each written whole, the config last (a
-    checkpoint without its config is not one)."""
+    checkpoint without its config is not one); ``speaking`` the rule it speaks by in the loop
+    (``coach.speaking.SpeakingSettings`` fields and per-category ``offsets``, as fitted by
+    ``coach.replay.fit_offsets``; None: the oracle's rule, no offsets)."""
     from safetensors.torch import save_file
 
     directory = Path(directory)
@@ -57,6 +60,8 @@ def save_checkpoint(result: TrainResult, directory: str | Path, data_digest: str
                      "test_drivers": result.split.test_drivers},
         "data_digest": data_digest, "metrics": metrics or {},
     }
+    if speaking is not None:
+        config["speaking"] = speaking
     with atomic_output(directory / WEIGHTS) as tmp:
         save_file({k: v.contiguous() for k, v in result.net.state_dict().items()}, str(tmp))
     atomic_write_text(directory / CONFIG, json.dumps(config, indent=1) + "\n")
@@ -74,6 +79,10 @@ class Checkpoint:
     threshold: np.ndarray | float
     config: dict
     class_weights: np.ndarray
+    # the rule it speaks by in the loop: its settings and per-category offsets (None: the
+    # oracle's rule, no offsets)
+    speaking: SpeakingSettings | None = None
+    offsets: np.ndarray | None = None
 
 
 def load_checkpoint(directory: str | Path) -> Checkpoint:
@@ -143,5 +152,26 @@ def load_checkpoint(directory: str | Path) -> Checkpoint:
             isinstance(v, (int, float)) and 0.0 < v < 1.0 for v in held.values()):
         raise CheckpointError(f"{config_path}: thresholds {held!r} are not one per category of "
                               f"{list(CATEGORIES)} in (0, 1)")
+    speaking, offsets = _speaking(config_path, config.get("speaking"))
     return Checkpoint(net, norm, np.array([float(v) for v in held.values()]), config,
-                      np.array([float(v) for v in weights.values()]))
+                      np.array([float(v) for v in weights.values()]), speaking, offsets)
+
+
+def _speaking(config_path: Path, held) -> tuple[SpeakingSettings | None, np.ndarray | None]:
+    """The speaking rule of a config (None, None where it has none)."""
+    if held is None:
+        return None, None
+    if not isinstance(held, dict):
+        raise CheckpointError(f"{config_path}: speaking {held!r} is not a table")
+    offsets = held.get("offsets")
+    if not isinstance(offsets, dict) or list(offsets) != list(CATEGORIES) or not all(
+            isinstance(v, (int, float)) and np.isfinite(v) for v in offsets.values()):
+        raise CheckpointError(f"{config_path}: speaking.offsets {offsets!r} are not one number "
+                              f"per category of {list(CATEGORIES)}")
+    names = [f.name for f in fields(SpeakingSettings)]
+    try:
+        settings = SpeakingSettings(**{k: float(held[k]) for k in names if k in held})
+        settings.validate()
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{config_path}: speaking: {exc}") from None
+    return settings, np.array([float(v) for v in offsets.values()])

@@ -233,6 +233,12 @@ def calibrated(logits: torch.Tensor, class_weights) -> torch.Tensor:
     return torch.sigmoid(logits - shift.to(logits.dtype))
 
 
+def odds(probabilities: np.ndarray) -> np.ndarray:
+    """p / (1 - p), finite for a probability that rounds to 1."""
+    p = np.asarray(probabilities, dtype=float)
+    return p / np.maximum(1.0 - p, 1e-12)
+
+
 @torch.no_grad()
 def predict(net: CoachNet, norm: Normaliser, history: np.ndarray, polylines: np.ndarray,
             mask: np.ndarray, class_weights, batch: int = 4096

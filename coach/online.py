@@ -1,19 +1,22 @@
 """The trained coach in the loop: its decision rule, and a teacher that watches the cars at 10 Hz and speaks.
 
 ``Coach.choose`` turns each car's instruction probabilities at a decision into an instruction or
-none, as the oracle does with its judged errors: the most probable category (by calibrated
-probability: the network's outputs less its training loss's class weights,
-``coach.model.calibrated``) is spoken when that probability clears the car's speaking bar, the
-oracle's own rule (``coach.speaking``: a bar that falls while silent and rises after each word, so that it
-speaks once every 4 s on average, and never within 1.5 s of its last word). ``ModelTeacher``
-keeps each car's last 4 s at 10 Hz (``coach.features``, the layout the coach was trained on),
-builds every car's window and local map at each 10 Hz tick, runs the network once for the whole
-batch and applies the rule per car.
+none, as the oracle does with its judged errors: its most probable category (by calibrated
+probability, the network's outputs less its training loss's class weights,
+``coach.model.calibrated``; its odds weighed per category by offsets fitted on replayed sessions
+so that its mix of words is the oracle's, ``coach.replay``) is spoken when that score clears the
+car's speaking bar, the oracle's own rule (``coach.speaking``: a bar that falls while silent and rises
+after each word, so that it speaks once every 4 s on average, and never within 1.5 s of its
+last word). ``ModelTeacher`` keeps each car's last 4 s at 10 Hz (``coach.features``, the layout
+the coach was trained on), builds every car's window and local map at each 10 Hz tick, runs the
+network once for the whole batch and applies the rule per car.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
+
+import dataclasses
 
 import numpy as np
 import torch
@@ -21,7 +24,7 @@ import torch
 from coach.features import HISTORY_STEPS, RATE_HZ, history_features, line_errors, local_map
 from coach.instructions import CATEGORIES, Instruction, Seat, Teacher
 from coach.checkpoint import Checkpoint, load_checkpoint
-from coach.model import calibrated
+from coach.model import calibrated, odds
 from coach.oracle import OracleSettings
 from coach.speaking import SpeakingBar, SpeakingSettings
 
@@ -29,17 +32,34 @@ if TYPE_CHECKING:
     from tracks.geometry import Track
     from tracks.racing_line import RacingLine
 
+# the coach's scores are odds, unbounded where the oracle's judged errors are about 1: its bar
+# ranges wider than the oracle's (odds of 20 are a probability of 0.95, which a confident coach
+# passes often: pinned there, its bar would let it speak at every such tick, past its rate)
+ODDS_LIMITS = (1e-6, 1e6)
+
+
+def coach_rule() -> SpeakingSettings:
+    """The trained coach's speaking rule by default: the oracle's, over odds."""
+    return dataclasses.replace(OracleSettings().speaking, bar_low=ODDS_LIMITS[0],
+                               bar_high=ODDS_LIMITS[1])
+
+
 class Coach:
     """A checkpoint's network with its decision rule, for ``n_cars`` students."""
 
     def __init__(self, checkpoint: Checkpoint | str, n_cars: int = 1,
                  speaking: SpeakingSettings | None = None) -> None:
-        """``speaking``: the rule's settings (by default the oracle's, ``OracleSettings``)."""
+        """``speaking``: the rule's settings (by default the checkpoint's, else the oracle's
+        over odds, ``coach_rule``); the per-category offsets are the checkpoint's (fitted by
+        ``coach.replay.fit_offsets``; none where it has none)."""
         self.ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else \
             load_checkpoint(checkpoint)
         self.n = n_cars
-        self.speaking = SpeakingBar(n_cars, OracleSettings().speaking if speaking is None
-                                    else speaking)
+        rule = speaking or self.ckpt.speaking or coach_rule()
+        self.speaking = SpeakingBar(n_cars, rule)
+        self.offsets = np.zeros(len(CATEGORIES)) if self.ckpt.offsets is None else \
+            np.asarray(self.ckpt.offsets, dtype=float)
+        self._weigh = np.exp(self.offsets)
         self._last_t = None
 
     @torch.inference_mode()
@@ -57,18 +77,20 @@ class Coach:
     def choose(self, probabilities: np.ndarray, t_s: float,
                quiet: np.ndarray | None = None) -> list[Instruction]:
         """The rule at one decision of every car (``probabilities`` [cars, 5]; ``quiet`` [cars]
-        marks cars no word may go to): each car's most probable category, spoken where its
-        probability clears the car's bar (``coach.speaking``). A probability is on the oracle's
-        scale of scores, 1 for a certain error, so the bar's limits and its start mean the same
-        for both teachers."""
+        marks cars no word may go to): each car's category of the highest odds weighed by its
+        offset (``coach.replay``), spoken where that score clears the car's bar
+        (``coach.speaking``). Odds, not probabilities: near 1 every confident category's
+        probability is alike, and the rule would speak whichever weighs most; their odds keep
+        their tails apart."""
         probabilities = np.asarray(probabilities, dtype=float)
         if probabilities.shape != (self.n, len(CATEGORIES)):
             raise ValueError(f"coach: probabilities of shape {probabilities.shape}, "
                              f"{(self.n, len(CATEGORIES))} expected")
         dt = 0.0 if self._last_t is None else float(t_s) - self._last_t
         self._last_t = float(t_s)
-        best = np.argmax(probabilities, axis=1)
-        p = probabilities[np.arange(self.n), best]
+        scores = odds(probabilities) * self._weigh[None, :]
+        best = np.argmax(scores, axis=1)
+        p = scores[np.arange(self.n), best]
         return [Instruction(float(t_s), int(car), CATEGORIES[best[car]], "model",
                             tuple(float(x) for x in probabilities[car]))
                 for car in self.speaking.speak(float(t_s), dt, p, quiet)]

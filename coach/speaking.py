@@ -2,7 +2,7 @@
 
 The oracle and the trained coach share the rule (``SpeakingBar``); each gives it, at every decision
 of every car, the score of its most urgent category (the oracle its judged error, about 1 for a
-clear one; the coach the odds of its most probable category, ``coach.online``). A score above the
+clear one; the coach the odds of its most probable category, weighed, ``coach.online``). A score above the
 car's bar is spoken, and the bar rises by ``exp(bar_step)``; over ``interval_s`` of silence it falls
 by as much. A teacher that judges errors larger than usual therefore speaks about the largest, at
 its own mean rate, whatever the scale of its scores.
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-BAR_LIMITS = (0.05, 20.0)  # the speaking bar stays within these scores
+BAR_LIMITS = (0.05, 20.0)  # the oracle's bar stays within these scores (its judged errors)
 
 
 @dataclass(frozen=True)
@@ -27,18 +27,24 @@ class SpeakingSettings:
       bar_step: how far (log) its bar moves after an instruction; the bar falls by the same
         amount over ``interval_s`` of silence.
       start_bar: the score an instruction needs at first.
+      bar_low, bar_high: the bar stays within these scores (a bar that ran away while a car
+        is silent for long, or after a burst of large scores, would take many words to
+        return).
     """
 
     interval_s: float = 4.0
     min_gap_s: float = 1.5
     bar_step: float = 0.3
     start_bar: float = 1.0
+    bar_low: float = BAR_LIMITS[0]
+    bar_high: float = BAR_LIMITS[1]
 
     def validate(self, what: str = "speaking") -> SpeakingSettings:
         checks = {"interval_s": self.interval_s > 0.0,
                   "min_gap_s": 0.0 <= self.min_gap_s < self.interval_s,
                   "bar_step": self.bar_step > 0.0,
-                  "start_bar": BAR_LIMITS[0] <= self.start_bar <= BAR_LIMITS[1]}
+                  "bar_low": 0.0 < self.bar_low < self.bar_high,
+                  "start_bar": self.bar_low <= self.start_bar <= self.bar_high}
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f"{what} settings: {name} = {getattr(self, name)!r} is out of "
@@ -47,7 +53,8 @@ class SpeakingSettings:
 
     def to_dict(self) -> dict:
         return {"interval_s": self.interval_s, "min_gap_s": self.min_gap_s,
-                "bar_step": self.bar_step, "start_bar": self.start_bar}
+                "bar_step": self.bar_step, "start_bar": self.start_bar,
+                "bar_low": self.bar_low, "bar_high": self.bar_high}
 
 
 class SpeakingBar:
@@ -71,5 +78,5 @@ class SpeakingBar:
         cars = np.flatnonzero(ready)
         self.last_spoken_s[cars] = t_s
         self.bar[cars] *= np.exp(self.cfg.bar_step)
-        np.clip(self.bar, *BAR_LIMITS, out=self.bar)
+        np.clip(self.bar, self.cfg.bar_low, self.cfg.bar_high, out=self.bar)
         return cars

@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     from coach.checkpoint import CONFIG, save_checkpoint
     from coach.datasets import load_windows, manifest_digest
     from coach.instructions import CATEGORIES
-    from study.experiment.training import train_and_evaluate
+    from study.experiment.training import fit_speaking, train_and_evaluate
 
     cfg = train_config(args)
     dirs = data_dirs(args.data)
@@ -76,7 +76,12 @@ def run(args: argparse.Namespace) -> int:
             result, evaluation = train_and_evaluate(data, cfg, progress)
         except ValueError as exc:
             raise CliError(str(exc)) from None
-    save_checkpoint(result, out, manifest_digest(dirs), metrics=evaluation.to_dict())
+    try:
+        speaking, replayed = fit_speaking(result, data, dirs)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    metrics = {**evaluation.to_dict(), **({"speaking": replayed} if replayed else {})}
+    save_checkpoint(result, out, manifest_digest(dirs), metrics=metrics, speaking=speaking)
     c, b = evaluation.coach, evaluation.baseline
     print(f"trained    {cfg.tasks} on {result.split.train.size} windows "
           f"({result.labelled_train.size} labelled) of {data.count}, best epoch "
@@ -87,5 +92,14 @@ def run(args: argparse.Namespace) -> int:
           f"{evaluation.min_ade_m:.2f} m")
     print("calibrated expected calibration error per class: " + ", ".join(
         f"{k} {e:.3f}" for k, e in zip(CATEGORIES, evaluation.calibration_error)))
+    if speaking is None:
+        print("speaking   the data sets kept no session logs of the validation drivers: the "
+              "oracle's rule without offsets")
+    for part, got in replayed.items():
+        print(f"speaking   {part} drivers' {got['sessions']} sessions replayed at 10 Hz: "
+              f"{got['words']} words (oracle {got['oracle_words']}), median interval "
+              f"{got['median_interval_s']:.2f} s (oracle {got['oracle_median_interval_s']:.2f}); "
+              "mix " + ", ".join(f"{k} {100 * got['mix'][k]:.0f}% ({100 * got['oracle_mix'][k]:.0f}%)"
+                                 for k in CATEGORIES))
     print(f"checkpoint {out}")
     return 0

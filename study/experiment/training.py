@@ -1,4 +1,7 @@
-"""Training experiments on data sets: one coach trained and judged, and the paper's Table 3 (tasks by labelled-data size, over seeds).
+"""Training experiments on data sets: one coach trained and judged, its speaking rule fitted on replayed sessions, and the paper's Table 3 (tasks by labelled-data size, over seeds).
+
+A trained coach's per-category offsets (``coach.replay``) are fitted on the kept session logs of
+its validation drivers and judged on those of its test drivers (``fit_speaking``).
 
 Table 3 trains task sets A, AT and AST with 100%, 50% and 20% of the labelled training windows and
 with 20 labelled examples, each over several seeds (the seed draws the labelled subset, the
@@ -36,6 +39,50 @@ def train_and_evaluate(data, cfg, progress=None):
     evaluation = evaluate(result.net, result.norm, result.thresholds, result.pos_weight, data,
                           result.split.test, prevalence, seed=cfg.seed)
     return result, evaluation
+
+
+def fit_speaking(result, data, directories: list[str | Path]) -> tuple[dict | None, dict]:
+    """The speaking rule of a trained coach (``TrainResult``) for its checkpoint: the oracle's
+    rule with its bar step and per-category offsets fitted on the validation drivers' kept
+    session logs replayed at 10 Hz (``coach.replay.fit_rule``), and the comparison with the oracle on them and on the test drivers' (the
+    checkpoint's metrics). (None, {}) where the data sets kept no logs of the validation
+    drivers."""
+    from coach.checkpoint import Checkpoint
+    from coach.datasets import read_manifest, session_logs
+    from coach.online import coach_rule
+    from coach.replay import compare, fit_rule, replay_session
+    from study.experiment.session import resolve_line
+    from tracks.catalog import load_track
+    from tracks.racing_line import read_raceline_csv
+
+    logs = session_logs(directories)
+    driver = np.asarray(data.driver)
+    groups = {part: sorted(set(driver[getattr(result.split, part)].tolist()) & set(logs))
+              for part in ("validation", "test")}
+    if not groups["validation"]:
+        return None, {}
+    worlds = {}
+    for d in directories:
+        config = read_manifest(d)["config"]
+        worlds[(config["track"], config["vehicle"])] = None
+    if len(worlds) != 1:
+        raise ValueError("speaking rule: the data sets were driven on more than one track or "
+                         "vehicle")
+    track_name, vehicle = next(iter(worlds))
+    track = load_track(track_name)
+    line = read_raceline_csv(resolve_line(track_name, vehicle))
+    ckpt = Checkpoint(result.net, result.norm, result.thresholds, {}, result.pos_weight)
+    replays = {part: [replay_session(ckpt, logs[name], track, line, name) for name in names]
+               for part, names in groups.items()}
+    rule, offsets, on_validation = fit_rule(replays["validation"], coach_rule())
+    metrics = {"validation": on_validation.to_dict()}
+    if replays["test"]:
+        metrics["test"] = compare(replays["test"], offsets, rule).to_dict()
+    from coach.instructions import CATEGORIES
+
+    speaking = {**rule.to_dict(), "offsets": dict(zip(CATEGORIES, (float(o) for o in offsets))),
+                "fitted_on": groups["validation"]}
+    return speaking, metrics
 
 
 _DATA = None

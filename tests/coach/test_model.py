@@ -16,7 +16,7 @@ from coach.features import (FUTURE_STEPS, HISTORY_FEATURES, HISTORY_STEPS, MAP_F
                             MAP_POINTS)
 from coach.instructions import CATEGORIES
 from coach.model import CoachNet, ModelConfig, Normaliser, calibrated
-from coach.online import Coach
+from coach.online import Coach, coach_rule
 from coach.oracle import OracleSettings
 from coach.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from coach.metrics import min_ade
@@ -205,12 +205,23 @@ def test_a_checkpoint_round_trips_and_a_mismatch_is_named(trained, tmp_path) -> 
              (lambda c: c.update(thresholds={"brake": 0.5}), "thresholds"),
              (lambda c: c.pop("class_weights"), "class_weights: missing"),
              (lambda c: (c.pop("class_weights"), c.update(format=1)), "class_weights: missing"),
-             (lambda c: c["class_weights"].update(brake=0.0), "class_weights")]
+             (lambda c: c["class_weights"].update(brake=0.0), "class_weights"),
+             (lambda c: c.update(speaking={"offsets": {"brake": 0.0}}), "speaking.offsets"),
+             (lambda c: c.update(speaking={"offsets": dict.fromkeys(CATEGORIES, 0.0),
+                                           "interval_s": -1.0}), "speaking: .*interval_s")]
     for edit, field in cases:
         with pytest.raises(CheckpointError, match=field):
             load_checkpoint(broken(edit))
     with pytest.raises(CheckpointError, match="not a coach checkpoint"):
         load_checkpoint(tmp_path / "nothing")
+    # the rule it speaks by in the loop, with its offsets, comes back as written
+    offsets = dict(zip(CATEGORIES, (-4.0, 0.0, -0.5, -0.25, -1.0)))
+    spoken = load_checkpoint(save_checkpoint(result, tmp_path / "ruled", "digest",
+                                             speaking={**coach_rule().to_dict(),
+                                                       "offsets": offsets}))
+    assert spoken.speaking == coach_rule()
+    np.testing.assert_allclose(spoken.offsets, list(offsets.values()))
+    np.testing.assert_allclose(Coach(spoken).offsets, list(offsets.values()))
 
 
 def test_calibrated_outputs_give_back_the_probability_a_weighted_loss_inflates() -> None:
@@ -269,8 +280,10 @@ def test_thresholds_are_chosen_per_category_for_its_own_f1() -> None:
 def test_the_coach_speaks_its_most_probable_category_by_the_oracles_rule(trained) -> None:
     _, _, result = trained
     coach = Coach(_checkpoint(result), n_cars=2)
-    rule = OracleSettings().speaking
-    assert coach.speaking.cfg == rule and rule.interval_s == 4.0 and rule.min_gap_s == 1.5
+    rule, oracle = coach.speaking.cfg, OracleSettings().speaking
+    assert (rule.interval_s, rule.min_gap_s, rule.bar_step, rule.start_bar) == \
+        (oracle.interval_s, oracle.min_gap_s, oracle.bar_step, oracle.start_bar) == \
+        (4.0, 1.5, 0.3, 1.0)
     probs = np.array([[0.2, 0.7, 0.9, 0.1, 0.0], [0.25, 0.2, 0.1, 0.1, 0.1]])
     first: dict[int, float] = {}
     for k in range(300):  # 10 Hz from t = 10 s
@@ -279,18 +292,17 @@ def test_the_coach_speaks_its_most_probable_category_by_the_oracles_rule(trained
             if ins.car == 0:
                 assert (ins.category, ins.source) == ("stay_left", "model")
                 assert ins.probabilities == pytest.approx(tuple(probs[0]))
-    # silent, a car's bar falls from its start (1, a certain error) by bar_step every mean
-    # interval until its most probable category's probability clears it
-    for car, p in ((0, 0.9), (1, 0.25)):
-        assert first[car] == pytest.approx(np.log(1.0 / p) / rule.bar_step * rule.interval_s,
-                                           abs=0.11)
+    # car 0's odds of 9 clear the starting bar of 1 at once; car 1's of 1/3 once its bar has
+    # fallen by bar_step for each mean interval of silence, ln 3 / 0.3 of them
+    assert first[0] == pytest.approx(0.0)
+    assert first[1] == pytest.approx(np.log(3.0) / rule.bar_step * rule.interval_s, abs=0.11)
     # within the minimum gap a car says nothing, however sure; past it, it can speak again
-    sure = np.array([[0.99, 0.0, 0.0, 0.0, 0.0]] * 2)
+    sure = np.array([[0.999, 0.0, 0.0, 0.0, 0.0]] * 2)
     assert [i.car for i in coach.choose(sure, 50.0)] == [0, 1]
     assert coach.choose(sure, 51.4) == []
     assert [i.car for i in coach.choose(sure, 51.5)] == [0, 1]
     # a car no word may go to hears nothing
-    assert coach.choose(sure, 53.0, quiet=np.array([True, False]))[0].car == 1
+    assert [i.car for i in coach.choose(sure, 53.0, quiet=np.array([True, False]))] == [1]
     with pytest.raises(ValueError, match="shape"):
         coach.choose(probs[:1], 80.0)
 
