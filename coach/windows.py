@@ -152,18 +152,26 @@ def cut_windows(log: RunLog, track: Track, line: RacingLine, stride_s: float = 1
                       np.mean(off, axis=1)], axis=1)
 
     # teacher labels in the future horizon
-    labels = np.zeros((t0.size, len(CATEGORIES)))
     spoken = log.topics.get(TOPIC_INSTRUCTION)
     coached = log.metadata.get("coach", "none") not in ("", "none")
-    if spoken is not None:
-        for t_spoken, category in zip(spoken["t"], spoken["category"]):
-            inside = (t_spoken > t0) & (t_spoken <= t0 + FUTURE_S + 1e-9)
-            labels[inside, INDEX[str(category)]] = 1.0
+    labels = horizon_labels(t0, spoken["t"], [INDEX[str(c)] for c in spoken["category"]]) \
+        if spoken is not None else np.zeros((t0.size, len(CATEGORIES)))
     lap = np.floor(np.interp(t0, t_all, state["lap"])).astype(int)
     return Windows(history=history, map=polylines, map_mask=polyline_mask,
                    future=future, skill=skill, labels=labels,
                    labelled=np.full(t0.size, coached or spoken is not None), t0_s=t0, lap=lap,
                    driver=np.full(t0.size, name, dtype="U64")).validate()
+
+
+def horizon_labels(t0_s: np.ndarray, times, categories, horizon_s: float = FUTURE_S
+                   ) -> np.ndarray:
+    """Labels [windows, 5] of windows anchored at ``t0_s``: each category (an index of
+    ``CATEGORIES``) said at ``times`` in (t0, t0 + horizon]."""
+    t0 = np.asarray(t0_s, dtype=float)
+    labels = np.zeros((t0.size, len(CATEGORIES)))
+    for t, k in zip(np.asarray(times, dtype=float), np.asarray(categories, dtype=int)):
+        labels[(t > t0) & (t <= t0 + horizon_s + 1e-9), k] = 1.0
+    return labels
 
 
 def _empty(driver: str) -> Windows:

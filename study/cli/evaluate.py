@@ -59,10 +59,21 @@ def run(args: argparse.Namespace) -> int:
           f"{ev.baseline.hamming_loss:.3f}")
     print("calibrated expected calibration error per class: " + ", ".join(
         f"{c} {e:.3f}" for c, e in zip(CATEGORIES, ev.calibration_error)))
+    from study.experiment.training import replica_ceiling
+
+    try:
+        ceiling = replica_ceiling(data, dirs, held_out)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if ceiling is not None:
+        print(f"ceiling    a replica oracle on the same drivers' logged states: weighted F1 "
+              f"{ceiling.weighted_f1:.3f}, Hamming loss {ceiling.hamming_loss:.3f} (the coach "
+              f"reaches {ev.coach.weighted_f1 / max(ceiling.weighted_f1, 1e-9):.2f} of it)")
     print(f"auxiliary  trajectory min ADE {ev.min_ade_m:.2f} m; skill RMSE " +
           ", ".join(f"{v:.3f}" for v in ev.skill_rmse))
     if args.out:
-        atomic_write_text(args.out, json.dumps(ev.to_dict(), indent=1) + "\n")
+        out = {**ev.to_dict(), **({"replica_ceiling": ceiling.to_dict()} if ceiling else {})}
+        atomic_write_text(args.out, json.dumps(out, indent=1) + "\n")
     return 0
 
 

@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     from coach.checkpoint import CONFIG, save_checkpoint
     from coach.datasets import load_windows, manifest_digest
     from coach.instructions import CATEGORIES
-    from study.experiment.training import fit_speaking, train_and_evaluate
+    from study.experiment.training import fit_speaking, replica_ceiling, train_and_evaluate
 
     cfg = train_config(args)
     dirs = data_dirs(args.data)
@@ -78,9 +78,11 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(str(exc)) from None
     try:
         speaking, replayed = fit_speaking(result, data, dirs)
+        ceiling = replica_ceiling(data, dirs, result.split.test_drivers)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    metrics = {**evaluation.to_dict(), **({"speaking": replayed} if replayed else {})}
+    metrics = {**evaluation.to_dict(), **({"speaking": replayed} if replayed else {}),
+               **({"replica_ceiling": ceiling.to_dict()} if ceiling is not None else {})}
     save_checkpoint(result, out, manifest_digest(dirs), metrics=metrics, speaking=speaking)
     c, b = evaluation.coach, evaluation.baseline
     print(f"trained    {cfg.tasks} on {result.split.train.size} windows "
@@ -92,6 +94,10 @@ def run(args: argparse.Namespace) -> int:
           f"{evaluation.min_ade_m:.2f} m")
     print("calibrated expected calibration error per class: " + ", ".join(
         f"{k} {e:.3f}" for k, e in zip(CATEGORIES, evaluation.calibration_error)))
+    if ceiling is not None:
+        print(f"ceiling    a replica oracle on the held-out drivers' logged states: weighted F1 "
+              f"{ceiling.weighted_f1:.3f}, Hamming loss {ceiling.hamming_loss:.3f} (the coach "
+              f"reaches {c.weighted_f1 / max(ceiling.weighted_f1, 1e-9):.2f} of it)")
     if speaking is None:
         print("speaking   the data sets kept no session logs of the validation drivers: the "
               "oracle's rule without offsets")

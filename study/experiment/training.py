@@ -85,6 +85,41 @@ def fit_speaking(result, data, directories: list[str | Path]) -> tuple[dict | No
     return speaking, metrics
 
 
+def replica_ceiling(data, directories: list[str | Path], drivers: list[str]):
+    """The teacher metrics (``coach.metrics.Scores``) a replica oracle reaches against the
+    spoken labels of ``drivers``' labelled windows (``coach.ceiling``): what any model can reach
+    on that label there. None where the data sets kept none of their session logs."""
+    from coach.ceiling import replica_words
+    from coach.datasets import read_manifest, session_logs
+    from coach.metrics import score
+    from coach.windows import horizon_labels
+    from tracks.catalog import load_track
+    from tracks.racing_line import read_raceline_csv
+    from study.experiment.session import resolve_line
+
+    logs = session_logs(directories)
+    kept = [d for d in drivers if d in logs]
+    if not kept:
+        return None
+    configs = [read_manifest(d)["config"] for d in directories]
+    track_name, vehicle, gamma = configs[0]["track"], configs[0]["vehicle"], configs[0]["gamma"]
+    if any((c["track"], c["vehicle"], c["gamma"]) != (track_name, vehicle, gamma)
+           for c in configs):
+        raise ValueError("replica ceiling: the data sets differ in track, vehicle or the "
+                         "oracle's gamma")
+    track = load_track(track_name)
+    line = read_raceline_csv(resolve_line(track_name, vehicle))
+    driver = np.asarray(data.driver)
+    labelled = np.asarray(data.labelled, dtype=bool)
+    theirs, ours = [], []
+    for name in kept:
+        idx = np.flatnonzero((driver == name) & labelled)
+        times, cats = replica_words(logs[name], line, track.length_m, gamma=gamma)
+        theirs.append(horizon_labels(np.asarray(data.t0_s)[idx], times, cats))
+        ours.append(np.asarray(data.labels)[idx])
+    return score(np.concatenate(theirs).astype(int), np.concatenate(ours))
+
+
 _DATA = None
 
 

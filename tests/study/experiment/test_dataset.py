@@ -162,3 +162,29 @@ def test_another_data_set_is_refused_before_anything_is_driven(tmp_path) -> None
     with pytest.raises(DatasetError, match="holds another data set"):
         generate(CFG, tmp_path, workers=1)
     assert list_shards(tmp_path) == []
+
+
+@pytest.mark.slow
+def test_a_replica_oracle_on_the_logged_states_says_what_the_oracle_said(built) -> None:
+    from coach.ceiling import replica_words
+    from coach.instructions import CATEGORIES
+    from study.experiment.session import resolve_line
+    from study.experiment.training import replica_ceiling
+    from tracks.catalog import load_track
+    from tracks.racing_line import read_raceline_csv
+
+    directory, _ = built
+    track = load_track(CFG.track)
+    line = read_raceline_csv(resolve_line(CFG.track, CFG.vehicle))
+    logs = session_logs([directory])
+    for name, path in sorted(logs.items()):
+        said = read_log(path, topics=["/coach/instruction"]).topics["/coach/instruction"]
+        # unshifted, the replay is faithful: the very words, at the very times
+        times, cats = replica_words(path, line, track.length_m, phase_s=0.0, start_bar=1.0)
+        np.testing.assert_allclose(times, said["t"])
+        assert [CATEGORIES[k] for k in cats] == [str(c) for c in said["category"]]
+        # shifted in phase and bar, it speaks between the oracle's decisions
+        shifted, _ = replica_words(path, line, track.length_m)
+        assert shifted.size > 0 and not np.isin(np.round(shifted, 2), np.round(said["t"], 2)).all()
+    ceiling = replica_ceiling(load_dataset(directory), [directory], sorted(logs))
+    assert 0.3 < ceiling.weighted_f1 < 1.0
