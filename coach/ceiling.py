@@ -22,9 +22,9 @@ REPLICA_PHASE_S = 0.05  # half its decision period: its decisions fall between t
 REPLICA_START_BAR = 0.7  # the oracle starts at 1
 
 
-def replica_words(log_path: str | Path, line, track_length_m: float, phase_s: float = REPLICA_PHASE_S,
-                  start_bar: float = REPLICA_START_BAR, gamma: float = 0.0
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def replica_words(log_path: str | Path, line, track_length_m: float,
+                  phase_s: float = REPLICA_PHASE_S, start_bar: float = REPLICA_START_BAR,
+                  gamma: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The words (times, category indices) a replica oracle (``phase_s`` later, its bar
     starting at ``start_bar``, habit weighed by ``gamma`` as the session's oracle) says on the
     states a session log holds: the samples the oracle saw, from the first ``phase_s`` after

@@ -1,11 +1,11 @@
 """Coach checkpoints: the weights as safetensors and a JSON config, written atomically, checked on load against this software.
 
 A checkpoint folder holds ``model.safetensors`` and ``config.json`` (the architecture, the
-vocabulary, the window layout, the normaliser, the class weights its teacher head was trained
-with, the decision thresholds and what the coach was trained on). The config is written last: a folder without it is not a checkpoint. Loading
-refuses another format, vocabulary, layout or architecture, and a checkpoint without its class
-weights (whose outputs cannot be read as probabilities, ``coach.model.calibrated``), with a
-``CheckpointError`` naming the file and the field.
+vocabulary, the window layout, the normaliser, the class weights its teacher head was trained with,
+the decision thresholds and what the coach was trained on). The config is written last: a folder
+without it is not a checkpoint. Loading refuses another format, vocabulary, layout or architecture,
+and a checkpoint without its class weights (whose outputs cannot be read as probabilities,
+``coach.model.calibrated``), with a ``CheckpointError`` naming the file and the field.
 """
 
 from __future__ import annotations

@@ -3,20 +3,19 @@
 ``Coach.choose`` turns each car's instruction probabilities at a decision into an instruction or
 none, as the oracle does with its judged errors: its most probable category (by calibrated
 probability, the network's outputs less its training loss's class weights,
-``coach.model.calibrated``; its odds weighed per category by offsets fitted on replayed sessions
-so that its mix of words is the oracle's, ``coach.replay``) is spoken when that score clears the
-car's speaking bar, the oracle's own rule (``coach.speaking``: a bar that falls while silent and rises
-after each word, so that it speaks once every 4 s on average, and never within 1.5 s of its
-last word). ``ModelTeacher`` keeps each car's last 4 s at 10 Hz (``coach.features``, the layout
-the coach was trained on), builds every car's window and local map at each 10 Hz tick, runs the
-network once for the whole batch and applies the rule per car.
+``coach.model.calibrated``; its odds weighed per category by offsets fitted on replayed sessions so
+that its mix of words is the oracle's, ``coach.replay``) is spoken when that score clears the car's
+speaking bar, the oracle's own rule (``coach.speaking``: a bar that falls while silent and rises
+after each word, so that it speaks once every 4 s on average, and never within 1.5 s of its last
+word). ``ModelTeacher`` keeps each car's last 4 s at 10 Hz (``coach.features``, the layout the
+coach was trained on), builds every car's window and local map at each 10 Hz tick, runs the network
+once for the whole batch and applies the rule per car.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch

@@ -163,12 +163,12 @@ def compare(replays: list[Replay], offsets: np.ndarray, settings: SpeakingSettin
 
 
 def fit_offsets(replays: list[Replay], settings: SpeakingSettings) -> tuple[np.ndarray, Comparison]:
-    """Per-category offsets [5] that make the coach's mix of words over ``replays`` the
-    oracle's, and the comparison they give. Each round moves every offset by ``FIT_STEP`` of
-    the log of the oracle's share over the coach's (the whole log overshoots: the rule speaks
-    one category at a time, so a raised one takes words from all the others), the largest at
-    0 and none below ``-OFFSET_LIMIT``; the offsets of the round whose largest gap between the mixes is least are
-    kept."""
+    """Per-category offsets [5] that make the coach's mix of words over ``replays`` the oracle's,
+    and the comparison they give. Each round moves every offset by ``FIT_STEP`` of the log
+    of the oracle's share over the coach's (the whole log overshoots: the rule speaks one
+    category at a time, so a raised one takes words from all the others), the largest at 0
+    and none below ``-OFFSET_LIMIT``; the offsets of the round whose largest gap between the
+    mixes is least are kept."""
     if not replays:
         raise ValueError("rule fit: no replayed sessions")
     target = _shares([r.oracle_category for r in replays])

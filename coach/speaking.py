@@ -2,10 +2,10 @@
 
 The oracle and the trained coach share the rule (``SpeakingBar``); each gives it, at every decision
 of every car, the score of its most urgent category (the oracle its judged error, about 1 for a
-clear one; the coach the odds of its most probable category, weighed, ``coach.online``). A score above the
-car's bar is spoken, and the bar rises by ``exp(bar_step)``; over ``interval_s`` of silence it falls
-by as much. A teacher that judges errors larger than usual therefore speaks about the largest, at
-its own mean rate, whatever the scale of its scores.
+clear one; the coach the odds of its most probable category, weighed, ``coach.online``). A score
+above the car's bar is spoken, and the bar rises by ``exp(bar_step)``; over ``interval_s`` of
+silence it falls by as much. A teacher that judges errors larger than usual therefore speaks about
+the largest, at its own mean rate, whatever the scale of its scores.
 """
 
 from __future__ import annotations

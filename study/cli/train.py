@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"speaking   {part} drivers' {got['sessions']} sessions replayed at 10 Hz: "
               f"{got['words']} words (oracle {got['oracle_words']}), median interval "
               f"{got['median_interval_s']:.2f} s (oracle {got['oracle_median_interval_s']:.2f}); "
-              "mix " + ", ".join(f"{k} {100 * got['mix'][k]:.0f}% ({100 * got['oracle_mix'][k]:.0f}%)"
-                                 for k in CATEGORIES))
+              "mix " + ", ".join(f"{k} {100 * got['mix'][k]:.0f}% "
+                                 f"({100 * got['oracle_mix'][k]:.0f}%)" for k in CATEGORIES))
     print(f"checkpoint {out}")
     return 0

@@ -42,11 +42,11 @@ def train_and_evaluate(data, cfg, progress=None):
 
 
 def fit_speaking(result, data, directories: list[str | Path]) -> tuple[dict | None, dict]:
-    """The speaking rule of a trained coach (``TrainResult``) for its checkpoint: the oracle's
-    rule with its bar step and per-category offsets fitted on the validation drivers' kept
-    session logs replayed at 10 Hz (``coach.replay.fit_rule``), and the comparison with the oracle on them and on the test drivers' (the
-    checkpoint's metrics). (None, {}) where the data sets kept no logs of the validation
-    drivers."""
+    """The speaking rule of a trained coach (``TrainResult``) for its checkpoint: the oracle's rule
+    with its bar step and per-category offsets fitted on the validation drivers' kept session
+    logs replayed at 10 Hz (``coach.replay.fit_rule``), and the comparison with the oracle on
+    them and on the test drivers' (the checkpoint's metrics). (None, {}) where the data sets
+    kept no logs of the validation drivers."""
     from coach.checkpoint import Checkpoint
     from coach.datasets import read_manifest, session_logs
     from coach.online import coach_rule
