@@ -137,6 +137,8 @@ class OracleTeacher(Teacher):
         self._samples: list[tuple[float, np.ndarray]] = []  # judged stretch: (t, [fields, cars])
         self._skill = np.zeros((len(CATEGORIES), self.n))
         self._speaking = SpeakingBar(self.n, self.cfg.speaking)
+        # its latest decision: (time, most urgent category per car, its weighted score)
+        self.judged: tuple[float, np.ndarray, np.ndarray] | None = None
         self._seat = Seat()
         self.spoken: list[Instruction] = []
 
@@ -257,6 +259,9 @@ class OracleTeacher(Teacher):
         weighted = (1.0 - g) * now + g * self._skill * applies
         best = np.argmax(weighted, axis=0)
         score = weighted[best, np.arange(self.n)]
+        # its judgement at this decision, spoken or not (what another teacher's words are held
+        # against, ``study.analysis.teacher_accuracy``)
+        self.judged = (float(t_s), best, score)
         # a car off the road or crawling back to it hears nothing (its errors are not ones a
         # line, brake or throttle instruction fixes)
         latest = self._samples[-1][1]

@@ -78,6 +78,7 @@ class Trials:
         (``coach.instructions.SLIDING_RAD``), else at its limit (its logged combined
         acceleration, ``coach.instructions.AT_LIMIT_MPS2``), else its foot on the brake
         (``BRAKING``), else neither.
+      log_path: [S] each row's log.
     """
 
     subject: np.ndarray
@@ -102,6 +103,7 @@ class Trials:
     spins: list[np.ndarray] | None = None
     word_state: list[np.ndarray] | None = None
     spins_retention: list[np.ndarray] | None = None
+    log_path: list[Path] | None = None
 
     def phase_means(self, outcome: str, phase: str) -> np.ndarray:
         """[S] each subject's mean of ``outcome`` over the phase's laps it drove."""
@@ -161,7 +163,7 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         offs, training_s, word_s, where = _offs(path, cfg, np.asarray(heard, dtype=float))
         rows.append((int(meta["subject"]), meta["group"], meta["condition"],
                      meta.get("driver_profile", ""), times, off, counts, diverged, offs,
-                     training_s, word_s, where))
+                     training_s, word_s, where, Path(path)))
     order = {g.name: k for k, g in enumerate(cfg.groups)}
     rows.sort(key=lambda r: (r[0], order.get(r[1], len(order))))
     runs = [(r[0], r[1]) for r in rows]
@@ -185,7 +187,8 @@ def read_trials(cfg: StudyConfig, logs: list[Path]) -> Trials:
         off_speed_mps=[r[11]["speed"] for r in rows],
         off_duration_s=[r[11]["duration"] for r in rows], off_far_m=[r[11]["far"] for r in rows],
         spins=[r[11]["spins"] for r in rows], word_state=[r[11]["word_state"] for r in rows],
-        spins_retention=[r[11]["spins_retention"] for r in rows])
+        spins_retention=[r[11]["spins_retention"] for r in rows],
+        log_path=[r[12] for r in rows])
 
 
 OFF_AT = ("s", "n", "speed")  # what ``_offs`` keeps of the car at each off's onset

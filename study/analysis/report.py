@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coach.instructions import AT_LIMIT_MPS2, SLIDING_RAD
+from coach.instructions import AT_LIMIT_MPS2, CATEGORIES, SLIDING_RAD
 from study.analysis.outcomes import (LABELS, OUTCOMES, SPIN_APART_S, SPIN_MIN_MPS, SPIN_RAD,
                                      WORD_STATES, Trials)
 from study.analysis.statistics import (POWER_CAP, Ordering, PairedComparison, Slope, compare,
@@ -119,6 +119,16 @@ def slopes(cfg: StudyConfig, trials: Trials) -> dict[str, Slope]:
 PLACEBO_ACCURACY = 0.0
 
 
+def _training_effects(cfg: StudyConfig, trials: Trials, names: list[str]) -> np.ndarray:
+    """[subjects, groups] each subject's paired training effect on the normalised lap time
+    under each of ``names`` against the control."""
+    control = _paired_rows(cfg, trials, cfg.control)
+    training = trials.window_means("lap_time", COACHED_PHASE)
+    return np.column_stack([_pick(training, _paired_rows(cfg, trials, name))
+                            - _pick(training, control) for name in names]) \
+        if names else np.zeros((control.size, 0))
+
+
 def accuracy_order(cfg: StudyConfig, trials: Trials) -> tuple[list[str], list[float], Ordering]:
     """Paired studies with three or more oracle accuracies and placebos: the groups, their
     accuracies, and the rank correlation of accuracy with the training effect on the
@@ -127,13 +137,43 @@ def accuracy_order(cfg: StudyConfig, trials: Trials) -> tuple[list[str], list[fl
               for g in cfg.groups if g.name != cfg.control and g.gamma == 0.0
               and g.condition in ("oracle", "random") and not g.knows_signs
               and cfg.control_of(g) == cfg.control]
-    control = _paired_rows(cfg, trials, cfg.control)
-    training = trials.window_means("lap_time", COACHED_PHASE)
-    effects = np.column_stack([_pick(training, _paired_rows(cfg, trials, name))
-                               - _pick(training, control) for name, _ in chosen]) \
-        if chosen else np.zeros((control.size, 0))
+    effects = _training_effects(cfg, trials, [n for n, _ in chosen])
     levels = np.array([a for _, a in chosen])
     return [n for n, _ in chosen], list(levels), rank_correlation(effects, levels, cfg.seed)
+
+
+def _trained_coach(condition: str) -> bool:
+    return condition.split(":")[0] in ("model", "placebo")
+
+
+def teacher_words(cfg: StudyConfig, trials: Trials, line: RacingLine, track_length_m: float
+                  ) -> dict[str, dict]:
+    """Per group that spoke in training (the ablation's words tell its students nothing): its
+    words, how many the oracle replayed on the same states judged the same at that moment
+    (``study.analysis.teacher_accuracy``), its mix of words and their median interval."""
+    from study.analysis.teacher_accuracy import words_right
+
+    spoke = [g for g in cfg.groups if g.condition != "none" and not g.knows_signs]
+    rows = {g.name: np.flatnonzero(trials.group == g.name) for g in spoke}
+    counted = iter(words_right([trials.log_path[i] for g in spoke for i in rows[g.name]], line,
+                               track_length_m))
+    out = {}
+    for g in spoke:
+        words = right = 0
+        mix = dict.fromkeys(CATEGORIES, 0)
+        gaps = []
+        for i in rows[g.name]:
+            w, r = next(counted)
+            words, right = words + w, right + r
+            for k, v in trials.instructions[i].items():
+                mix[k] = mix.get(k, 0) + v
+            gaps.append(np.diff(np.sort(np.asarray(trials.word_s[i], dtype=float))))
+        gaps = np.concatenate(gaps) if gaps else np.zeros(0)
+        out[g.name] = {"words": words, "right": right,
+                       "accuracy": right / words if words else float("nan"),
+                       "mix": {k: v / max(sum(mix.values()), 1) for k, v in mix.items()},
+                       "median_interval_s": float(np.median(gaps)) if gaps.size else float("nan")}
+    return out
 
 
 def figure(cfg: StudyConfig, trials: Trials, outcome: str, path: Path) -> None:
@@ -239,6 +279,9 @@ def blocks(cfg: StudyConfig, trials: Trials, results: dict, version: str,
         out += _paired_tables(cfg, trials, results)
     else:
         out += _between_tables(cfg, results)
+    if line is not None and corners is not None and trials.log_path is not None and any(
+            g.condition != "none" and not g.knows_signs for g in cfg.groups):
+        out += _teacher_blocks(cfg, trials, results, line, corners.length_m)
     if trials.offs is not None:
         out += [Block("h2", "Offs in training and the words before them"),
                 Block("table", _off_rows(cfg, trials)),
@@ -382,6 +425,52 @@ def _paired_tables(cfg: StudyConfig, trials: Trials, results: dict) -> list[Bloc
             f"kept; a placebo at random moments {PLACEBO_ACCURACY:g}) with its mean paired "
             "difference in normalised lap time over training, bootstrapped over subjects: -1 "
             "when every step up in accuracy makes the subjects faster.")))
+    return out
+
+
+def _teacher_blocks(cfg: StudyConfig, trials: Trials, results: dict, line: RacingLine,
+                    track_length_m: float) -> list[Block]:
+    """What each teacher said and how right it was; in a paired study with the oracle's
+    accuracy controls, where each trained coach's effect lies on their dose-response."""
+    from study.analysis.teacher_accuracy import dose_response
+
+    said = teacher_words(cfg, trials, line, track_length_m)
+    rows = [["group", "words", "right by the oracle's judgement", *CATEGORIES,
+             "median interval, s"]]
+    for name, w in said.items():
+        rows.append([name, str(w["words"]), f"{w['right']} ({100 * w['accuracy']:.1f}%)",
+                     *(f"{100 * w['mix'][k]:.1f}%" for k in CATEGORIES),
+                     f"{w['median_interval_s']:.2f}"])
+    out = [Block("h2", "What the teachers said in training"), Block("table", rows),
+           Block("p", "Per group, over its subjects' training laps: its words; how many of them "
+                      "the oracle, replayed on the same logged states, judged the same at that "
+                      "moment (its latest decision at or before the word named that category, "
+                      "with an error to speak of); the share of each category; and the median "
+                      "interval between a subject's words.")]
+    names, _, _ = accuracy_order(cfg, trials)
+    coaches = [g for g in cfg.groups if _trained_coach(g.condition) and not g.knows_signs
+               and g.name in said and cfg.paired and cfg.control_of(g) == cfg.control]
+    levels = [said[n]["accuracy"] for n in names if n in said]
+    if not coaches or len(set(levels)) < 2:
+        return out
+    effects = _training_effects(cfg, trials, [n for n in names if n in said])
+    rows = [["condition", "measured accuracy", "training effect", "95% CI",
+             "the controls' line there", "95% band", "inside the band"]]
+    for g in coaches:
+        at = said[g.name]["accuracy"]
+        dr = dose_response(effects, np.array(levels), at, seed=cfg.seed)
+        c = results[(g.name, "lap_time", COACHED_PHASE)]
+        inside = dr.ci_low <= c.difference <= dr.ci_high
+        rows.append([g.name, f"{100 * at:.1f}%", _num(c.difference),
+                     f"[{_num(c.ci_low)}, {_num(c.ci_high)}]", _num(dr.predicted),
+                     f"[{_num(dr.ci_low)}, {_num(dr.ci_high)}]", "yes" if inside else "no"])
+    out += [Block("h2", "The trained coach on the accuracy dose-response"), Block("table", rows),
+            Block("p", "The controls (" + ", ".join(
+                f"{n} {100 * said[n]['accuracy']:.1f}%" for n in names if n in said) + ", at "
+                "the accuracy measured as above) give a least-squares line of the paired "
+                "training effect on the normalised lap time against accuracy, bootstrapped "
+                "over subjects; read at the trained coach's measured accuracy, its 95% band is "
+                "where the coach's effect lies if what it says is what helps.")]
     return out
 
 

@@ -51,3 +51,22 @@ def test_the_rank_correlation_of_accuracy_with_the_effect_and_its_interval() -> 
     assert rank_correlation(ordered, levels).n == 15
     assert np.isnan(rank_correlation(ordered[:2], levels).rho)
     assert np.isnan(rank_correlation(ordered[:, :2], levels[:2]).rho)
+
+
+def test_the_dose_response_line_predicts_the_effect_at_another_accuracy() -> None:
+    from study.analysis.teacher_accuracy import dose_response
+
+    rng = np.random.default_rng(4)
+    levels = np.array([1.0, 0.77, 0.53, 0.15])
+    # each unit of accuracy 0.02 faster (normalised), from +0.01 at none, subject noise 0.004
+    effects = 0.01 - 0.02 * levels[None, :] + 0.004 * rng.standard_normal((16, 4))
+    got = dose_response(effects, levels, at=0.6, seed=2)
+    assert got.n == 16 and got.slope == pytest.approx(-0.02, abs=0.004)
+    assert got.ci_low < 0.01 - 0.02 * 0.6 < got.ci_high
+    assert got.ci_high - got.ci_low < 0.005
+    # far outside the controls' accuracies the band widens
+    wide = dose_response(effects, levels, at=-1.0, seed=2)
+    assert wide.ci_high - wide.ci_low > got.ci_high - got.ci_low
+    # one accuracy, or a single subject: no line
+    assert np.isnan(dose_response(effects[:, :1], levels[:1], at=0.5).predicted)
+    assert np.isnan(dose_response(effects[:1], levels, at=0.5).predicted)

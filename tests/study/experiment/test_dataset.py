@@ -188,3 +188,17 @@ def test_a_replica_oracle_on_the_logged_states_says_what_the_oracle_said(built) 
         assert shifted.size > 0 and not np.isin(np.round(shifted, 2), np.round(said["t"], 2)).all()
     ceiling = replica_ceiling(load_dataset(directory), [directory], sorted(logs))
     assert 0.3 < ceiling.weighted_f1 < 1.0
+
+
+@pytest.mark.slow
+def test_the_oracles_own_words_are_all_right_by_its_judgement_replayed(built) -> None:
+    from study.analysis.teacher_accuracy import words_right
+    from study.experiment.session import resolve_line
+    from tracks.catalog import load_track
+    from tracks.racing_line import read_raceline_csv
+
+    directory, _ = built
+    line = read_raceline_csv(resolve_line(CFG.track, CFG.vehicle))
+    logs = sorted(session_logs([directory]).values())
+    counted = words_right(logs, line, load_track(CFG.track).length_m, workers=2)
+    assert all(words > 0 and right == words for words, right in counted)
