@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from coach.instructions import CATEGORIES, INDEX, Seat
+from coach.model import odds
 from coach.speaking import SpeakingBar, SpeakingSettings
 
 REPLAY_STRIDE_S = 0.1  # the coach decides at 10 Hz in the loop (``coach.online``)
@@ -95,8 +96,6 @@ def speak(replays: list[Replay], offsets: np.ndarray, settings: SpeakingSettings
     n = len(replays)
     length = max((r.t_s.size for r in replays), default=0)
     weigh = np.exp(np.asarray(offsets, dtype=float))[None, :]
-    from coach.model import odds
-
     top = np.zeros((length, n))
     best = np.zeros((length, n), dtype=int)
     quiet = np.ones((length, n), dtype=bool)  # a session that has ended hears nothing
@@ -105,15 +104,13 @@ def speak(replays: list[Replay], offsets: np.ndarray, settings: SpeakingSettings
         best[:r.t_s.size, j] = np.argmax(scores, axis=1)
         top[:r.t_s.size, j] = scores[np.arange(r.t_s.size), best[:r.t_s.size, j]]
         quiet[:r.t_s.size, j] = r.quiet
-    start = np.array([r.t_s[0] if r.t_s.size else 0.0 for r in replays])
     bar = SpeakingBar(n, settings)
     times: list[list[float]] = [[] for _ in range(n)]
     said: list[list[int]] = [[] for _ in range(n)]
     for k in range(length):
-        # each session's own tick time less its start: a common clock for the batch
-        t = float(replays[0].t_s[k] - start[0]) if k < replays[0].t_s.size else \
-            k * REPLAY_STRIDE_S
-        for j in bar.speak(t, 0.0 if k == 0 else REPLAY_STRIDE_S, top[k], quiet[k]):
+        # the batch's clock: ticks from each session's first
+        for j in bar.speak(k * REPLAY_STRIDE_S, 0.0 if k == 0 else REPLAY_STRIDE_S, top[k],
+                           quiet[k]):
             times[j].append(float(replays[j].t_s[k]))
             said[j].append(int(best[k, j]))
     return [(np.array(a), np.array(b, dtype=int)) for a, b in zip(times, said)]
