@@ -72,11 +72,11 @@ def test_the_default_study_is_the_papers_and_subjects_are_assigned_at_random() -
     assert [s.id for s in subjects(cfg)] == [s.id for s in people]  # the seed decides
     assert set(bundled_studies()) >= {"paper", "demo", "arms", "mechanism"}
     mechanism = load_study("mechanism")
-    assert mechanism.paired and (mechanism.subjects, mechanism.runs) == (16, 128)
+    assert mechanism.paired and (mechanism.subjects, mechanism.runs) == (16, 144)
     assert [(g.condition, g.accuracy, g.knows_signs) for g in mechanism.groups] == [
         ("none", 1.0, False), ("oracle", 1.0, False), ("oracle", 0.75, False),
         ("oracle", 0.5, False), ("random", 1.0, False), ("mirror", 1.0, False),
-        ("none", 1.0, True), ("oracle", 1.0, True)]
+        ("none", 1.0, True), ("oracle", 1.0, True), ("model", 1.0, False)]
     # the ablation's coached group is compared with its own uncoached one
     assert mechanism.control_of(mechanism.group("ablation_oracle")) == "ablation_none"
     assert mechanism.control_of(mechanism.group("ablation_none")) == "none"
