@@ -26,34 +26,16 @@ def word_accuracy(log_path: str | Path, line, track_length_m: float, gamma: floa
     """(words, right) of a session log: its words on ``/coach/instruction``, and how many the
     oracle (habit weighed by ``gamma``), replayed on its states, judged the same at that
     moment."""
-    from coach.oracle import OracleSettings, OracleTeacher
-    from sim.logs.columns import read_numeric
+    from coach.ceiling import replay_oracle
     from sim.logs.reader import read_log
-    from sim.logs.schema import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_STATE
+    from sim.logs.schema import TOPIC_INSTRUCTION
 
     said = read_log(log_path, topics=[TOPIC_INSTRUCTION]).topics.get(TOPIC_INSTRUCTION, {})
     word_t = np.asarray(said.get("t", np.zeros(0)), dtype=float)
     if word_t.size == 0:
         return 0, 0
     word_k = np.array([INDEX[str(c)] for c in said["category"]], dtype=int)
-    # a log ends at its car's first invalid sample (``sim.run``): every sample is one the
-    # session's teacher saw
-    cols = read_numeric(log_path, {TOPIC_STATE: ["t", "s", "n", "vx", "vy", "yaw_rate"],
-                                   TOPIC_CONTROLS: ["throttle", "brake"]})
-    st, ct = cols[TOPIC_STATE], cols[TOPIC_CONTROLS]
-    t, s, n, vx, vy, r = (st[k] for k in ("t", "s", "n", "vx", "vy", "yaw_rate"))
-    throttle, brake = ct["throttle"], ct["brake"]
-    oracle = OracleTeacher(line, track_length_m, 1, OracleSettings(gamma=gamma))
-    judged_t, judged_k = [], []
-    last = None
-    for i in range(t.size):
-        oracle.observe(t[i], s[i:i + 1], n[i:i + 1], vx[i:i + 1], r[i:i + 1], throttle[i:i + 1],
-                       brake[i:i + 1], vy[i:i + 1])
-        if oracle.judged is not None and oracle.judged[0] != last:
-            last = oracle.judged[0]
-            judged_t.append(last)
-            judged_k.append(int(oracle.judged[1][0]) if oracle.judged[2][0] > 0.0 else -1)
-    judged_t, judged_k = np.array(judged_t), np.array(judged_k)
+    _, _, judged_t, judged_k = replay_oracle(log_path, line, track_length_m, gamma=gamma)
     at = np.searchsorted(judged_t, word_t + 1e-9) - 1
     right = (at >= 0) & (judged_k[np.maximum(at, 0)] == word_k)
     return int(word_t.size), int(right.sum())
