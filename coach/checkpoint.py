@@ -2,10 +2,11 @@
 
 A checkpoint folder holds ``model.safetensors`` and ``config.json`` (the architecture, the
 vocabulary, the window layout, the normaliser, the class weights its teacher head was trained with,
-the decision thresholds and what the coach was trained on). The config is written last: a folder
-without it is not a checkpoint. Loading refuses another format, vocabulary, layout or architecture,
-and a checkpoint without its class weights (whose outputs cannot be read as probabilities,
-``coach.model.calibrated``), with a ``CheckpointError`` naming the file and the field.
+the decision thresholds, the label it learnt with its horizon (``coach.targets``) and what the
+coach was trained on). The config is written last: a folder without it is not a checkpoint.
+Loading refuses another format, vocabulary, layout or architecture, a checkpoint without its
+class weights (whose outputs cannot be read as probabilities, ``coach.model.calibrated``) and one
+that does not name its label, with a ``CheckpointError`` naming the file and the field.
 """
 
 from __future__ import annotations
@@ -21,14 +22,15 @@ from coach.features import layout, layout_difference
 from coach.instructions import CATEGORIES
 from coach.model import CoachNet, ModelConfig, Normaliser
 from coach.speaking import SpeakingSettings
+from coach.targets import APPLICABLE_S, TARGETS, target_records
 from tracks.files import atomic_output, atomic_write_text, read_json
 
 if TYPE_CHECKING:
     from coach.train import TrainResult
 
 # 2: the class weights of the teacher head's loss are stored, and the thresholds are on the
-# calibrated probabilities
-CHECKPOINT_FORMAT = 2
+# calibrated probabilities; 3: the label it learnt (``coach.targets``) is named, with its horizon
+CHECKPOINT_FORMAT = 3
 WEIGHTS = "model.safetensors"
 CONFIG = "config.json"
 
@@ -39,17 +41,23 @@ class CheckpointError(ValueError):
 
 
 def save_checkpoint(result: TrainResult, directory: str | Path, data_digest: str,
-                    metrics: dict | None = None, speaking: dict | None = None) -> Path:
+                    metrics: dict | None = None, speaking: dict | None = None,
+                    targets: dict | None = None) -> Path:
     """The weights (safetensors) and a JSON config, each written whole, the config last (a
     checkpoint without its config is not one); ``speaking`` the rule it speaks by in the loop
     (``coach.speaking.SpeakingSettings`` fields and per-category ``offsets``, as fitted by
-    ``coach.replay.fit_offsets``; None: the oracle's rule, no offsets)."""
+    ``coach.replay.fit_offsets``; None: the oracle's rule, no offsets); ``targets`` the data
+    sets' targets table (``coach.datasets.dataset_targets``; None: the default horizons), whose
+    entry for the label it learnt it keeps as ``target``."""
     from safetensors.torch import save_file
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
+    targets = targets or target_records(APPLICABLE_S)
     config = {
         "format": CHECKPOINT_FORMAT, "architecture": result.cfg.model.to_dict(),
+        "target": {"name": result.cfg.target, "soft": result.cfg.soft_targets,
+                   **targets[result.cfg.target]},
         "vocabulary": list(CATEGORIES), "layout": layout(),
         "normaliser": result.norm.to_dict(),
         "class_weights": dict(zip(CATEGORIES, (float(w) for w in result.pos_weight))),
@@ -100,6 +108,9 @@ def load_checkpoint(directory: str | Path) -> Checkpoint:
         raise CheckpointError(f"{config_path}: class_weights: missing (format 1, written before "
                               "checkpoints kept the class weights that calibrate their outputs; "
                               "train it again)")
+    if config.get("format") == 2 and "target" not in config:
+        raise CheckpointError(f"{config_path}: target: missing (format 2, written before "
+                              "checkpoints named the label they learnt; train it again)")
     if config.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{config_path}: format {config.get('format')!r}, this software "
                               f"reads {CHECKPOINT_FORMAT}")
@@ -152,6 +163,11 @@ def load_checkpoint(directory: str | Path) -> Checkpoint:
             isinstance(v, (int, float)) and 0.0 < v < 1.0 for v in held.values()):
         raise CheckpointError(f"{config_path}: thresholds {held!r} are not one per category of "
                               f"{list(CATEGORIES)} in (0, 1)")
+    target = config.get("target")
+    if not isinstance(target, dict) or target.get("name") not in TARGETS or not isinstance(
+            target.get("horizon_s"), (int, float)):
+        raise CheckpointError(f"{config_path}: target {target!r} is not a label of "
+                              f"{list(TARGETS)} with its horizon_s")
     speaking, offsets = _speaking(config_path, config.get("speaking"))
     return Checkpoint(net, norm, np.array([float(v) for v in held.values()]), config,
                       np.array([float(v) for v in weights.values()]), speaking, offsets)

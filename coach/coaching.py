@@ -13,9 +13,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from coach.instructions import CATEGORIES, Instruction, Student, Teacher
+from coach.instructions import CATEGORIES, Instruction, Judgement, Student, Teacher, take_judgements
 from sim.driver import Driver, LogMessage, Observation
-from sim.logs.schema import TOPIC_INSTRUCTION
+from sim.logs.schema import TOPIC_INSTRUCTION, TOPIC_SCORES
 
 if TYPE_CHECKING:
     from sim.cars import Controls
@@ -43,6 +43,7 @@ class CoachedDriver(Driver):
         controls = self.students.act(obs)
         if self.informant is not None:
             known = self.informant.watch(obs, controls.throttle, controls.brake)
+            take_judgements(self.informant)  # never logged: kept, they would pile up
             if known:
                 self.students.know(known)
         if self.teacher is not None:
@@ -56,12 +57,17 @@ class CoachedDriver(Driver):
         return controls
 
     def messages(self) -> list[LogMessage]:
-        """The instructions spoken since the last call, as log messages."""
+        """The instructions spoken since the last call, and the teacher's judgements (a
+        rule-based teacher's scores at each decision), as log messages."""
         out = [(ins.car, TOPIC_INSTRUCTION, ins.t_s, {
             "t": ins.t_s, "category": ins.category, "source": ins.source,
             "probabilities": dict(zip(CATEGORIES, ins.probabilities or (0.0,) * len(CATEGORIES)))})
             for ins in self._said]
         self._said = []
+        if self.teacher is not None:
+            out.extend((j.car, TOPIC_SCORES, j.t_s, {"t": j.t_s, "scores": list(j.scores),
+                                                     "bar": j.bar, "spoke": j.spoke})
+                       for j in take_judgements(self.teacher))
         return out
 
 
@@ -129,8 +135,16 @@ class PhaseGate(Teacher):
 
     def __init__(self, teacher: Teacher, first_lap: int, end_lap: int) -> None:
         self.teacher, self.first, self.end = teacher, first_lap, end_lap
+        self._judged: list[Judgement] = []
 
     def watch(self, obs: Observation, throttle, brake) -> list[Instruction]:
         said = self.teacher.watch(obs, throttle, brake)
         lap = obs.position.lap
+        # its judgements of the cars in their coached laps (the others hear nothing)
+        self._judged.extend(j for j in take_judgements(self.teacher)
+                            if self.first <= int(lap[j.car]) < self.end)
         return [ins for ins in said if self.first <= int(lap[ins.car]) < self.end]
+
+    def take_judgements(self) -> list[Judgement]:
+        out, self._judged = self._judged, []
+        return out

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from coach.instructions import CATEGORIES, Instruction, Seat, Teacher, car_stream
+from coach.instructions import CATEGORIES, Instruction, Judgement, Seat, Teacher, car_stream
 from coach.oracle import OracleSettings, OracleTeacher
 
 if TYPE_CHECKING:
@@ -58,6 +58,14 @@ class AccurateOracle(Teacher):
         self.accuracy = float(accuracy)
         self._rng = _streams(seed, range(n_cars) if car_ids is None else car_ids)
         self.spoken: list[Instruction] = []
+        self._said: dict[tuple[float, int], str] = {}  # what it said in place of the oracle
+
+    def take_judgements(self) -> list[Judgement]:
+        """The oracle's judgements, each with the word this teacher said in its place."""
+        out = [Judgement(j.t_s, j.car, j.scores, j.bar, self._said.get((j.t_s, j.car)))
+               if j.spoke is not None else j for j in self.oracle.take_judgements()]
+        self._said = {}
+        return out
 
     def watch(self, obs: Observation, throttle, brake) -> list[Instruction]:
         out = []
@@ -71,6 +79,7 @@ class AccurateOracle(Teacher):
                 said = [c for c in CATEGORIES if c != ins.category][other]
             out.append(Instruction(ins.t_s, ins.car, said, "oracle",
                                    tuple(float(c == said) for c in CATEGORIES)))
+            self._said[(ins.t_s, ins.car)] = said
         self.spoken.extend(out)
         return out
 

@@ -20,13 +20,15 @@ from pathlib import Path
 import numpy as np
 
 from coach.features import layout, layout_difference
+from coach.targets import APPLICABLE_S, record_difference, target_records
 from coach.windows import Windows
 from sim.logs.schema import software_version
 from tracks.files import atomic_output, atomic_write_text, read_json
 
 MANIFEST = "manifest.json"
 DATASET_FORMAT = 1
-SHARD_FORMAT = 1
+# 2: the applicable label, the teacher's scores and whether the log held them (``coach.targets``)
+SHARD_FORMAT = 2
 
 
 class ShardError(ValueError):
@@ -88,7 +90,8 @@ class DatasetError(ValueError):
 def new_manifest(config: dict, config_digest: str) -> dict:
     """The manifest of a data set made by ``config`` (no shards yet)."""
     return {"format": DATASET_FORMAT, "config": config, "config_digest": config_digest,
-            "software_version": software_version(), "schema": layout(), "shards": {}}
+            "software_version": software_version(), "schema": layout(),
+            "targets": target_records(config.get("applicable_s", APPLICABLE_S)), "shards": {}}
 
 
 def read_manifest(directory: str | Path) -> dict:
@@ -100,6 +103,25 @@ def read_manifest(directory: str | Path) -> dict:
     if differs:
         raise DatasetError(f"{path}: schema.{differs}")
     return manifest
+
+
+def dataset_targets(directories: list[str | Path]) -> dict:
+    """The targets table the data sets share (``coach.targets.target_records``); a set without
+    one, or one whose horizons differ from the first's, is a ``DatasetError`` naming it."""
+    first = None
+    for d in directories:
+        path = Path(d) / MANIFEST
+        held = read_manifest(d).get("targets")
+        if not isinstance(held, dict):
+            raise DatasetError(f"{path}: targets: missing (made before data sets kept the "
+                               "applicable label; make it again)")
+        if first is None:
+            first = held
+            continue
+        differs = record_difference(held, first)
+        if differs:
+            raise DatasetError(f"{path}: targets.{differs} (the first data set's)")
+    return first or {}
 
 
 def write_manifest(directory: str | Path, manifest: dict) -> None:

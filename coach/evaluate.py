@@ -14,6 +14,7 @@ import torch
 from coach.instructions import CATEGORIES
 from coach.metrics import Scores, calibration_errors, min_ade, score, weighted_random
 from coach.model import CoachNet, Normaliser, predict
+from coach.targets import target_arrays
 
 
 @dataclass
@@ -35,17 +36,20 @@ class Evaluation:
 
 
 def evaluate(net: CoachNet, norm: Normaliser, threshold, class_weights, data, idx: np.ndarray,
-             prevalence: np.ndarray, seed: int = 0) -> Evaluation:
-    """Score the coach on windows ``idx`` of ``data`` (teacher metrics and calibration on the
-    labelled ones, the auxiliary errors on all); ``threshold`` one for every category or one per
-    category, on the probabilities calibrated with ``class_weights`` (its training loss's)."""
-    labelled = np.asarray(data.labelled, dtype=bool)[idx]
+             prevalence: np.ndarray, seed: int = 0, target: str = "spoken") -> Evaluation:
+    """Score the coach on windows ``idx`` of ``data`` (teacher metrics and calibration on those
+    with the ``target`` label, ``coach.targets``; the auxiliary errors on all); ``threshold``
+    one for every category or one per category, on the probabilities calibrated with
+    ``class_weights`` (its training loss's)."""
+    all_labels, has = target_arrays(data, target)
+    labelled = has[idx]
     history, polylines = np.asarray(data.history)[idx], np.asarray(data.map)[idx]
     probs, traj, skill = predict(net, norm, history, polylines, np.asarray(data.map_mask)[idx],
                                  class_weights)
-    labels = np.asarray(data.labels)[idx][labelled]
+    labels = all_labels[idx][labelled]
     if labels.shape[0] == 0:
-        raise ValueError("evaluation: no labelled windows among the held-out drivers")
+        raise ValueError(f"evaluation: no windows with the {target} label among the held-out "
+                         "drivers")
     coach = score((probs[labelled] >= np.asarray(threshold)[None]).astype(int), labels)
     base = score(weighted_random(prevalence, labels.shape[0], seed), labels)
     future = torch.from_numpy(np.asarray(data.future)[idx])

@@ -125,6 +125,27 @@ class Instruction:
                                    f"{', '.join(SOURCES)}")
 
 
+@dataclass(frozen=True)
+class Judgement:
+    """A rule-based teacher's decision about one car, spoken or not (what ``/coach/scores``
+    logs).
+
+    Attributes:
+      t_s: simulation time of the decision.
+      car: the car (of a batch) judged.
+      scores: the teacher's weighted score per category (about 1 for a clear error), in
+        ``CATEGORIES`` order.
+      bar: the score a word needed then.
+      spoke: the category spoken at this decision, or None.
+    """
+
+    t_s: float
+    car: int
+    scores: tuple[float, ...]
+    bar: float
+    spoke: str | None = None
+
+
 def car_stream(seed, number: int):
     """A teacher's random stream for one car, keyed by the teacher's ``seed`` (an int or a
     sequence of them) and the car's number in its population, so that a student hears the same
@@ -141,6 +162,13 @@ class Teacher(Protocol):
 
     def watch(self, obs: Observation, throttle: np.ndarray, brake: np.ndarray
               ) -> list[Instruction]: ...
+
+
+def take_judgements(teacher) -> list[Judgement]:
+    """The judgements a teacher made since it was last asked (a rule-based teacher keeps them,
+    ``take_judgements``; any other has none)."""
+    take = getattr(teacher, "take_judgements", None)
+    return take() if take is not None else []
 
 
 class Student(Driver, Protocol):

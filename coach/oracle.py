@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coach.instructions import CATEGORIES, INDEX, Instruction, Seat, Teacher
+from coach.instructions import CATEGORIES, INDEX, Instruction, Judgement, Seat, Teacher
 from coach.speaking import SpeakingBar, SpeakingSettings
 from tracks.corners import Corners, line_corners
 
@@ -137,10 +137,15 @@ class OracleTeacher(Teacher):
         self._samples: list[tuple[float, np.ndarray]] = []  # judged stretch: (t, [fields, cars])
         self._skill = np.zeros((len(CATEGORIES), self.n))
         self._speaking = SpeakingBar(self.n, self.cfg.speaking)
-        # its latest decision: (time, most urgent category per car, its weighted score)
-        self.judged: tuple[float, np.ndarray, np.ndarray] | None = None
         self._seat = Seat()
         self.spoken: list[Instruction] = []
+        # every car's judgement at every decision since ``take_judgements`` was last called
+        self._judgements: list[Judgement] = []
+
+    def take_judgements(self) -> list[Judgement]:
+        """The judgements made since the last call (``/coach/scores``), and forgets them."""
+        out, self._judgements = self._judgements, []
+        return out
 
     def _at(self, values: np.ndarray, s: np.ndarray) -> np.ndarray:
         """The line's ``values`` at stations ``s``, interpolated (where the line's curvature
@@ -259,9 +264,6 @@ class OracleTeacher(Teacher):
         weighted = (1.0 - g) * now + g * self._skill * applies
         best = np.argmax(weighted, axis=0)
         score = weighted[best, np.arange(self.n)]
-        # its judgement at this decision, spoken or not (what another teacher's words are held
-        # against, ``study.analysis.teacher_accuracy``)
-        self.judged = (float(t_s), best, score)
         # a car off the road or crawling back to it hears nothing (its errors are not ones a
         # line, brake or throttle instruction fixes)
         latest = self._samples[-1][1]
@@ -271,10 +273,19 @@ class OracleTeacher(Teacher):
         lost = lost | self._seat.hands_full(t_s, vx_mps, vy_mps, yaw_rate_radps)
         # the most urgent category, where its score clears the car's bar (``coach.speaking``)
         out = []
+        spoke: list[str | None] = [None] * self.n
         for car in self._speaking.speak(t_s, dt, score, lost):
             total = float(weighted[:, car].sum())
             probs = tuple(float(x) for x in weighted[:, car] / total)
             out.append(Instruction(t_s=float(t_s), car=int(car), category=CATEGORIES[best[car]],
                                    source=self.source, probabilities=probs))
+            spoke[car] = CATEGORIES[best[car]]
+        # its judgement of every car at this decision, spoken or not (``/coach/scores``; what
+        # another teacher's words are held against, ``study.analysis.teacher_accuracy``)
+        needed = self._speaking.needed
+        columns = weighted.T.tolist()
+        self._judgements.extend(Judgement(float(t_s), car, tuple(columns[car]),
+                                          float(needed[car]), spoke[car])
+                                for car in range(self.n))
         self.spoken.extend(out)
         return out

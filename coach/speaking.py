@@ -64,6 +64,7 @@ class SpeakingBar:
         self.cfg = settings.validate()
         self.bar = np.full(int(n_cars), self.cfg.start_bar)
         self.last_spoken_s = np.full(int(n_cars), -np.inf)
+        self.needed = self.bar.copy()
 
     def speak(self, t_s: float, dt_s: float, score: np.ndarray, quiet: np.ndarray | None = None
               ) -> np.ndarray:
@@ -71,6 +72,7 @@ class SpeakingBar:
         their best category's ``score`` [cars]; ``quiet`` [cars] marks cars no word may go to
         (their bars fall all the same)."""
         self.bar *= np.exp(-self.cfg.bar_step * dt_s / self.cfg.interval_s)
+        self.needed = self.bar.copy()  # what a word needed at this decision
         ready = (t_s - self.last_spoken_s >= self.cfg.min_gap_s - 1e-9) & \
             (np.asarray(score, dtype=float) > self.bar)
         if quiet is not None:

@@ -28,6 +28,7 @@ from torch import nn
 
 from coach.metrics import choose_thresholds, min_ade
 from coach.model import CoachNet, ModelConfig, Normaliser, predict
+from coach.targets import TARGETS, target_arrays
 
 TASKS = {"A": (True, False, False), "AT": (True, True, False), "AS": (True, False, True),
          "AST": (True, True, True)}
@@ -52,6 +53,10 @@ class TrainConfig:
       learning_rate: Adam's step size.
       weight_teacher, weight_trajectory, weight_skill: a1, a2, a3.
       threads: torch's CPU threads.
+      target: the label the teacher head learns (``coach.targets.TARGETS``): ``spoken`` (the
+        paper's) or ``applicable``.
+      soft_targets: learn the applicable label's scores (``coach.targets``) instead of its 0
+        or 1 (the thresholds and class weights stay the label's).
       model: the architecture.
     """
 
@@ -70,6 +75,8 @@ class TrainConfig:
     weight_trajectory: float = 0.5
     weight_skill: float = 0.5
     threads: int = 2
+    target: str = "spoken"
+    soft_targets: bool = False
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def validate(self) -> TrainConfig:
@@ -80,7 +87,8 @@ class TrainConfig:
                   "test_share": 0.0 < self.test_share < 0.5,
                   "epochs": self.epochs >= 1, "patience": self.patience >= 1,
                   "batch_size": self.batch_size >= 8, "learning_rate": self.learning_rate > 0,
-                  "threads": self.threads >= 1}
+                  "threads": self.threads >= 1, "target": self.target in TARGETS,
+                  "soft_targets": not self.soft_targets or self.target == "applicable"}
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f"training: {name} = {getattr(self, name)!r} is out of range")
@@ -124,13 +132,14 @@ def pos_weights(labels: np.ndarray) -> np.ndarray:
 class Tensors:
     """A data set's normalised inputs and targets as torch tensors, indexed by window."""
 
-    def __init__(self, data, norm: Normaliser) -> None:
+    def __init__(self, data, norm: Normaliser, labels: np.ndarray) -> None:
+        """``labels`` [windows, categories]: what the teacher head learns."""
         self.history = torch.from_numpy(norm.history(np.asarray(data.history)))
         self.polylines = torch.from_numpy(norm.polylines(np.asarray(data.map)))
         self.mask = torch.from_numpy(np.asarray(data.map_mask, dtype=bool))
         self.future = torch.from_numpy(norm.positions(np.asarray(data.future)))
         self.skill = torch.from_numpy(norm.skill(np.asarray(data.skill)))
-        self.labels = torch.from_numpy(np.asarray(data.labels, dtype=np.float32))
+        self.labels = torch.from_numpy(np.asarray(labels, dtype=np.float32))
 
     def batch(self, idx: np.ndarray):
         i = torch.from_numpy(np.asarray(idx, dtype=np.int64))
@@ -203,21 +212,25 @@ def train(data, cfg: TrainConfig, progress=None) -> TrainResult:
     torch.manual_seed(cfg.seed)
     started = time.perf_counter()
     driver = np.asarray(data.driver)
-    labelled = np.asarray(data.labelled, dtype=bool)
+    labels, labelled = target_arrays(data, cfg.target)
+    learnt = target_arrays(data, cfg.target, cfg.soft_targets)[0]
     split = split_by_driver(driver, cfg.validation_share, cfg.test_share, cfg.split_seed)
     candidates = split.train[labelled[split.train]]
+    need = ("a teaching data set, --coach oracle, is needed" if cfg.target == "spoken" else
+            "a teaching data set whose logs hold the teacher's scores is needed")
     if candidates.size == 0:
-        raise ValueError("training: no labelled windows among the training drivers (a teaching "
-                         "data set, --coach oracle, is needed)")
+        raise ValueError(f"training: no windows with the {cfg.target} label among the "
+                         f"training drivers ({need})")
     lab_train = _labelled_subset(candidates, cfg)
     val_lab = split.validation[labelled[split.validation]]
     if val_lab.size == 0:
-        raise ValueError("training: no labelled windows among the validation drivers")
+        raise ValueError(f"training: no windows with the {cfg.target} label among the "
+                         "validation drivers")
     train_pool = split.train
     norm = Normaliser.fit(np.asarray(data.history)[train_pool], np.asarray(data.skill)[train_pool],
                           np.asarray(data.map)[train_pool])
-    tensors = Tensors(data, norm)
-    weight = pos_weights(np.asarray(data.labels)[lab_train])
+    tensors = Tensors(data, norm, learnt)
+    weight = pos_weights(labels[lab_train])
     objective = Objective(cfg, weight)
     net = CoachNet(cfg.model)
     optimiser = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
@@ -278,7 +291,7 @@ def train(data, cfg: TrainConfig, progress=None) -> TrainResult:
     probs, _, _ = predict(net, norm, np.asarray(data.history)[val_lab],
                           np.asarray(data.map)[val_lab], np.asarray(data.map_mask)[val_lab],
                           weight)
-    thresholds = choose_thresholds(probs, np.asarray(data.labels)[val_lab])
+    thresholds = choose_thresholds(probs, labels[val_lab])
     return TrainResult(net, norm, cfg, split, lab_train, record, best_epoch,
                        time.perf_counter() - started, weight, thresholds)
 

@@ -20,6 +20,10 @@ Everything is in the car's frame at t0 (x forward, y left):
 - ``labels`` [5]: the instructions spoken in the future horizon (t0, t0 + 4 s], one per category
   of ``coach.instructions.CATEGORIES``; ``labelled`` says whether the session had a teacher at all
   (an uncoached session's windows are unlabelled, not "no instruction").
+- ``applicable`` [5] and ``scores`` [5]: the categories the teacher judged wrong within the
+  applicable horizon after t0, whether it spoke or not, and each one's highest score there
+  (``coach.targets``, from the log's ``/coach/scores``); ``scored`` says whether the log held
+  the teacher's scores.
 """
 
 from __future__ import annotations
@@ -33,7 +37,8 @@ from coach.features import (FUTURE_S, HISTORY_FEATURES, HISTORY_S, MAP_FEATURES,
                             to_frame)
 from coach.instructions import CATEGORIES, INDEX
 from sim.logs.reader import RunLog
-from sim.logs.schema import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_STATE
+from coach.targets import APPLICABLE_S, horizon_scores
+from sim.logs.schema import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_SCORES, TOPIC_STATE
 from tracks.geometry import Track
 from tracks.racing_line import RacingLine
 
@@ -53,6 +58,10 @@ class Windows:
       t0_s: [N] anchor times.
       lap: [N] lap under way at t0.
       driver: [N] the session's driver (its profile or name).
+      applicable: [N, 5] the categories whose teacher's score reached
+        ``coach.targets.APPLICABLE_SCORE`` in the applicable horizon, 0 or 1.
+      scores: [N, 5] each category's highest teacher's score in that horizon.
+      scored: [N] True where the session's log held its teacher's scores.
     """
 
     history: np.ndarray
@@ -65,6 +74,19 @@ class Windows:
     t0_s: np.ndarray
     lap: np.ndarray
     driver: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="U64"))
+    applicable: np.ndarray | None = None
+    scores: np.ndarray | None = None
+    scored: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        # a batch made without its teacher's scores has no applicable label
+        n = self.count
+        if self.applicable is None:
+            self.applicable = np.zeros((n, len(CATEGORIES)))
+        if self.scores is None:
+            self.scores = np.zeros((n, len(CATEGORIES)))
+        if self.scored is None:
+            self.scored = np.zeros(n, dtype=bool)
 
     @property
     def count(self) -> int:
@@ -78,12 +100,15 @@ class Windows:
                   "map": (n, 4, MAP_POINTS, len(MAP_FEATURES)),
                   "map_mask": (n, 4, MAP_POINTS), "future": (n, f, 2),
                   "skill": (n, len(SKILL_FEATURES)), "labels": (n, len(CATEGORIES)),
-                  "labelled": (n,), "t0_s": (n,), "lap": (n,), "driver": (n,)}
+                  "labelled": (n,), "t0_s": (n,), "lap": (n,), "driver": (n,),
+                  "applicable": (n, len(CATEGORIES)), "scores": (n, len(CATEGORIES)),
+                  "scored": (n,)}
         for name, shape in shapes.items():
             value = getattr(self, name)
             if value.shape != shape:
                 raise ValueError(f"windows: {name} has shape {value.shape}, expected {shape}")
-        for name in ("history", "map", "future", "skill", "labels", "t0_s"):
+        for name in ("history", "map", "future", "skill", "labels", "t0_s", "applicable",
+                     "scores"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise ValueError(f"windows: {name} holds non-finite values")
         return self
@@ -95,9 +120,10 @@ class Windows:
 
 
 def cut_windows(log: RunLog, track: Track, line: RacingLine, stride_s: float = 1.0,
-                driver: str | None = None) -> Windows:
+                driver: str | None = None, applicable_s: float = APPLICABLE_S) -> Windows:
     """Every window of ``log`` whose history and future lie inside the session, anchored every
-    ``stride_s``; ``line`` is the session's racing line.
+    ``stride_s``; ``line`` is the session's racing line, ``applicable_s`` the horizon of the
+    applicable label (``coach.targets``).
     Samples after a run diverged are not used."""
     state = log.topics.get(TOPIC_STATE)
     controls = log.topics.get(TOPIC_CONTROLS)
@@ -156,11 +182,18 @@ def cut_windows(log: RunLog, track: Track, line: RacingLine, stride_s: float = 1
     coached = log.metadata.get("coach", "none") not in ("", "none")
     labels = horizon_labels(t0, spoken["t"], [INDEX[str(c)] for c in spoken["category"]]) \
         if spoken is not None else np.zeros((t0.size, len(CATEGORIES)))
+    # what the teacher judged wrong, spoken or not (``coach.targets``)
+    judged = log.topics.get(TOPIC_SCORES)
+    if judged is not None:
+        scores, applicable = horizon_scores(t0, judged["t"], judged["scores"], applicable_s)
+    else:
+        scores = applicable = np.zeros((t0.size, len(CATEGORIES)))
     lap = np.floor(np.interp(t0, t_all, state["lap"])).astype(int)
     return Windows(history=history, map=polylines, map_mask=polyline_mask,
                    future=future, skill=skill, labels=labels,
                    labelled=np.full(t0.size, coached or spoken is not None), t0_s=t0, lap=lap,
-                   driver=np.full(t0.size, name, dtype="U64")).validate()
+                   driver=np.full(t0.size, name, dtype="U64"), applicable=applicable,
+                   scores=scores, scored=np.full(t0.size, judged is not None)).validate()
 
 
 def horizon_labels(t0_s: np.ndarray, times, categories, horizon_s: float = FUTURE_S
@@ -181,4 +214,6 @@ def _empty(driver: str) -> Windows:
                    map_mask=np.zeros((0, 4, MAP_POINTS), bool),
                    future=np.zeros((0, f_n, 2)), skill=np.zeros((0, len(SKILL_FEATURES))),
                    labels=np.zeros((0, len(CATEGORIES))), labelled=np.zeros(0, bool),
-                   t0_s=np.zeros(0), lap=np.zeros(0, int), driver=np.zeros(0, dtype="U64"))
+                   t0_s=np.zeros(0), lap=np.zeros(0, int), driver=np.zeros(0, dtype="U64"),
+                   applicable=np.zeros((0, len(CATEGORIES))),
+                   scores=np.zeros((0, len(CATEGORIES))), scored=np.zeros(0, bool))

@@ -99,6 +99,7 @@ class _Logs:
         for w in self.writers:
             w.write(TOPIC_SCENE, 0, scene)
         self.pending: list[dict] = []
+        self.queued: list[tuple[int, str, int, dict]] = []  # (car, topic, t_ns, message)
         self.alive = np.ones(len(self.writers), dtype=bool)
 
     def add(self, cols: dict) -> None:
@@ -119,6 +120,7 @@ class _Logs:
 
     def flush(self) -> None:
         if not self.pending:
+            self._write_queued(set(range(len(self.writers))))
             return
         # np.array of equal-shape rows is np.stack at a third of its cost (a block a second)
         block = {k: np.array([p[k] for p in self.pending]) for k in self.pending[0]}
@@ -130,8 +132,22 @@ class _Logs:
                 continue
             rows = {k: v[keep] for k, v in block.items()}
             self._write_block(w, rows, t_ns[keep], car)
+            self._write_queued({car})
             # every flush ends a chunk: a killed run keeps all but its last second
             w.flush()
+        self._write_queued(set(range(len(self.writers))))
+
+    def _write_queued(self, cars: set[int]) -> None:
+        """Write the queued messages of ``cars`` to their logs."""
+        if not self.queued:
+            return
+        left = []
+        for car, topic, t_ns, payload in self.queued:
+            if car in cars:
+                self.writers[car].write(topic, t_ns, payload)
+            else:
+                left.append((car, topic, t_ns, payload))
+        self.queued = left
 
     def _write_block(self, w: LogWriter, block: dict, t_ns: np.ndarray, car: int) -> None:
         """Write one car's column of a block of samples to its log."""
@@ -150,10 +166,11 @@ class _Logs:
             t, block["x"][:, car], block["y"][:, car], block["z"][:, car], block["quat"][:, car]))
 
     def message(self, car: int, topic: str, t_s: float, payload: dict) -> None:
-        """A message of the driver's own (an instruction) in car ``car``'s log."""
+        """A message of the driver's own (an instruction, a teacher's scores) in car ``car``'s
+        log, written with the block of samples it came with (a teacher's scores come ten times
+        a second: a chunk ended for each would be most of the log)."""
         if self.alive[car]:
-            self.flush()
-            self.writers[car].write(topic, int(round(t_s * 1e9)), payload)
+            self.queued.append((car, topic, int(round(t_s * 1e9)), payload))
 
     def _lap_record(self, lap: int, lap_time: float, out_of_bounds: float, valid: bool) -> dict:
         record = {"lap": lap, "lap_time": lap_time, "out_of_bounds_fraction": out_of_bounds,

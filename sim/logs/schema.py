@@ -23,6 +23,7 @@ from typing import Any
 TOPIC_STATE = "/vehicle/state"
 TOPIC_CONTROLS = "/vehicle/controls"
 TOPIC_INSTRUCTION = "/coach/instruction"
+TOPIC_SCORES = "/coach/scores"
 TOPIC_LAP = "/lap"
 TOPIC_TF = "/tf"
 TOPIC_SCENE = "/scene"
@@ -30,6 +31,7 @@ TOPIC_SCENE = "/scene"
 SCHEMA_STATE = "trackcoach.VehicleState"
 SCHEMA_CONTROLS = "trackcoach.Controls"
 SCHEMA_INSTRUCTION = "trackcoach.Instruction"
+SCHEMA_SCORES = "trackcoach.TeacherScores"
 SCHEMA_LAP = "trackcoach.Lap"
 SCHEMA_FRAME_TRANSFORM = "foxglove.FrameTransform"
 SCHEMA_SCENE_UPDATE = "foxglove.SceneUpdate"
@@ -38,6 +40,7 @@ TOPICS: dict[str, str] = {
     TOPIC_STATE: SCHEMA_STATE,
     TOPIC_CONTROLS: SCHEMA_CONTROLS,
     TOPIC_INSTRUCTION: SCHEMA_INSTRUCTION,
+    TOPIC_SCORES: SCHEMA_SCORES,
     TOPIC_LAP: SCHEMA_LAP,
     TOPIC_TF: SCHEMA_FRAME_TRANSFORM,
     TOPIC_SCENE: SCHEMA_SCENE_UPDATE,
@@ -169,6 +172,20 @@ INSTRUCTION_SCHEMA = _record(SCHEMA_INSTRUCTION, "A coaching instruction, when s
     },
 })
 
+# a rule-based teacher's judgement at each of its decisions, spoken or not: what data sets take
+# their "applicable" target and soft targets from (``coach.windows``)
+SCORES_SCHEMA = _record(SCHEMA_SCORES, "A teacher's scores at one of its decisions", {
+    "t": _T,
+    "scores": {"type": "array", "minItems": len(INSTRUCTION_CATEGORIES),
+               "maxItems": len(INSTRUCTION_CATEGORIES), "items": _float("score", minimum=0.0),
+               "description": "the teacher's weighted score of each category (about 1 for a "
+                              "clear error), in vocabulary order: "
+                              + ", ".join(INSTRUCTION_CATEGORIES)},
+    "bar": _float("the score a word needed at this decision", minimum=0.0),
+    "spoke": {"type": ["string", "null"], "enum": [*INSTRUCTION_CATEGORIES, None],
+              "description": "the category spoken at this decision, null where none was"},
+})
+
 LAP_SCHEMA = _record(SCHEMA_LAP, "A completed lap", {
     "lap": _int("lap number, 0-based", minimum=0),
     "lap_time": _float("lap time, s"),
@@ -290,6 +307,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     SCHEMA_STATE: VEHICLE_STATE_SCHEMA,
     SCHEMA_CONTROLS: CONTROLS_SCHEMA,
     SCHEMA_INSTRUCTION: INSTRUCTION_SCHEMA,
+    SCHEMA_SCORES: SCORES_SCHEMA,
     SCHEMA_LAP: LAP_SCHEMA,
     SCHEMA_FRAME_TRANSFORM: FRAME_TRANSFORM_SCHEMA,
     SCHEMA_SCENE_UPDATE: SCENE_UPDATE_SCHEMA,

@@ -1,7 +1,7 @@
 """How right a teacher's words were: each word held against the oracle's judgement at the same moment, replayed on the session's logged states; and where a condition's training effect lies on the dose-response of the oracle's accuracy controls.
 
 An oracle replayed on a log (every sample the session's teacher saw, in order) judges the car at
-each of its 10 Hz decisions, speaking or not (``coach.oracle.OracleTeacher.judged``). A word is
+each of its 10 Hz decisions, speaking or not (``coach.ceiling.replay_oracle``). A word is
 right where the latest judgement at or before it names the same category with a positive score
 (the oracle sees that error then). The oracle's own words are all right by construction (the
 replay is faithful, ``coach.ceiling``); the oracle at accuracy a keeps its category with
@@ -35,9 +35,9 @@ def word_accuracy(log_path: str | Path, line, track_length_m: float, gamma: floa
     if word_t.size == 0:
         return 0, 0
     word_k = np.array([INDEX[str(c)] for c in said["category"]], dtype=int)
-    _, _, judged_t, judged_k = replay_oracle(log_path, line, track_length_m, gamma=gamma)
-    at = np.searchsorted(judged_t, word_t + 1e-9) - 1
-    right = (at >= 0) & (judged_k[np.maximum(at, 0)] == word_k)
+    replay = replay_oracle(log_path, line, track_length_m, gamma=gamma)
+    at = np.searchsorted(replay.decision_t_s, word_t + 1e-9) - 1
+    right = (at >= 0) & (replay.decision_k[np.maximum(at, 0)] == word_k)
     return int(word_t.size), int(right.sum())
 
 

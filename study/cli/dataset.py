@@ -15,7 +15,7 @@ def configure(name: str, parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="data-set folder")
     add_options(parser, DatasetConfig, ["track", "vehicle", "shards", "students", "laps",
                                         "seed", "coach", ("--stride", "stride_s"), "gamma",
-                                        "expert_laps"])
+                                        "expert_laps", ("--applicable", "applicable_s")])
     parser.add_argument("--workers", type=int, default=None,
                         help="processes (default: the cores)")
     parser.add_argument("--ray", action="store_true",

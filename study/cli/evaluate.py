@@ -8,7 +8,7 @@ import json
 import numpy as np
 
 from study.cli.options import CliError
-from study.cli.train import data_dirs, train_config, training_options
+from study.cli.train import data_dirs, print_ceilings, train_config, training_options
 
 
 def configure(name: str, parser: argparse.ArgumentParser) -> None:
@@ -31,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
     if args.table3:
         return _table3(args, dirs)
     from coach.checkpoint import CheckpointError, load_checkpoint
-    from coach.datasets import load_windows
+    from coach.datasets import dataset_targets, load_windows
+    from coach.targets import record_difference, target_arrays
     from coach.evaluate import evaluate
     from coach.instructions import CATEGORIES
     from tracks.files import atomic_write_text
@@ -42,16 +43,27 @@ def run(args: argparse.Namespace) -> int:
         ckpt = load_checkpoint(args.checkpoint)
     except CheckpointError as exc:
         raise CliError(str(exc)) from None
+    held = ckpt.config["target"]
+    differs = record_difference({k: v for k, v in held.items() if k not in ("name", "soft")},
+                                dataset_targets(dirs)[held["name"]])
+    if differs:
+        raise CliError(f"{args.checkpoint}/config.json: target.{differs} (the {held['name']} "
+                       f"label of {', '.join(dirs)})")
     data = load_windows(dirs)
     held_out = ckpt.config["training"]["test_drivers"]
     idx = np.flatnonzero(np.isin(data.driver, held_out))
     if idx.size == 0:
         raise CliError(f"{args.checkpoint}: none of its held-out drivers is in {', '.join(dirs)}")
-    train_idx = np.flatnonzero(~np.isin(data.driver, held_out) & data.labelled)
-    prevalence = data.labels[train_idx].mean(axis=0)
-    ev = evaluate(ckpt.net, ckpt.norm, ckpt.threshold, ckpt.class_weights, data, idx,
-                  prevalence)
-    print(f"held out   {len(ev.drivers)} drivers, {ev.coach.windows} labelled windows")
+    labels, has = target_arrays(data, held["name"])
+    train_idx = np.flatnonzero(~np.isin(data.driver, held_out) & has)
+    prevalence = labels[train_idx].mean(axis=0)
+    try:
+        ev = evaluate(ckpt.net, ckpt.norm, ckpt.threshold, ckpt.class_weights, data, idx,
+                      prevalence, target=held["name"])
+    except ValueError as exc:
+        raise CliError(f"{args.checkpoint}: {exc}") from None
+    print(f"held out   {len(ev.drivers)} drivers, {ev.coach.windows} windows with the "
+          f"{held['name']} label")
     print(f"coach      weighted F1 {ev.coach.weighted_f1:.3f}, Hamming loss "
           f"{ev.coach.hamming_loss:.3f}; per class " + ", ".join(
               f"{c} {f:.2f}" for c, f in zip(CATEGORIES, ev.coach.per_class_f1)))
@@ -65,14 +77,14 @@ def run(args: argparse.Namespace) -> int:
         ceiling = replica_ceiling(data, dirs, held_out)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    if ceiling is not None:
-        print(f"ceiling    a replica oracle on the same drivers' logged states: weighted F1 "
-              f"{ceiling.weighted_f1:.3f}, Hamming loss {ceiling.hamming_loss:.3f} (the coach "
-              f"reaches {ev.coach.weighted_f1 / max(ceiling.weighted_f1, 1e-9):.2f} of it)")
+    print_ceilings(ceiling, ev.coach.weighted_f1, held["name"], "the same drivers' logged "
+                   "states")
     print(f"auxiliary  trajectory min ADE {ev.min_ade_m:.2f} m; skill RMSE " +
           ", ".join(f"{v:.3f}" for v in ev.skill_rmse))
     if args.out:
-        out = {**ev.to_dict(), **({"replica_ceiling": ceiling.to_dict()} if ceiling else {})}
+        out = {**ev.to_dict(), "target": held,
+               **({"replica_ceiling": {k: v.to_dict() for k, v in ceiling.items()}}
+                  if ceiling else {})}
         atomic_write_text(args.out, json.dumps(out, indent=1) + "\n")
     return 0
 

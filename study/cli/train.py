@@ -17,7 +17,7 @@ def training_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", nargs="+", required=True, help="data-set folders (a teaching "
                         "set, and non-interactive sets for the auxiliary tasks)")
     add_options(parser, TrainConfig, ["tasks", "labelled_fraction", "labelled_count", "seed",
-                                      "epochs", "threads"])
+                                      "epochs", "threads", "target", "soft_targets"])
     add_options(parser, ModelConfig, ["encoder"])
 
 
@@ -33,15 +33,27 @@ def train_config(args: argparse.Namespace):
 
 
 def data_dirs(paths: list[str]) -> list[str]:
-    """The data-set folders, each checked to be one this software can read."""
-    from coach.datasets import DatasetError, read_manifest
+    """The data-set folders, each checked to be one this software can read, their labels'
+    horizons the same (``coach.datasets.dataset_targets``)."""
+    from coach.datasets import DatasetError, dataset_targets, read_manifest
 
-    for d in paths:
-        try:
+    try:
+        for d in paths:
             read_manifest(d)
-        except DatasetError as exc:
-            raise CliError(str(exc)) from None
+        dataset_targets(paths)
+    except DatasetError as exc:
+        raise CliError(str(exc)) from None
     return paths
+
+
+def print_ceilings(ceilings: dict | None, coach_f1: float, target: str, where: str) -> None:
+    """The replica oracle's ceiling of each label (``replica_ceiling``), and the share of the
+    ceiling of its own label the coach (weighted F1 ``coach_f1`` on ``target``) reaches."""
+    for label, got in (ceilings or {}).items():
+        reach = (f" (the coach reaches {coach_f1 / max(got.weighted_f1, 1e-9):.2f} of it)"
+                 if label == target else "")
+        print(f"ceiling    {label} label, a replica oracle on {where}: weighted F1 "
+              f"{got.weighted_f1:.3f}, Hamming loss {got.hamming_loss:.3f}{reach}")
 
 
 def configure(name: str, parser: argparse.ArgumentParser) -> None:
@@ -57,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from coach.checkpoint import CONFIG, save_checkpoint
-    from coach.datasets import load_windows, manifest_digest
+    from coach.datasets import dataset_targets, load_windows, manifest_digest
     from coach.instructions import CATEGORIES
     from study.experiment.training import fit_speaking, replica_ceiling, train_and_evaluate
 
@@ -82,22 +94,22 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(str(exc)) from None
     metrics = {**evaluation.to_dict(), **({"speaking": replayed} if replayed else {}),
-               **({"replica_ceiling": ceiling.to_dict()} if ceiling is not None else {})}
-    save_checkpoint(result, out, manifest_digest(dirs), metrics=metrics, speaking=speaking)
+               **({"replica_ceiling": {k: v.to_dict() for k, v in ceiling.items()}}
+                  if ceiling else {})}
+    save_checkpoint(result, out, manifest_digest(dirs), metrics=metrics, speaking=speaking,
+                    targets=dataset_targets(dirs))
     c, b = evaluation.coach, evaluation.baseline
     print(f"trained    {cfg.tasks} on {result.split.train.size} windows "
           f"({result.labelled_train.size} labelled) of {data.count}, best epoch "
           f"{result.best_epoch}, {result.seconds:.0f} s")
-    print(f"held out   {len(evaluation.drivers)} drivers, {c.windows} labelled windows: "
+    print(f"held out   {len(evaluation.drivers)} drivers, {c.windows} windows with the "
+          f"{cfg.target} label{' (soft targets)' if cfg.soft_targets else ''}: "
           f"weighted F1 {c.weighted_f1:.3f}, Hamming loss {c.hamming_loss:.3f} (weighted random "
           f"{b.weighted_f1:.3f}, {b.hamming_loss:.3f}); trajectory min ADE "
           f"{evaluation.min_ade_m:.2f} m")
     print("calibrated expected calibration error per class: " + ", ".join(
         f"{k} {e:.3f}" for k, e in zip(CATEGORIES, evaluation.calibration_error)))
-    if ceiling is not None:
-        print(f"ceiling    a replica oracle on the held-out drivers' logged states: weighted F1 "
-              f"{ceiling.weighted_f1:.3f}, Hamming loss {ceiling.hamming_loss:.3f} (the coach "
-              f"reaches {c.weighted_f1 / max(ceiling.weighted_f1, 1e-9):.2f} of it)")
+    print_ceilings(ceiling, c.weighted_f1, cfg.target, "the held-out drivers' logged states")
     if speaking is None:
         print("speaking   the data sets kept no session logs of the validation drivers: the "
               "oracle's rule without offsets")

@@ -28,6 +28,7 @@ from pathlib import Path
 
 from coach.datasets import (MANIFEST, SHARD_GLOB, DatasetError, new_manifest, read_manifest,
                             shard_path, write_manifest, write_shard)
+from coach.targets import APPLICABLE_S
 from coach.windows import Windows, cut_windows
 from study.experiment.folders import Claim, claim_folder
 from study.experiment.session import Session, check_world, drive_session, resolve_line
@@ -52,6 +53,8 @@ class DatasetConfig:
       stride_s: interval between window anchors.
       gamma: the oracle's weight of habit against the moment.
       expert_laps: laps of the expert in shard 0 of a non-interactive set (0: none).
+      applicable_s: the horizon of the applicable label (``coach.targets``): a category the
+        teacher's score judged wrong within this after a window's anchor applies.
     """
 
     track: str = DEFAULT_TRACK
@@ -64,13 +67,15 @@ class DatasetConfig:
     stride_s: float = 1.0
     gamma: float = 0.0
     expert_laps: int = 0
+    applicable_s: float = APPLICABLE_S
 
     def validate(self) -> DatasetConfig:
         checks = {"shards": self.shards >= 1, "students": 1 <= self.students <= 64,
                   "laps": 1 <= self.laps <= 50, "coach": self.coach in ("none", "oracle"),
                   "stride_s": 0.1 <= self.stride_s <= 60.0, "gamma": 0.0 <= self.gamma <= 1.0,
                   "expert_laps": 0 <= self.expert_laps <= 50 and not (
-                      self.expert_laps and self.coach != "none")}
+                      self.expert_laps and self.coach != "none"),
+                  "applicable_s": 0.1 <= self.applicable_s <= 10.0}
         for name, ok in checks.items():
             if not ok:
                 raise DatasetError(f"data set: {name} = {getattr(self, name)!r} is out of range")
@@ -111,7 +116,7 @@ def build_shard(cfg: DatasetConfig, index: int, directory: str | Path, line: str
             if not path.exists():  # a diverged run keeps its .partial: what it drove counts
                 path = path.with_name(path.name + ".partial")
             parts.append(cut_windows(read_log(path), track, racing_line, stride_s=cfg.stride_s,
-                                     driver=profiles[car].name))
+                                     driver=profiles[car].name, applicable_s=cfg.applicable_s))
             names[profiles[car].name] = path.name
         drivers = [p.name for p in profiles]
         if cfg.expert_laps and index == 0:
@@ -120,7 +125,7 @@ def build_shard(cfg: DatasetConfig, index: int, directory: str | Path, line: str
                                   driver="expert", laps=cfg.expert_laps, seed=cfg.seed,
                                   logs=(str(path),)))
             parts.append(cut_windows(read_log(path), track, racing_line, stride_s=cfg.stride_s,
-                                     driver="expert"))
+                                     driver="expert", applicable_s=cfg.applicable_s))
             drivers.append("expert")
             names["expert"] = path.name
         if final.exists():
@@ -131,7 +136,7 @@ def build_shard(cfg: DatasetConfig, index: int, directory: str | Path, line: str
     windows = Windows.concatenate(parts)
     write_shard(windows, directory, index)
     return {"windows": windows.count, "seed": [cfg.seed, index], "drivers": drivers,
-            "labelled": int(windows.labelled.sum()),
+            "labelled": int(windows.labelled.sum()), "scored": int(windows.scored.sum()),
             "logs": {name: f"logs/{final.name}/{file}" for name, file in names.items()}}
 
 

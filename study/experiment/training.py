@@ -34,10 +34,13 @@ def train_and_evaluate(data, cfg, progress=None):
     from coach.evaluate import evaluate
     from coach.train import train
 
+    from coach.targets import target_arrays
+
     result = train(data, cfg, progress=progress)
-    prevalence = np.asarray(data.labels)[result.labelled_train].mean(axis=0)
+    labels, _ = target_arrays(data, cfg.target)
+    prevalence = labels[result.labelled_train].mean(axis=0)
     evaluation = evaluate(result.net, result.norm, result.thresholds, result.pos_weight, data,
-                          result.split.test, prevalence, seed=cfg.seed)
+                          result.split.test, prevalence, seed=cfg.seed, target=cfg.target)
     return result, evaluation
 
 
@@ -85,13 +88,15 @@ def fit_speaking(result, data, directories: list[str | Path]) -> tuple[dict | No
     return speaking, metrics
 
 
-def replica_ceiling(data, directories: list[str | Path], drivers: list[str]):
+def replica_ceiling(data, directories: list[str | Path], drivers: list[str]) -> dict | None:
     """The teacher metrics (``coach.metrics.Scores``) a replica oracle reaches against the
-    spoken labels of ``drivers``' labelled windows (``coach.ceiling``): what any model can reach
-    on that label there. None where the data sets kept none of their session logs."""
-    from coach.ceiling import replica_words
-    from coach.datasets import read_manifest, session_logs
+    labels of ``drivers``' windows (``coach.ceiling``): what any model can reach on each label
+    there, by target (``spoken``; ``applicable`` where the windows carry it). None where the
+    data sets kept none of their session logs."""
+    from coach.ceiling import replica
+    from coach.datasets import dataset_targets, read_manifest, session_logs
     from coach.metrics import score
+    from coach.targets import horizon_scores
     from coach.windows import horizon_labels
     from tracks.catalog import load_track
     from tracks.racing_line import read_raceline_csv
@@ -107,17 +112,29 @@ def replica_ceiling(data, directories: list[str | Path], drivers: list[str]):
            for c in configs):
         raise ValueError("replica ceiling: the data sets differ in track, vehicle or the "
                          "oracle's gamma")
+    horizon_s = dataset_targets(directories)["applicable"]["horizon_s"]
     track = load_track(track_name)
     line = read_raceline_csv(resolve_line(track_name, vehicle))
-    driver = np.asarray(data.driver)
-    labelled = np.asarray(data.labelled, dtype=bool)
-    theirs, ours = [], []
+    driver, t0 = np.asarray(data.driver), np.asarray(data.t0_s)
+    has = {"spoken": np.asarray(data.labelled, dtype=bool),
+           "applicable": np.asarray(data.scored, dtype=bool)}
+    theirs = {"spoken": [], "applicable": []}
+    ours = {"spoken": [], "applicable": []}
     for name in kept:
-        idx = np.flatnonzero((driver == name) & labelled)
-        times, cats = replica_words(logs[name], line, track.length_m, gamma=gamma)
-        theirs.append(horizon_labels(np.asarray(data.t0_s)[idx], times, cats))
-        ours.append(np.asarray(data.labels)[idx])
-    return score(np.concatenate(theirs).astype(int), np.concatenate(ours))
+        again = replica(logs[name], line, track.length_m, gamma=gamma)
+        idx = np.flatnonzero((driver == name) & has["spoken"])
+        theirs["spoken"].append(horizon_labels(t0[idx], again.word_t_s, again.word_k))
+        ours["spoken"].append(np.asarray(data.labels)[idx])
+        idx = np.flatnonzero((driver == name) & has["applicable"])
+        theirs["applicable"].append(horizon_scores(t0[idx], again.decision_t_s, again.scores,
+                                                   horizon_s)[1])
+        ours["applicable"].append(np.asarray(data.applicable)[idx])
+    out = {}
+    for target in theirs:
+        got = np.concatenate(theirs[target])
+        if got.shape[0]:
+            out[target] = score(got.astype(int), np.concatenate(ours[target]))
+    return out
 
 
 _DATA = None

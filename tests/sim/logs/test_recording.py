@@ -83,6 +83,12 @@ def write_session(path: Path, n_state: int = 300, chunk_size: int = log_writer.D
                                "probabilities": dict(zip(log_schema.INSTRUCTION_CATEGORIES, probs[i]))}
                 log.write(log_schema.TOPIC_INSTRUCTION, t, instruction)
                 written[log_schema.TOPIC_INSTRUCTION].append((t, instruction))
+            if i % 5 == 0:
+                spoke = log_schema.INSTRUCTION_CATEGORIES[i % 5] if i % 25 == 0 else None
+                scores = {"t": t / 1e9, "scores": probs[i] * 2.0, "bar": 1.0 + (i % 7) / 10,
+                          "spoke": spoke}
+                log.write(log_schema.TOPIC_SCORES, t, scores)
+                written[log_schema.TOPIC_SCORES].append((t, scores))
             if i % 100 == 99:
                 # lap_time a Python int on purpose: the schema, not the value, sets the dtype
                 lap = {"lap": i // 100, "lap_time": 2, "out_of_bounds_fraction": 0.125,
@@ -595,7 +601,17 @@ def _design_topic_table() -> dict[str, tuple[str, list[str], str]]:
 
 def test_schemas_match_the_design_table() -> None:
     table = _design_topic_table()
-    assert {topic: name for topic, (name, _, _) in table.items()} == log_schema.TOPICS
+    # the design names the teacher's scores as a topic to come, its fields in prose: until the
+    # table lists it, exactly it may be added, with the fields the prose names
+    topics = {topic: name for topic, (name, _, _) in table.items()}
+    if log_schema.TOPIC_SCORES not in topics:
+        topics[log_schema.TOPIC_SCORES] = log_schema.SCHEMA_SCORES
+        prose = DESIGN.read_text()
+        named = prose[prose.index(f"`{log_schema.TOPIC_SCORES}`"):].split(")", 1)[0]
+        assert log_schema.SCHEMA_SCORES in named
+        for name in log_schema.SCORES_SCHEMA["required"]:
+            assert f"`{name}`" in named, name
+    assert topics == log_schema.TOPICS
     for topic, (name, fields, _) in table.items():
         if name.startswith("trackcoach."):
             assert log_schema.SCHEMAS[name]["required"] == fields, topic
