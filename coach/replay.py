@@ -6,7 +6,10 @@ decides on in the loop); the odds of the coach's calibrated probabilities at eac
 by ``exp(offset)`` per category, go through the oracle's speaking rule (``coach.speaking``) with
 the passenger-seat rule of the loop (``coach.instructions.Seat``: no word to a car that slides or
 is at its limit). The rule sets how often it speaks; the offsets, which of its categories it
-speaks. Ranked by probability alone the coach says the category it is surest of, which for a
+speaks. Where the logs hold the oracle's judgements (``/coach/scores``), the comparison also
+says how many of the coach's words name the category the oracle judged the most urgent at that
+moment, its accuracy as ``study.analysis.teacher_accuracy`` measures it in the loop. Ranked by
+probability alone the coach says the category it is surest of, which for a
 category said every few seconds (accelerate) is nearly always that one, where the oracle says
 the most urgent. ``fit_offsets`` moves each offset by the log of the oracle's share of words over
 the coach's until the two mixes agree, on the validation drivers' sessions (never the test
@@ -19,7 +22,7 @@ nearest the oracle's is kept.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +51,9 @@ class Replay:
       quiet: [T] ticks at which the car slides or is at its limit (no word may go to it).
       oracle_t_s: [W] when the oracle spoke, within the ticks' span.
       oracle_category: [W] what it said (indices of ``CATEGORIES``).
+      judged_t_s: [D] the oracle's decisions the log holds (``/coach/scores``; none in a log
+        written before it was logged).
+      judged_category: [D] the category it judged the most urgent at each (-1: no error).
     """
 
     driver: str
@@ -56,6 +62,8 @@ class Replay:
     quiet: np.ndarray
     oracle_t_s: np.ndarray
     oracle_category: np.ndarray
+    judged_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    judged_category: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
 
 def replay_session(ckpt, log_path: str | Path, track, line, driver: str | None = None) -> Replay:
@@ -63,7 +71,7 @@ def replay_session(ckpt, log_path: str | Path, track, line, driver: str | None =
     from coach.model import predict
     from coach.windows import cut_windows
     from sim.logs.reader import read_log
-    from sim.logs.schema import TOPIC_INSTRUCTION
+    from sim.logs.schema import TOPIC_INSTRUCTION, TOPIC_SCORES
 
     log = read_log(log_path)
     w = cut_windows(log, track, line, stride_s=REPLAY_STRIDE_S, driver=driver)
@@ -83,8 +91,14 @@ def replay_session(ckpt, log_path: str | Path, track, line, driver: str | None =
     cats = np.array([INDEX[str(c)] for c in said.get("category", [])], dtype=int)
     inside = (t_said >= w.t0_s[0] - 1e-9) & (t_said <= w.t0_s[-1] + 1e-9) if w.count else \
         np.zeros(t_said.size, bool)
+    judged = log.topics.get(TOPIC_SCORES)
+    judged_t, judged_k = np.zeros(0), np.zeros(0, dtype=int)
+    if judged is not None:
+        scores = np.nan_to_num(np.asarray(judged["scores"], dtype=float))
+        judged_t = np.asarray(judged["t"], dtype=float)
+        judged_k = np.where(scores.max(axis=1) > 0.0, scores.argmax(axis=1), -1)
     return Replay(str(driver or log.metadata.get("driver", "unknown")), np.asarray(w.t0_s),
-                  probs, quiet, t_said[inside], cats[inside])
+                  probs, quiet, t_said[inside], cats[inside], judged_t, judged_k)
 
 
 def speak(replays: list[Replay], offsets: np.ndarray, settings: SpeakingSettings
@@ -127,13 +141,31 @@ class Comparison:
     median_interval_s: float
     oracle_median_interval_s: float
     sessions: int
+    # the share of its words that name the oracle's judgement at that moment (the latest
+    # logged decision at or before the word; ``study.analysis.teacher_accuracy`` in the loop),
+    # NaN where the logs hold no judgements
+    right: float = float("nan")
 
     def to_dict(self) -> dict:
         return {"sessions": self.sessions, "words": self.words, "oracle_words": self.oracle_words,
                 "mix": dict(zip(CATEGORIES, self.mix)),
                 "oracle_mix": dict(zip(CATEGORIES, self.oracle_mix)),
                 "median_interval_s": self.median_interval_s,
-                "oracle_median_interval_s": self.oracle_median_interval_s}
+                "oracle_median_interval_s": self.oracle_median_interval_s,
+                "right": self.right if np.isfinite(self.right) else None}
+
+
+def _right(replays: list[Replay], spoken: list[tuple[np.ndarray, np.ndarray]]) -> float:
+    """The share of the words ``spoken`` over ``replays`` whose category is the oracle's logged
+    judgement at that moment (NaN where no replay holds judgements)."""
+    words = right = 0
+    for r, (t, k) in zip(replays, spoken):
+        if r.judged_t_s.size == 0:
+            continue
+        at = np.searchsorted(r.judged_t_s, t + 1e-9) - 1
+        right += int(((at >= 0) & (r.judged_category[np.maximum(at, 0)] == k)).sum())
+        words += int(t.size)
+    return right / words if words else float("nan")
 
 
 def _shares(categories: list[np.ndarray]) -> np.ndarray:
@@ -156,7 +188,8 @@ def compare(replays: list[Replay], offsets: np.ndarray, settings: SpeakingSettin
                       _shares([c for _, c in spoken]).tolist(),
                       _shares([r.oracle_category for r in replays]).tolist(),
                       _median_gap([t for t, _ in spoken]),
-                      _median_gap([r.oracle_t_s for r in replays]), len(replays))
+                      _median_gap([r.oracle_t_s for r in replays]), len(replays),
+                      _right(replays, spoken))
 
 
 def fit_offsets(replays: list[Replay], settings: SpeakingSettings) -> tuple[np.ndarray, Comparison]:

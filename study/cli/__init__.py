@@ -56,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     chosen = argv[0] if argv and argv[0] in COMMANDS else None
     parser = build_parser(chosen or "")  # no command yet: only the list, nothing imported
     args = parser.parse_args(argv)
+    args.command_line = argv  # what was asked, for the records that name their command
     try:
         return args.func(args)
     except user_errors() as exc:

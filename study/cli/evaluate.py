@@ -14,12 +14,15 @@ from study.cli.train import data_dirs, print_ceilings, train_config, training_op
 def configure(name: str, parser: argparse.ArgumentParser) -> None:
     parser.description = ("Hamming loss and weighted F1 of a checkpoint on its held-out drivers "
                           "beside the weighted-random baseline; with --table3, the paper's "
-                          "Table 3 (tasks A, AT, AST by labelled-data size, over seeds).")
+                          "Table 3 (tasks A, AS, AT, AST by labelled-data size, over seeds and "
+                          "driver splits, on the spoken and the applicable label).")
     training_options(parser)
     parser.add_argument("--checkpoint", help="checkpoint folder to judge")
     parser.add_argument("--table3", action="store_true",
                         help="train and judge every cell of Table 3")
-    parser.add_argument("--seeds", type=int, default=5, help="seeds per Table 3 cell")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds per Table 3 cell and split")
+    parser.add_argument("--splits", type=int, default=3,
+                        help="driver splits per Table 3 cell (split seeds 0, 1, ...)")
     parser.add_argument("--workers", type=int, default=None, help="processes for Table 3")
     parser.add_argument("--out", help="Table 3 folder, or a JSON file for one checkpoint's "
                                       "scores")
@@ -92,14 +95,24 @@ def run(args: argparse.Namespace) -> int:
 def _table3(args: argparse.Namespace, dirs: list[str]) -> int:
     from tqdm import tqdm
 
+    import shlex
+
+    from coach.targets import TARGETS
     from study.experiment.training import TABLE3_SIZES, TABLE3_TASKS, table3
 
     if not args.out:
         raise CliError("--table3 needs --out (the folder for table3.md and table3.json)")
-    total = len(TABLE3_TASKS) * len(TABLE3_SIZES) * args.seeds
+    if args.seeds < 1 or args.splits < 1:
+        raise CliError(f"--seeds {args.seeds} --splits {args.splits}: each must be at least 1")
+    total = len(TABLE3_TASKS) * len(TABLE3_SIZES) * args.seeds * args.splits * len(TARGETS)
+    command = "trackcoach " + " ".join(shlex.quote(a) for a in args.command_line)
     with tqdm(total=total, desc="Table 3", unit="run") as bar:
-        md, js = table3(dirs, args.out, seeds=args.seeds, workers=args.workers,
-                        base=train_config(args), progress=lambda run: bar.update(1))
+        try:
+            md, js = table3(dirs, args.out, seeds=args.seeds, splits=args.splits,
+                            targets=TARGETS, workers=args.workers, base=train_config(args),
+                            progress=lambda run: bar.update(1), command=command)
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
     print(md.read_text(encoding="utf-8"))
     print(f"written    {md}, {js}")
     return 0

@@ -117,6 +117,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"speaking   {part} drivers' {got['sessions']} sessions replayed at 10 Hz: "
               f"{got['words']} words (oracle {got['oracle_words']}), median interval "
               f"{got['median_interval_s']:.2f} s (oracle {got['oracle_median_interval_s']:.2f}); "
+              + (f"{100 * got['right']:.1f}% of its words the oracle's judgement then; "
+                 if got.get("right") is not None else "") +
               "mix " + ", ".join(f"{k} {100 * got['mix'][k]:.0f}% "
                                  f"({100 * got['oracle_mix'][k]:.0f}%)" for k in CATEGORIES))
     print(f"checkpoint {out}")

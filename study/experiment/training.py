@@ -3,12 +3,14 @@
 A trained coach's per-category offsets (``coach.replay``) are fitted on the kept session logs of
 its validation drivers and judged on those of its test drivers (``fit_speaking``).
 
-Table 3 trains task sets A, AT and AST with 100%, 50% and 20% of the labelled training windows and
-with 20 labelled examples, each over several seeds (the seed draws the labelled subset, the
-initial weights and the batches; the driver split stays fixed, so every cell is judged on the same
-held-out students), and reports the held-out Hamming loss and weighted F1 as mean and standard
-deviation, beside the weighted-random baseline. The trainings run in parallel processes, one torch
-thread each.
+Table 3 trains task sets A, AS, AT and AST with 100%, 50% and 20% of the labelled training
+windows and with 20 labelled examples, each over several seeds (the seed draws the labelled
+subset, the initial weights and the batches) on each of several driver splits, for each label
+(``coach.targets``), and reports the held-out Hamming loss and weighted F1 as mean and standard
+deviation over seeds and splits, beside the weighted-random baseline and the replica ceiling of
+each split's test drivers. The trainings run in parallel processes, one torch thread each; each
+finished run is appended to the folder's journal (``runs.jsonl``), so a killed table resumes with
+the runs it had left.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +27,7 @@ import numpy as np
 from coach.datasets import load_windows, manifest_digest
 from tracks.files import atomic_write_text
 
-TABLE3_TASKS = ("A", "AT", "AST")
+TABLE3_TASKS = ("A", "AS", "AT", "AST")
 TABLE3_SIZES = (("100%", 1.0, None), ("50%", 0.5, None), ("20%", 0.2, None),
                 ("20 examples", 1.0, 20))
 
@@ -151,7 +154,8 @@ def _init_worker(directories: list[str]) -> None:
 def _cell(cfg) -> dict:
     """One Table 3 run (in a worker holding the data)."""
     result, evaluation = train_and_evaluate(_DATA, cfg)
-    return {"tasks": cfg.tasks, "labelled_fraction": cfg.labelled_fraction,
+    return {"target": cfg.target, "split_seed": cfg.split_seed, "tasks": cfg.tasks,
+            "labelled_fraction": cfg.labelled_fraction,
             "labelled_count": cfg.labelled_count, "seed": cfg.seed,
             "labelled_windows": int(result.labelled_train.size),
             "best_epoch": result.best_epoch, "seconds": round(result.seconds, 1),
@@ -159,69 +163,196 @@ def _cell(cfg) -> dict:
             **evaluation.to_dict()}
 
 
-def table3(directories: list[str | Path], out: str | Path, seeds: int = 5, workers: int | None = None,
-           base=None, progress=None) -> tuple[Path, Path]:
-    """Run every cell of Table 3 and write ``table3.json`` (every run) and ``table3.md``."""
-    from coach.train import TrainConfig
+def _provenance() -> dict:
+    """The commit of the source tree this runs from, and whether it had changes not committed
+    (None where it is not a git checkout)."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
+                                text=True, check=True).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                                    cwd=here, capture_output=True, text=True,
+                                    check=True).stdout.strip())
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": commit, "dirty": dirty}
+
+
+RUNS_JOURNAL = "runs.jsonl"
+
+
+def _run_key(run) -> tuple:
+    """What tells one Table 3 run from another (a ``TrainConfig`` or a run's record)."""
+    get = (lambda k: run[k]) if isinstance(run, dict) else (lambda k: getattr(run, k))
+    return (get("target"), get("split_seed"), get("tasks"), float(get("labelled_fraction")),
+            get("labelled_count"), get("seed"))
+
+
+class _Journal:
+    """The runs of a Table 3 folder finished so far, one JSON line each, appended as each one
+    finishes (a killed job keeps them and resumes with the rest), with the start of every
+    stretch of work: the table's wall time is the sum of the stretches up to their last run.
+    A journal of another data set or training base is a ``ValueError`` naming it."""
+
+    def __init__(self, path: Path, data_digest: str, base: dict) -> None:
+        self.path, self.runs = path, {}
+        self.header = {"data_digest": data_digest, "base": json.loads(json.dumps(base))}
+        self._stretches: list[list[float]] = []  # [start, last finish] (epoch seconds)
+        if path.exists():
+            for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+                try:
+                    entry = json.loads(line)
+                except json.JSONDecodeError:
+                    continue  # a line cut by a kill: that run is trained again
+                if "header" in entry:
+                    if entry["header"] != self.header:
+                        raise ValueError(f"{path}: line {number}: runs of another data set or "
+                                         "training base; a Table 3 folder holds one table")
+                elif "started" in entry:
+                    self._stretches.append([entry["started"], entry["started"]])
+                elif "run" in entry and self._stretches:
+                    self.runs[_run_key(entry["run"])] = entry["run"]
+                    self._stretches[-1][1] = entry["finished"]
+        self.started = time.time()
+        self._stretches.append([self.started, self.started])
+        with open(path, "a", encoding="utf-8") as f:
+            if not self.runs and not path.stat().st_size:
+                f.write(json.dumps({"header": self.header}) + "\n")
+            f.write(json.dumps({"started": self.started}) + "\n")
+
+    def add(self, run: dict) -> None:
+        self.runs[_run_key(run)] = run
+        finished = time.time()
+        self._stretches[-1][1] = finished
+        with open(self.path, "a", encoding="utf-8") as f:
+            f.write(json.dumps({"run": run, "finished": finished}) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    def wall_s(self) -> float:
+        """The seconds of every stretch, to its last finished run (this one's to now)."""
+        return sum(b - a for a, b in self._stretches[:-1]) + time.time() - self.started
+
+
+def table3(directories: list[str | Path], out: str | Path, seeds: int = 5, splits: int = 3,
+           targets: tuple[str, ...] = ("spoken", "applicable"), workers: int | None = None,
+           base=None, progress=None, command: str = "") -> tuple[Path, Path]:
+    """Run every cell of Table 3 (``TABLE3_TASKS`` by ``TABLE3_SIZES``, ``seeds`` seeds on each
+    of ``splits`` driver splits, for each label of ``targets``), measure the replica ceiling of
+    each label on each split's test drivers, and write ``table3.json`` (every run, the data
+    sets' recipes, the command, the commit and the wall time) and ``table3.md``."""
+    from coach.datasets import read_manifest
+    from coach.train import TrainConfig, split_by_driver
 
     base = base or TrainConfig()
     out = Path(out)
+    jobs = [dataclasses.replace(base, target=target, split_seed=split, tasks=tasks,
+                                labelled_fraction=fraction, labelled_count=count, seed=seed,
+                                threads=1)
+            for target in targets for split in range(splits) for tasks in TABLE3_TASKS
+            for _, fraction, count in TABLE3_SIZES for seed in range(seeds)]
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [dataclasses.replace(base, tasks=tasks, labelled_fraction=fraction,
-                                labelled_count=count, seed=seed, threads=1)
-            for tasks in TABLE3_TASKS for _, fraction, count in TABLE3_SIZES
-            for seed in range(seeds)]
+    journal = _Journal(out / RUNS_JOURNAL, manifest_digest(directories),
+                       dataclasses.asdict(base))
+    data = load_windows(directories)
+    ceilings = []
+    for split in range(splits):
+        held = split_by_driver(np.asarray(data.driver), base.validation_share, base.test_share,
+                               split).test_drivers
+        got = replica_ceiling(data, directories, held) or {}
+        ceilings.append({"split_seed": split, "drivers": held,
+                         **{k: v.to_dict() for k, v in got.items()}})
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
-    runs = []
-    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
-                             initargs=([str(d) for d in directories],)) as pool:
-        for run in pool.map(_cell, jobs):
-            runs.append(run)
-            if progress is not None:
-                progress(run)
+    todo = [cfg for cfg in jobs if _run_key(cfg) not in journal.runs]
+    if todo:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
+                                 initargs=([str(d) for d in directories],)) as pool:
+            for done in as_completed([pool.submit(_cell, cfg) for cfg in todo]):
+                run = done.result()
+                journal.add(run)
+                if progress is not None:
+                    progress(run)
+    runs = [journal.runs[_run_key(cfg)] for cfg in jobs]
     record = {"data": [str(d) for d in directories], "data_digest": manifest_digest(directories),
-              "seeds": seeds, "base": {k: v for k, v in dataclasses.asdict(base).items()},
-              "runs": runs}
+              "recipes": [read_manifest(d)["config"] for d in directories],
+              "targets": [read_manifest(d).get("targets") for d in directories][0],
+              "seeds": seeds, "splits": splits, "label_targets": list(targets),
+              "base": {k: v for k, v in dataclasses.asdict(base).items()},
+              "command": command, **_provenance(),
+              "wall_s": round(journal.wall_s(), 1),
+              "workers": workers, "ceilings": ceilings, "runs": runs}
+    out.mkdir(parents=True, exist_ok=True)
     json_path, md_path = out / "table3.json", out / "table3.md"
     atomic_write_text(json_path, json.dumps(record, indent=1) + "\n")
     atomic_write_text(md_path, table3_markdown(record))
     return md_path, json_path
 
 
+def _mean_sd(vals) -> str:
+    vals = np.asarray(vals, dtype=float)
+    if not vals.size:
+        return "n/a"
+    return f"{vals.mean():.3f} +- {vals.std(ddof=1) if vals.size > 1 else 0.0:.3f}"
+
+
 def table3_markdown(record: dict) -> str:
-    """The table: rows by labelled-data size, columns by task set, mean +- standard deviation
-    over seeds of the held-out weighted F1 and Hamming loss."""
+    """The tables, one pair per label: rows by labelled-data size, columns by task set, mean
+    +- standard deviation over seeds and splits of the held-out weighted F1 and Hamming loss,
+    beside the weighted-random baseline and the replica ceiling."""
     runs = record["runs"]
-    lines = [f"# Table 3: teacher-action prediction on held-out drivers ({record['seeds']} seeds)",
-             "", f"Data: {', '.join(record['data'])} (manifest digest {record['data_digest']}).",
-             "", "Weighted F1 (higher is better), mean +- standard deviation over seeds:", "",
-             "| labelled data | " + " | ".join(TABLE3_TASKS) + " | weighted random |",
-             "| --- |" + " --- |" * (len(TABLE3_TASKS) + 1)]
+    n = record["seeds"] * record["splits"]
+    lines = [f"# Table 3: teacher-action prediction on held-out drivers", "",
+             f"Command: `{record['command'] or 'trackcoach evaluate --table3'}`"
+             + (f" at {record['commit'][:7]}" if record.get("commit") else "")
+             + (" (with changes not committed)" if record.get("dirty") else "")
+             + f"; {record['wall_s'] / 60:.0f} min on {record['workers']} processes.", "",
+             f"Data: {', '.join(record['data'])} (manifest digest {record['data_digest']}), "
+             "made by " + "; ".join(
+                 f"`trackcoach dataset --coach {r['coach']} --shards {r['shards']} --students "
+                 f"{r['students']} --laps {r['laps']} --stride {r['stride_s']:g} --seed "
+                 f"{r['seed']}`" for r in record["recipes"]) + ".", "",
+             f"Each cell: mean +- standard deviation over {record['seeds']} seeds (the labelled "
+             f"subset, the initial weights, the batches) on each of {record['splits']} driver "
+             f"splits, {n} runs.", ""]
 
-    def cell(size, tasks, metric, source="coach"):
+    def pick(target, size, tasks):
         name, fraction, count = size
-        vals = np.array([r[source][metric] for r in runs if r["tasks"] == tasks and
-                         r["labelled_count"] == count and
-                         (count is not None or r["labelled_fraction"] == fraction)])
-        return f"{vals.mean():.3f} +- {vals.std(ddof=1) if vals.size > 1 else 0.0:.3f}" \
-            if vals.size else "n/a"
+        return [r for r in runs if r["target"] == target and r["tasks"] == tasks and
+                r["labelled_count"] == count and
+                (count is not None or r["labelled_fraction"] == fraction)]
 
-    for size in TABLE3_SIZES:
-        lines.append(f"| {size[0]} | " + " | ".join(cell(size, t, "weighted_f1") for t in
-                                                    TABLE3_TASKS) +
-                     f" | {cell(size, 'AST', 'weighted_f1', 'weighted_random')} |")
-    lines += ["", "Hamming loss (lower is better):", "",
-              "| labelled data | " + " | ".join(TABLE3_TASKS) + " | weighted random |",
-              "| --- |" + " --- |" * (len(TABLE3_TASKS) + 1)]
-    for size in TABLE3_SIZES:
-        lines.append(f"| {size[0]} | " + " | ".join(cell(size, t, "hamming_loss") for t in
-                                                    TABLE3_TASKS) +
-                     f" | {cell(size, 'AST', 'hamming_loss', 'weighted_random')} |")
-    labelled = {r["labelled_count"] or r["labelled_fraction"]: r["labelled_windows"]
-                for r in runs}
-    lines += ["", "Labelled training windows per size: " +
-              ", ".join(f"{name} = {labelled.get(count or fraction, 'n/a')}"
-                        for name, fraction, count in TABLE3_SIZES) + ".",
-              f"Held-out drivers: {len(runs[0]['drivers']) if runs else 0}; windows scored per "
-              f"run: {runs[0]['coach']['windows'] if runs else 0}.", ""]
+    for target in record["label_targets"]:
+        horizon = (record.get("targets") or {}).get(target, {})
+        ceiling = [c[target] for c in record["ceilings"] if target in c]
+        lines += [f"## The {target} label"
+                  + (f" (horizon {horizon['horizon_s']:g} s)" if horizon else ""), ""]
+        for metric, title in (("weighted_f1", "Weighted F1 (higher is better)"),
+                              ("hamming_loss", "Hamming loss (lower is better)")):
+            lines += [f"{title}:", "",
+                      "| labelled data | " + " | ".join(TABLE3_TASKS) + " | weighted random |",
+                      "| --- |" + " --- |" * (len(TABLE3_TASKS) + 1)]
+            for size in TABLE3_SIZES:
+                cells = [_mean_sd([r["coach"][metric] for r in pick(target, size, t)])
+                         for t in TABLE3_TASKS]
+                base = _mean_sd([r["weighted_random"][metric] for r in pick(target, size, "AST")])
+                lines.append(f"| {size[0]} | " + " | ".join(cells) + f" | {base} |")
+            if ceiling:
+                lines.append("| replica ceiling | " + " | ".join(
+                    [_mean_sd([c[metric] for c in ceiling])] * len(TABLE3_TASKS)) + " | |")
+            lines.append("")
+        if ceiling:
+            best = np.mean([r["coach"]["weighted_f1"] for r in pick(target, TABLE3_SIZES[0],
+                                                                     "AST")] or [np.nan])
+            top = np.mean([c["weighted_f1"] for c in ceiling])
+            lines += [f"The replica ceiling (`coach.ceiling`, a replica oracle on each split's "
+                      f"test drivers' logged states, mean +- SD over splits) on this label: "
+                      f"weighted F1 {top:.3f}; AST with all its labels reaches {best:.3f}, "
+                      f"{best / top:.2f} of it.", ""]
+        labelled = {(r["labelled_count"] or r["labelled_fraction"]): r["labelled_windows"]
+                    for r in runs if r["target"] == target and r["split_seed"] == 0}
+        lines += ["Labelled training windows per size (split 0): " +
+                  ", ".join(f"{name} = {labelled.get(count or fraction, 'n/a')}"
+                            for name, fraction, count in TABLE3_SIZES) + ".", ""]
     return "\n".join(lines)

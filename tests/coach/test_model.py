@@ -50,9 +50,15 @@ def _synthetic(n: int = 1200, drivers: int = 12, seed: int = 0) -> Windows:
     skill = np.stack([history[:, :, 4].mean(axis=1), np.abs(side), history[:, :, 7].std(axis=1),
                       np.zeros(n)], axis=1)
     driver = np.array([f"d{i % drivers:02d}" for i in range(n)], dtype="U64")
+    # the teacher's scores: accelerate scored by the speed over the line, stay_left by the side
+    scores = np.zeros((n, len(CATEGORIES)))
+    scores[:, 1] = np.maximum(-history[:, -1, 4], 0.0)
+    scores[:, 2] = np.where(side > 0, 0.8, 0.2)
     return Windows(history=history, map=polylines, map_mask=np.ones((n, 4, MAP_POINTS), bool),
                    future=future, skill=skill, labels=labels, labelled=np.ones(n, bool),
-                   t0_s=np.arange(n, dtype=float), lap=np.zeros(n, int), driver=driver)
+                   t0_s=np.arange(n, dtype=float), lap=np.zeros(n, int), driver=driver,
+                   applicable=(scores >= 0.5).astype(float), scores=scores,
+                   scored=np.ones(n, bool))
 
 
 def test_the_network_gives_every_head_its_shape_for_both_encoders() -> None:
@@ -142,6 +148,33 @@ def test_training_learns_labels_that_follow_from_the_inputs(trained) -> None:
         r["val_total"] for r in result.history)
 
 
+def test_either_target_trains_and_soft_targets_learn_the_applicable_label() -> None:
+    """Trained on the applicable label (hard or its scores as soft targets), the coach is
+    judged on it: accelerate from the speed in the history, stay_left from the map's side."""
+    from coach.evaluate import evaluate
+    from coach.targets import target_arrays
+
+    data = _synthetic()
+    for soft in (False, True):
+        cfg = TrainConfig(tasks="A", epochs=16, patience=6, batch_size=64, threads=1,
+                          target="applicable", soft_targets=soft,
+                          model=ModelConfig(hidden=32, anchors=3))
+        result = train(data, cfg)
+        labels, _ = target_arrays(data, "applicable")
+        np.testing.assert_allclose(result.pos_weight, pos_weights(labels[result.labelled_train]))
+        ev = evaluate(result.net, result.norm, result.thresholds, result.pos_weight, data,
+                      result.split.test, labels[result.labelled_train].mean(axis=0),
+                      target="applicable")
+        assert ev.coach.per_class_f1[1] > 0.85 and ev.coach.per_class_f1[2] > 0.9, soft
+    with pytest.raises(ValueError, match="soft_targets"):
+        TrainConfig(target="spoken", soft_targets=True).validate()
+    with pytest.raises(ValueError, match="target"):
+        TrainConfig(target="heard").validate()
+    unscored = dataclasses.replace(data, scored=np.zeros(data.count, bool))
+    with pytest.raises(ValueError, match="applicable label among the training drivers"):
+        train(unscored, TrainConfig(tasks="A", target="applicable", epochs=1))
+
+
 def test_the_auxiliary_heads_learn_the_future_and_the_skill() -> None:
     from coach.evaluate import evaluate
 
@@ -202,6 +235,9 @@ def test_a_checkpoint_round_trips_and_a_mismatch_is_named(trained, tmp_path) -> 
              (lambda c: c["architecture"].update(encoder="transformer"), "another architecture"),
              (lambda c: c["architecture"].update(depth=3), "depth"),
              (lambda c: c.update(format=99), "format"),
+             (lambda c: (c.pop("target"), c.update(format=2)), "target: missing"),
+             (lambda c: c.update(target={"name": "said", "horizon_s": 4.0}), "target"),
+             (lambda c: c["target"].pop("horizon_s"), "target"),
              (lambda c: c.update(thresholds={"brake": 0.5}), "thresholds"),
              (lambda c: c.pop("class_weights"), "class_weights: missing"),
              (lambda c: (c.pop("class_weights"), c.update(format=1)), "class_weights: missing"),

@@ -256,6 +256,29 @@ def test_it_speaks_about_every_four_seconds_and_never_twice_within_one_and_a_hal
     assert all(abs(sum(i.probabilities) - 1.0) < 1e-9 for i in teacher.spoken)
 
 
+def test_it_judges_every_car_at_every_decision_and_says_what_it_spoke(line) -> None:
+    """Its judgements (``/coach/scores``): one per car ten times a second, the scores of the
+    category it names the highest, a word only where that score cleared the bar, and the word
+    spoken then named."""
+    offsets = np.array([-2.0, 1.0, 0.0])
+    teacher = _drive(line, 60.0, offset=lambda s, t: offsets + 0.0 * s, cars=3)
+    judged = teacher.take_judgements()
+    assert teacher.take_judgements() == []  # taken once
+    for car in range(3):
+        mine = [j for j in judged if j.car == car]
+        times = np.array([j.t_s for j in mine])
+        assert times.size == pytest.approx(600, abs=2)
+        np.testing.assert_allclose(np.diff(times), 0.1, atol=DT / 2)
+        spoken = [j for j in mine if j.spoke is not None]
+        words = [i for i in teacher.spoken if i.car == car]
+        assert [(j.t_s, j.spoke) for j in spoken] == [(i.t_s, i.category) for i in words]
+        for j in spoken:
+            assert len(j.scores) == len(CATEGORIES) and min(j.scores) >= 0.0
+            assert CATEGORIES[int(np.argmax(j.scores))] == j.spoke
+            assert max(j.scores) > j.bar
+    assert any(j.spoke == "stay_left" for j in judged if j.car == 0)
+
+
 @pytest.mark.slow
 def test_gamma_moves_it_from_the_moment_to_the_habit(line) -> None:
     # mostly 1.5 m left of the line, but right of it for 3 s in every 12

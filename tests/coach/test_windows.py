@@ -118,6 +118,36 @@ def test_labels_are_the_instructions_in_the_future_horizon(session) -> None:
         assert got == expect
 
 
+def test_the_applicable_label_is_what_the_teacher_scored_in_its_horizon(session) -> None:
+    """A category applies to a window where the teacher's score of it reached
+    ``APPLICABLE_SCORE`` at a decision within ``applicable_s`` after the anchor, spoken or not;
+    the soft target is its highest score there over the reference, at most 1."""
+    from coach.targets import APPLICABLE_SCORE, target_arrays
+
+    track, line, log = session
+    w = cut_windows(log, track, line)
+    assert not w.scored.any() and not w.applicable.any()  # no scores logged: no label
+    times = np.arange(5.0, 25.0, 0.1)
+    scores = np.zeros((times.size, 5))
+    scores[(times > 12.0) & (times < 12.35), 0] = 2.0 * APPLICABLE_SCORE   # brake, clearly
+    scores[(times > 18.0) & (times < 18.55), 3] = 0.6 * APPLICABLE_SCORE   # stay_right, not
+    judged = {"t": times, "scores": scores, "bar": np.ones(times.size),
+              "spoke": np.array([None] * times.size, dtype=object)}
+    scored = dataclasses.replace(log, topics={**log.topics, "/coach/scores": judged})
+    for horizon in (0.5, 2.0):
+        w = cut_windows(scored, track, line, applicable_s=horizon)
+        assert w.scored.all() and not w.labelled.any()
+        for j, t0 in enumerate(w.t0_s):
+            inside = (times > t0) & (times <= t0 + horizon + 1e-9)
+            peak = scores[inside].max(axis=0) if inside.any() else np.zeros(5)
+            np.testing.assert_allclose(w.scores[j], peak)
+            np.testing.assert_array_equal(w.applicable[j], peak >= APPLICABLE_SCORE)
+        assert w.applicable[:, 0].any() and not w.applicable[:, 3].any()
+        soft, has = target_arrays(w, "applicable", soft=True)
+        assert has.all() and soft.max() == 1.0
+        assert soft[:, 3].max() == pytest.approx(0.6)
+
+
 def test_shards_round_trip_atomically_and_bad_ones_are_named(session, tmp_path) -> None:
     track, line, log = session
     w = cut_windows(log, track, line)

@@ -166,7 +166,7 @@ def test_another_data_set_is_refused_before_anything_is_driven(tmp_path) -> None
 
 @pytest.mark.slow
 def test_a_replica_oracle_on_the_logged_states_says_what_the_oracle_said(built) -> None:
-    from coach.ceiling import replica_words
+    from coach.ceiling import replay_oracle
     from coach.instructions import CATEGORIES
     from study.experiment.session import resolve_line
     from study.experiment.training import replica_ceiling
@@ -178,16 +178,30 @@ def test_a_replica_oracle_on_the_logged_states_says_what_the_oracle_said(built) 
     line = read_raceline_csv(resolve_line(CFG.track, CFG.vehicle))
     logs = session_logs([directory])
     for name, path in sorted(logs.items()):
-        said = read_log(path, topics=["/coach/instruction"]).topics["/coach/instruction"]
-        # unshifted, the replay is faithful: the very words, at the very times
-        times, cats = replica_words(path, line, track.length_m, phase_s=0.0, start_bar=1.0)
-        np.testing.assert_allclose(times, said["t"])
-        assert [CATEGORIES[k] for k in cats] == [str(c) for c in said["category"]]
+        log = read_log(path, topics=["/coach/instruction", "/coach/scores"])
+        said, judged = log.topics["/coach/instruction"], log.topics["/coach/scores"]
+        # the logged judgements: ten a second, every word among them
+        np.testing.assert_allclose(np.diff(judged["t"]), 0.1, atol=0.011)
+        spoke = np.array([c is not None for c in judged["spoke"]])
+        np.testing.assert_allclose(judged["t"][spoke], said["t"])
+        assert judged["spoke"][spoke].tolist() == said["category"].tolist()
+        assert np.all(judged["scores"][spoke].max(axis=1) > judged["bar"][spoke])
+        # unshifted, the replay is faithful: the very words at the very times, the very scores
+        again = replay_oracle(path, line, track.length_m)
+        np.testing.assert_allclose(again.word_t_s, said["t"])
+        assert [CATEGORIES[k] for k in again.word_k] == [str(c) for c in said["category"]]
+        np.testing.assert_allclose(again.decision_t_s, judged["t"])
+        np.testing.assert_allclose(again.scores, judged["scores"], rtol=1e-12, atol=1e-12)
         # shifted in phase and bar, it speaks between the oracle's decisions
-        shifted, _ = replica_words(path, line, track.length_m)
-        assert shifted.size > 0 and not np.isin(np.round(shifted, 2), np.round(said["t"], 2)).all()
-    ceiling = replica_ceiling(load_dataset(directory), [directory], sorted(logs))
-    assert 0.3 < ceiling.weighted_f1 < 1.0
+        shifted = replay_oracle(path, line, track.length_m, phase_s=0.05, start_bar=0.7)
+        assert shifted.word_t_s.size > 0 and not np.isin(np.round(shifted.word_t_s, 2),
+                                                         np.round(said["t"], 2)).all()
+    data = load_dataset(directory)
+    assert data.scored.all() and data.applicable.any()
+    ceiling = replica_ceiling(data, [directory], sorted(logs))
+    assert 0.3 < ceiling["spoken"].weighted_f1 < 1.0
+    # what the oracle judged wrong barely depends on when it decided
+    assert ceiling["applicable"].weighted_f1 > ceiling["spoken"].weighted_f1
 
 
 @pytest.mark.slow

@@ -85,16 +85,66 @@ def test_a_bad_checkpoint_or_data_folder_is_one_line(dataset, tmp_path, capsys) 
     assert "tasks" in capsys.readouterr().err
 
 
+def test_a_label_whose_horizon_differs_is_named(dataset, tmp_path, capsys) -> None:
+    """Data sets trained on together must agree on their labels' horizons, and a checkpoint is
+    judged only on data whose label is the one it learnt, horizon and all."""
+    import shutil
+
+    other = tmp_path / "other"
+    shutil.copytree(dataset, other)
+    manifest = json.loads((other / "manifest.json").read_text())
+    manifest["targets"]["applicable"]["horizon_s"] = 2.0
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    capsys.readouterr()
+    assert main(["train", "--data", str(dataset), str(other), "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "targets.applicable.horizon_s is 2.0" in err and "\n" not in err
+    applicable = tmp_path / "applicable"
+    assert main(["train", "--data", str(dataset), "--tasks", "A", "--target", "applicable",
+                 "--epochs", "1", "--threads", "1", "--out", str(applicable)]) == 0
+    config = json.loads((applicable / "config.json").read_text())
+    assert config["target"] == {"name": "applicable", "soft": False, "horizon_s": 1.0,
+                                "score": 0.5}
+    capsys.readouterr()
+    assert main(["evaluate", "--checkpoint", str(applicable), "--data", str(dataset)]) == 0
+    assert "with the applicable label" in capsys.readouterr().out
+    assert main(["evaluate", "--checkpoint", str(applicable), "--data", str(other)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "target.horizon_s is 1.0, expected 2.0" in err and "config.json" in err
+    del manifest["targets"]
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    assert main(["train", "--data", str(other), "--out", str(tmp_path / "d")]) == 2
+    assert "targets: missing" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_table3_runs_every_cell_and_writes_markdown_and_json(dataset, tmp_path) -> None:
     out = tmp_path / "t3"
-    assert main(["evaluate", "--table3", "--data", str(dataset), "--seeds", "2", "--epochs", "2",
-                 "--workers", "2", "--out", str(out)]) == 0
+    assert main(["evaluate", "--table3", "--data", str(dataset), "--seeds", "2", "--splits", "2",
+                 "--epochs", "2", "--workers", "2", "--out", str(out)]) == 0
     record = json.loads((out / "table3.json").read_text())
-    assert len(record["runs"]) == 3 * 4 * 2
+    # tasks by sizes by seeds by splits by labels
+    assert len(record["runs"]) == 4 * 4 * 2 * 2 * 2
     assert {r["labelled_windows"] for r in record["runs"] if r["labelled_count"] == 20} == {20}
+    assert {(r["target"], r["split_seed"]) for r in record["runs"]} == {
+        (t, k) for t in ("spoken", "applicable") for k in (0, 1)}
+    # every split is judged on its own held-out drivers
+    held = {r["split_seed"]: tuple(r["drivers"]) for r in record["runs"]}
+    assert held[0] != held[1]
+    assert record["command"].startswith("trackcoach evaluate --table3") and record["wall_s"] > 0
+    assert record["recipes"][0]["coach"] == "oracle"
+    # run again, it resumes from its journal: nothing left to train, the same runs
+    journal = (out / "runs.jsonl").read_text()
+    assert main(["evaluate", "--table3", "--data", str(dataset), "--seeds", "2", "--splits", "2",
+                 "--epochs", "2", "--workers", "2", "--out", str(out)]) == 0
+    assert json.loads((out / "table3.json").read_text())["runs"] == record["runs"]
+    assert (out / "runs.jsonl").read_text().count('"run"') == journal.count('"run"')
+    # another training base is another table: refused
+    assert main(["evaluate", "--table3", "--data", str(dataset), "--seeds", "2", "--splits", "2",
+                 "--epochs", "3", "--workers", "2", "--out", str(out)]) == 2
     md = (out / "table3.md").read_text()
-    for row in ("| 100% |", "| 50% |", "| 20% |", "| 20 examples |"):
+    for row in ("| 100% |", "| 50% |", "| 20% |", "| 20 examples |", "## The spoken label",
+                "## The applicable label (horizon 1 s)", "| A | AS | AT | AST |"):
         assert row in md
     assert "+-" in md and "weighted random" in md
 
