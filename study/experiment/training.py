@@ -198,6 +198,7 @@ class _Journal:
 
     def __init__(self, path: Path, data_digest: str, base: dict) -> None:
         self.path, self.runs = path, {}
+        self.commits: list[str | None] = []  # the commit of each stretch of work
         self.header = {"data_digest": data_digest, "base": json.loads(json.dumps(base))}
         self._stretches: list[list[float]] = []  # [start, last finish] (epoch seconds)
         if path.exists():
@@ -212,15 +213,18 @@ class _Journal:
                                          "training base; a Table 3 folder holds one table")
                 elif "started" in entry:
                     self._stretches.append([entry["started"], entry["started"]])
+                    self.commits.append(entry.get("commit"))
                 elif "run" in entry and self._stretches:
                     self.runs[_run_key(entry["run"])] = entry["run"]
                     self._stretches[-1][1] = entry["finished"]
         self.started = time.time()
         self._stretches.append([self.started, self.started])
+        here = _provenance()
+        self.commits.append(here["commit"])
         with open(path, "a", encoding="utf-8") as f:
-            if not self.runs and not path.stat().st_size:
+            if not path.stat().st_size:
                 f.write(json.dumps({"header": self.header}) + "\n")
-            f.write(json.dumps({"started": self.started}) + "\n")
+            f.write(json.dumps({"started": self.started, **here}) + "\n")
 
     def add(self, run: dict) -> None:
         self.runs[_run_key(run)] = run
@@ -281,6 +285,7 @@ def table3(directories: list[str | Path], out: str | Path, seeds: int = 5, split
               "seeds": seeds, "splits": splits, "label_targets": list(targets),
               "base": {k: v for k, v in dataclasses.asdict(base).items()},
               "command": command, **_provenance(),
+              "stretch_commits": sorted({c for c in journal.commits if c}),
               "wall_s": round(journal.wall_s(), 1),
               "workers": workers, "ceilings": ceilings, "runs": runs}
     out.mkdir(parents=True, exist_ok=True)
@@ -307,6 +312,9 @@ def table3_markdown(record: dict) -> str:
              f"Command: `{record['command'] or 'trackcoach evaluate --table3'}`"
              + (f" at {record['commit'][:7]}" if record.get("commit") else "")
              + (" (with changes not committed)" if record.get("dirty") else "")
+             + (", its runs resumed over the commits " + ", ".join(
+                 c[:7] for c in record["stretch_commits"])
+                if len(record.get("stretch_commits", [])) > 1 else "")
              + f"; {record['wall_s'] / 60:.0f} min on {record['workers']} processes.", "",
              f"Data: {', '.join(record['data'])} (manifest digest {record['data_digest']}), "
              "made by " + "; ".join(
