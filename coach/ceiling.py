@@ -47,7 +47,7 @@ def replay_oracle(log_path: str | Path, line, track_length_m: float, phase_s: fl
     """An oracle (its bar starting at ``start_bar``, habit weighed by ``gamma``) replayed on
     the states a session log holds, the samples the session's teacher saw, from the first
     ``phase_s`` after the log's start: its words and its judgement at every decision."""
-    from coach.oracle import OracleSettings, OracleTeacher
+    from coach.oracle import OracleSettings, judge_states
     from sim.logs.columns import read_numeric
     from sim.logs.schema import TOPIC_CONTROLS, TOPIC_STATE
 
@@ -58,12 +58,8 @@ def replay_oracle(log_path: str | Path, line, track_length_m: float, phase_s: fl
     st, ct = cols[TOPIC_STATE], cols[TOPIC_CONTROLS]
     keep = st["t"] >= st["t"][0] + phase_s - 1e-9
     t, s, n, vx, vy, r = (st[k][keep] for k in ("t", "s", "n", "vx", "vy", "yaw_rate"))
-    throttle, brake = ct["throttle"][keep], ct["brake"][keep]
-    oracle = OracleTeacher(line, track_length_m, 1, OracleSettings(gamma=gamma,
-                                                                   start_bar=start_bar))
-    for i in range(t.size):
-        oracle.observe(t[i], s[i:i + 1], n[i:i + 1], vx[i:i + 1], r[i:i + 1],
-                       throttle[i:i + 1], brake[i:i + 1], vy[i:i + 1])
+    oracle = judge_states(line, track_length_m, t, s, n, vx, vy, r, ct["throttle"][keep],
+                          ct["brake"][keep], OracleSettings(gamma=gamma, start_bar=start_bar))
     judged = oracle.take_judgements()
     scores = np.array([j.scores for j in judged], dtype=float).reshape(len(judged),
                                                                        len(CATEGORIES))

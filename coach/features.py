@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from coach.instructions import CATEGORIES
+
 if TYPE_CHECKING:
     from tracks.geometry import Track
     from tracks.racing_line import RacingLine
@@ -33,8 +35,12 @@ POLYLINES = ("left_edge", "centre_line", "right_edge", "racing_line")
 # a map point: its position in the car's frame and the racing line's speed at its station (the
 # teacher's speed errors are against that speed, which the line's shape alone does not say)
 MAP_FEATURES = ("x_m", "y_m", "line_speed_mps")
+# the driving's own measures, then its habitual errors: the oracle's immediate score of each
+# category (``coach.oracle``, about 1 for a clear error) averaged over the window, what the
+# oracle's running estimate of a student's habits averages over half a minute and what its gamma
+# weighs against the moment
 SKILL_FEATURES = ("steering_rate_rms_radps", "line_distance_m", "speed_over_line",
-                  "out_of_bounds_share")
+                  "out_of_bounds_share", *(f"habit_{c}_score" for c in CATEGORIES))
 
 
 def layout() -> dict:

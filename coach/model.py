@@ -81,7 +81,8 @@ def _mlp(n_in: int, hidden: int, n_out: int, dropout: float = 0.0) -> nn.Sequent
 
 class CoachNet(nn.Module):
     """The network. ``forward(history, polylines, mask)`` on normalised inputs returns teacher
-    logits [B, 5], trajectories [B, Q, F, 2] (normalised positions) and skill [B, 4]."""
+    logits [B, 5], trajectories [B, Q, F, 2] (normalised positions) and skill [B, 9]
+    (``SKILL_FEATURES``)."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -244,7 +245,7 @@ def predict(net: CoachNet, norm: Normaliser, history: np.ndarray, polylines: np.
             mask: np.ndarray, class_weights, batch: int = 4096
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Calibrated instruction probabilities [N, 5] (``calibrated``, with the class weights the
-    network was trained with), trajectories [N, Q, F, 2] (m) and skill [N, 4] of windows, in
+    network was trained with), trajectories [N, Q, F, 2] (m) and skill [N, 9] of windows, in
     batches."""
     net.eval()
     probs, trajs, skills = [], [], []

@@ -289,3 +289,19 @@ class OracleTeacher(Teacher):
                                 for car in range(self.n))
         self.spoken.extend(out)
         return out
+
+
+def judge_states(line: RacingLine, track_length_m: float, t_s, s_m, n_m, vx_mps, vy_mps,
+                 yaw_rate_radps, throttle, brake,
+                 settings: OracleSettings = OracleSettings()) -> OracleTeacher:
+    """An oracle fed one recorded car's samples (arrays over samples) in order, as the loop's
+    oracle saw them; returns it, its words in ``spoken`` and its judgements still to take."""
+    oracle = OracleTeacher(line, track_length_m, 1, settings)
+    columns = [np.asarray(c, dtype=float) for c in (t_s, s_m, n_m, vx_mps, yaw_rate_radps,
+                                                     throttle, brake, vy_mps)]
+    t, s, n, vx, r, th, br, vy = columns
+    for i in range(t.size):
+        oracle.observe(t[i], s[i:i + 1], n[i:i + 1], vx[i:i + 1], r[i:i + 1], th[i:i + 1],
+                       br[i:i + 1], vy[i:i + 1])
+    return oracle
+

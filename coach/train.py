@@ -11,8 +11,9 @@ cross-entropy weighted per class by negatives / positives over the labelled trai
 trajectory loss the minimum over the Q modes of the average displacement error; the skill loss the
 mean squared error of the normalised skill vector; the total ``a1 L_teacher + a2 L_traj + a3
 L_skill``. Only a share (or a count) of the labelled training windows keep their labels; with an
-auxiliary task, every batch mixes labelled windows (all heads) with windows of the whole training
-pool whose labels are not used (auxiliary heads only), as the paper's semi-supervised setting.
+auxiliary task, every batch mixes labelled windows (all heads) with windows of the training pool
+whose labels are not used (auxiliary heads only), as the paper's semi-supervised setting; the pool
+is every training window, or the labelled ones and a given multiple of them more.
 """
 
 from __future__ import annotations
@@ -53,6 +54,9 @@ class TrainConfig:
       learning_rate: Adam's step size.
       weight_teacher, weight_trajectory, weight_skill: a1, a2, a3.
       threads: torch's CPU threads.
+      auxiliary_multiple: the windows the auxiliary heads learn from besides the labelled
+        ones, as a multiple of the labelled windows, drawn from the training drivers' others
+        (None: all of them; 0: the labelled windows alone).
       target: the label the teacher head learns (``coach.targets.TARGETS``): ``spoken`` (the
         paper's) or ``applicable``.
       soft_targets: learn the applicable label's scores (``coach.targets``) instead of its 0
@@ -75,6 +79,7 @@ class TrainConfig:
     weight_trajectory: float = 0.5
     weight_skill: float = 0.5
     threads: int = 2
+    auxiliary_multiple: float | None = None
     target: str = "spoken"
     soft_targets: bool = False
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -88,6 +93,8 @@ class TrainConfig:
                   "epochs": self.epochs >= 1, "patience": self.patience >= 1,
                   "batch_size": self.batch_size >= 8, "learning_rate": self.learning_rate > 0,
                   "threads": self.threads >= 1, "target": self.target in TARGETS,
+                  "auxiliary_multiple": self.auxiliary_multiple is None or
+                  self.auxiliary_multiple >= 0.0,
                   "soft_targets": not self.soft_targets or self.target == "applicable"}
         for name, ok in checks.items():
             if not ok:
@@ -193,6 +200,7 @@ class TrainResult:
     seconds: float
     pos_weight: np.ndarray
     thresholds: np.ndarray
+    pool_windows: int = 0  # the training windows the auxiliary heads learnt from
 
 
 def _labelled_subset(candidates: np.ndarray, cfg: TrainConfig) -> np.ndarray:
@@ -203,6 +211,24 @@ def _labelled_subset(candidates: np.ndarray, cfg: TrainConfig) -> np.ndarray:
         raise ValueError(f"training: {keep} labelled windows asked for, the training drivers "
                          f"have {candidates.size}")
     return np.sort(rng.choice(candidates, size=keep, replace=False))
+
+
+def _auxiliary_pool(train: np.ndarray, lab_train: np.ndarray, cfg: TrainConfig) -> np.ndarray:
+    """The training windows the auxiliary heads learn from: all of the training drivers', or
+    the labelled ones and ``auxiliary_multiple`` times as many of the others."""
+    if cfg.auxiliary_multiple is None:
+        return train
+    others = np.setdiff1d(train, lab_train)
+    keep = int(round(cfg.auxiliary_multiple * lab_train.size))
+    if keep - others.size <= math.ceil(cfg.auxiliary_multiple):
+        # a fifth labelled and four times as many more is every training window, but for the
+        # rounding of the fifth
+        keep = min(keep, others.size)
+    if keep > others.size:
+        raise ValueError(f"training: auxiliary_multiple {cfg.auxiliary_multiple:g} asks "
+                         f"{keep} other windows, the training drivers have {others.size}")
+    extra = np.random.default_rng([cfg.seed, 19]).choice(others, size=keep, replace=False)
+    return np.sort(np.concatenate([lab_train, extra]))
 
 
 def train(data, cfg: TrainConfig, progress=None) -> TrainResult:
@@ -226,7 +252,7 @@ def train(data, cfg: TrainConfig, progress=None) -> TrainResult:
     if val_lab.size == 0:
         raise ValueError(f"training: no windows with the {cfg.target} label among the "
                          "validation drivers")
-    train_pool = split.train
+    train_pool = _auxiliary_pool(split.train, lab_train, cfg)
     norm = Normaliser.fit(np.asarray(data.history)[train_pool], np.asarray(data.skill)[train_pool],
                           np.asarray(data.map)[train_pool])
     tensors = Tensors(data, norm, learnt)
@@ -293,7 +319,8 @@ def train(data, cfg: TrainConfig, progress=None) -> TrainResult:
                           weight)
     thresholds = choose_thresholds(probs, labels[val_lab])
     return TrainResult(net, norm, cfg, split, lab_train, record, best_epoch,
-                       time.perf_counter() - started, weight, thresholds)
+                       time.perf_counter() - started, weight, thresholds,
+                       int(train_pool.size) if auxiliary else 0)
 
 
 @torch.no_grad()

@@ -13,10 +13,11 @@ Everything is in the car's frame at t0 (x forward, y left):
   station (the mask marks points that exist; here all do, the layout of
   MTR's polyline encoders).
 - ``future`` [F, 2]: positions after t0.
-- ``skill`` [4]: computed offline from the whole window (history and future): steering
+- ``skill`` [9]: computed offline from the whole window (history and future): steering
   smoothness (RMS of the steering rate, rad/s), mean distance from the racing line (m), mean
-  speed over the racing line's at the same stations, and the share of time out of bounds (two or
-  more wheels off).
+  speed over the racing line's at the same stations, the share of time out of bounds (two or
+  more wheels off), and the student's habitual errors: the oracle's immediate score of each
+  category (``coach.oracle``, replayed on the log's states) averaged over the window's decisions.
 - ``labels`` [5]: the instructions spoken in the future horizon (t0, t0 + 4 s], one per category
   of ``coach.instructions.CATEGORIES``; ``labelled`` says whether the session had a teacher at all
   (an uncoached session's windows are unlabelled, not "no instruction").
@@ -52,7 +53,7 @@ class Windows:
         ``MAP_FEATURES``).
       map_mask: [N, 4, P] True where a polyline point exists.
       future: [N, F, 2] future positions in the car's frame at t0.
-      skill: [N, 4] skill vector (``SKILL_FEATURES``).
+      skill: [N, 9] skill vector (``SKILL_FEATURES``).
       labels: [N, 5] instructions in the future horizon (``CATEGORIES``), 0 or 1.
       labelled: [N] True where the session had a teacher.
       t0_s: [N] anchor times.
@@ -172,10 +173,12 @@ def cut_windows(log: RunLog, track: Track, line: RacingLine, stride_s: float = 1
     steer_rate = np.diff(steer, axis=1) / dt
     line_v = v_g - speed_over_g
     off = np.interp(grid, t_all, (state["wheels_off"] >= 2).astype(float)) >= 0.5
-    skill = np.stack([np.sqrt(np.mean(steer_rate ** 2, axis=1)),
-                      np.mean(np.abs(offset_g), axis=1),
-                      np.mean(v_g / np.maximum(line_v, 1.0), axis=1),
-                      np.mean(off, axis=1)], axis=1)
+    skill = np.concatenate([np.stack([np.sqrt(np.mean(steer_rate ** 2, axis=1)),
+                                      np.mean(np.abs(offset_g), axis=1),
+                                      np.mean(v_g / np.maximum(line_v, 1.0), axis=1),
+                                      np.mean(off, axis=1)], axis=1),
+                            _habits(state, controls, line, length, grid[:, 0], grid[:, -1])],
+                           axis=1)
 
     # teacher labels in the future horizon
     spoken = log.topics.get(TOPIC_INSTRUCTION)
@@ -194,6 +197,26 @@ def cut_windows(log: RunLog, track: Track, line: RacingLine, stride_s: float = 1
                    labelled=np.full(t0.size, coached or spoken is not None), t0_s=t0, lap=lap,
                    driver=np.full(t0.size, name, dtype="U64"), applicable=applicable,
                    scores=scores, scored=np.full(t0.size, judged is not None)).validate()
+
+
+def _habits(state: dict, controls: dict, line: RacingLine, length_m: float, start_s: np.ndarray,
+            end_s: np.ndarray) -> np.ndarray:
+    """The oracle's immediate score of each category (an oracle of gamma 0 replayed on the
+    session's states, ``coach.oracle.judge_states``) averaged over its decisions in [start,
+    end] of each window [windows, categories]."""
+    from coach.oracle import judge_states
+
+    t = state["t"]
+    oracle = judge_states(line, length_m, t, state["s"], state["n"], state["vx"], state["vy"],
+                          state["yaw_rate"], np.interp(t, controls["t"], controls["throttle"]),
+                          np.interp(t, controls["t"], controls["brake"]))
+    judged = oracle.take_judgements()
+    times = np.array([j.t_s for j in judged])
+    scores = np.array([j.scores for j in judged]).reshape(times.size, len(CATEGORIES))
+    sums = np.vstack([np.zeros(len(CATEGORIES)), np.cumsum(scores, axis=0)])
+    lo = np.searchsorted(times, start_s - 1e-9, side="left")
+    hi = np.searchsorted(times, end_s + 1e-9, side="right")
+    return (sums[hi] - sums[lo]) / np.maximum(hi - lo, 1)[:, None]
 
 
 def horizon_labels(t0_s: np.ndarray, times, categories, horizon_s: float = FUTURE_S

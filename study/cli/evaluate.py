@@ -20,7 +20,12 @@ def configure(name: str, parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", help="checkpoint folder to judge")
     parser.add_argument("--table3", action="store_true",
                         help="train and judge every cell of Table 3")
-    parser.add_argument("--seeds", type=int, default=5, help="seeds per Table 3 cell and split")
+    parser.add_argument("--table1", action="store_true",
+                        help="the paper's gamma table (its Table 1): teachers of gamma 0, 0.1, "
+                             "0.9 and 1 replayed on the kept logs, by auxiliary unlabelled data "
+                             "and task set")
+    parser.add_argument("--seeds", type=int, default=None,
+                        help="seeds per cell (Table 3: 5 on each split; Table 1: 3)")
     parser.add_argument("--splits", type=int, default=3,
                         help="driver splits per Table 3 cell (split seeds 0, 1, ...)")
     parser.add_argument("--workers", type=int, default=None, help="processes for Table 3")
@@ -33,6 +38,8 @@ def run(args: argparse.Namespace) -> int:
     dirs = data_dirs(args.data)
     if args.table3:
         return _table3(args, dirs)
+    if args.table1:
+        return _table1(args, dirs)
     from coach.checkpoint import CheckpointError, load_checkpoint
     from coach.datasets import dataset_targets, load_windows
     from coach.targets import record_difference, target_arrays
@@ -102,15 +109,43 @@ def _table3(args: argparse.Namespace, dirs: list[str]) -> int:
 
     if not args.out:
         raise CliError("--table3 needs --out (the folder for table3.md and table3.json)")
-    if args.seeds < 1 or args.splits < 1:
-        raise CliError(f"--seeds {args.seeds} --splits {args.splits}: each must be at least 1")
-    total = len(TABLE3_TASKS) * len(TABLE3_SIZES) * args.seeds * args.splits * len(TARGETS)
+    seeds = 5 if args.seeds is None else args.seeds
+    if seeds < 1 or args.splits < 1:
+        raise CliError(f"--seeds {seeds} --splits {args.splits}: each must be at least 1")
+    total = len(TABLE3_TASKS) * len(TABLE3_SIZES) * seeds * args.splits * len(TARGETS)
     command = "trackcoach " + " ".join(shlex.quote(a) for a in args.command_line)
     with tqdm(total=total, desc="Table 3", unit="run") as bar:
         try:
-            md, js = table3(dirs, args.out, seeds=args.seeds, splits=args.splits,
+            md, js = table3(dirs, args.out, seeds=seeds, splits=args.splits,
                             targets=TARGETS, workers=args.workers, base=train_config(args),
                             progress=lambda run: bar.update(1), command=command)
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
+    print(md.read_text(encoding="utf-8"))
+    print(f"written    {md}, {js}")
+    return 0
+
+
+def _table1(args: argparse.Namespace, dirs: list[str]) -> int:
+    import shlex
+
+    from tqdm import tqdm
+
+    from study.experiment.gamma_table import (AUXILIARY_MULTIPLES, GAMMAS, TABLE1_TASKS,
+                                              table1)
+
+    if not args.out:
+        raise CliError("--table1 needs --out (the folder for table1.md and table1.json)")
+    seeds = 3 if args.seeds is None else args.seeds
+    if seeds < 1:
+        raise CliError(f"--seeds {seeds}: must be at least 1")
+    total = len(GAMMAS) * len(AUXILIARY_MULTIPLES) * len(TABLE1_TASKS) * seeds
+    command = "trackcoach " + " ".join(shlex.quote(a) for a in args.command_line)
+    with tqdm(total=total, desc="Table 1", unit="run") as bar:
+        try:
+            md, js = table1(dirs, args.out, seeds=seeds, workers=args.workers,
+                            base=train_config(args), progress=lambda run: bar.update(1),
+                            command=command)
         except ValueError as exc:
             raise CliError(str(exc)) from None
     print(md.read_text(encoding="utf-8"))

@@ -196,7 +196,9 @@ class _Journal:
     stretch of work: the table's wall time is the sum of the stretches up to their last run.
     A journal of another data set or training base is a ``ValueError`` naming it."""
 
-    def __init__(self, path: Path, data_digest: str, base: dict) -> None:
+    def __init__(self, path: Path, data_digest: str, base: dict, key=None) -> None:
+        """``key(run)`` tells one run from another (``_run_key`` by default)."""
+        self.key = key or _run_key
         self.path, self.runs = path, {}
         self.commits: list[str | None] = []  # the commit of each stretch of work
         self.header = {"data_digest": data_digest, "base": json.loads(json.dumps(base))}
@@ -215,7 +217,7 @@ class _Journal:
                     self._stretches.append([entry["started"], entry["started"]])
                     self.commits.append(entry.get("commit"))
                 elif "run" in entry and self._stretches:
-                    self.runs[_run_key(entry["run"])] = entry["run"]
+                    self.runs[self.key(entry["run"])] = entry["run"]
                     self._stretches[-1][1] = entry["finished"]
         self.started = time.time()
         self._stretches.append([self.started, self.started])
@@ -227,7 +229,7 @@ class _Journal:
             f.write(json.dumps({"started": self.started, **here}) + "\n")
 
     def add(self, run: dict) -> None:
-        self.runs[_run_key(run)] = run
+        self.runs[self.key(run)] = run
         finished = time.time()
         self._stretches[-1][1] = finished
         with open(self.path, "a", encoding="utf-8") as f:

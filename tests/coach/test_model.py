@@ -47,8 +47,10 @@ def _synthetic(n: int = 1200, drivers: int = 12, seed: int = 0) -> Windows:
     speed = 20.0 + 5.0 * history[:, -1, 4:5]
     t = np.arange(1, FUTURE_STEPS + 1) * 0.1
     future = np.stack([speed * t, np.zeros((n, FUTURE_STEPS))], axis=-1)
+    # the habitual errors: accelerate's from the speed, stay_left's from the side
     skill = np.stack([history[:, :, 4].mean(axis=1), np.abs(side), history[:, :, 7].std(axis=1),
-                      np.zeros(n)], axis=1)
+                      np.zeros(n), np.zeros(n), np.maximum(-history[:, :, 4].mean(axis=1), 0.0),
+                      np.where(side > 0, 0.6, 0.1), np.zeros(n), np.zeros(n)], axis=1)
     driver = np.array([f"d{i % drivers:02d}" for i in range(n)], dtype="U64")
     # the teacher's scores: accelerate scored by the speed over the line, stay_left by the side
     scores = np.zeros((n, len(CATEGORIES)))
@@ -67,7 +69,7 @@ def test_the_network_gives_every_head_its_shape_for_both_encoders() -> None:
         logits, traj, skill = net(torch.randn(3, HISTORY_STEPS, len(HISTORY_FEATURES)),
                                   torch.randn(3, 4, MAP_POINTS, len(MAP_FEATURES)),
                                   torch.ones(3, 4, MAP_POINTS, dtype=torch.bool))
-        assert logits.shape == (3, len(CATEGORIES)) and skill.shape == (3, 4)
+        assert logits.shape == (3, len(CATEGORIES)) and skill.shape == (3, 9)
         assert traj.shape == (3, 5, FUTURE_STEPS, 2)
     with pytest.raises(ValueError, match="encoder"):
         ModelConfig(encoder="gru").validate()

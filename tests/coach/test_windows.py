@@ -99,6 +99,23 @@ def test_skill_is_the_windows_own_driving(session) -> None:
         assert w.skill[j, 2] == pytest.approx(np.mean(st["vx"][inside] / v_line), rel=0.03)
         assert w.skill[j, 3] == pytest.approx(np.mean(st["wheels_off"][inside] >= 2), abs=0.05)
     assert np.all(w.skill[:, 0] >= 0.0)
+    # its habits: the oracle's immediate scores (gamma 0) replayed on the log, averaged over
+    # each window's decisions
+    from coach.ceiling import replay_oracle
+    from coach.features import SKILL_FEATURES
+
+    again = replay_oracle(log.path, line, length)
+    habits = [SKILL_FEATURES.index(f"habit_{c}_score") for c in
+              ("brake", "accelerate", "stay_left", "stay_right", "turn")]
+    for j in (0, w.count // 2, w.count - 1):
+        t0 = w.t0_s[j]
+        inside = (again.decision_t_s >= t0 - HISTORY_S + 1 / RATE_HZ - 1e-9) & \
+            (again.decision_t_s <= t0 + FUTURE_S + 1e-9)
+        np.testing.assert_allclose(w.skill[j, habits], again.scores[inside].mean(axis=0),
+                                   atol=1e-9)
+    # the follower keeps 1 m left of the centre line, not on the racing line: it has lateral
+    # habits
+    assert w.skill[:, habits[2]].max() + w.skill[:, habits[3]].max() > 0.1
 
 
 def test_labels_are_the_instructions_in_the_future_horizon(session) -> None:

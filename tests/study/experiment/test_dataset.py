@@ -216,3 +216,33 @@ def test_the_oracles_own_words_are_all_right_by_its_judgement_replayed(built) ->
     logs = sorted(session_logs([directory]).values())
     counted = words_right(logs, line, load_track(CFG.track).length_m, workers=2)
     assert all(words > 0 and right == words for words, right in counted)
+
+
+@pytest.mark.slow
+def test_the_gamma_table_labels_the_same_windows_by_each_teacher(tmp_path) -> None:
+    """Table 1's teachers are oracles of each gamma replayed on the kept logs: gamma 0 gives
+    the data set's own labels (the oracle that spoke), gamma 1 other ones; every cell is run
+    and written, the auxiliary pool 0, 1 and 4 times the labelled windows."""
+    from study.cli import main
+    from study.experiment.gamma_table import teacher_labels
+
+    cfg = DatasetConfig(shards=1, students=4, laps=1, stride_s=2.0, seed=2, coach="oracle")
+    generate(cfg, tmp_path / "set", workers=2)
+    data = load_dataset(tmp_path / "set")
+    same, has = teacher_labels(data, [tmp_path / "set"], 0.0)
+    assert has.all()
+    np.testing.assert_array_equal(same, data.labels)
+    habit, _ = teacher_labels(data, [tmp_path / "set"], 1.0)
+    assert (habit != data.labels).any()
+    out = tmp_path / "t1"
+    assert main(["evaluate", "--table1", "--data", str(tmp_path / "set"), "--seeds", "1",
+                 "--epochs", "1", "--workers", "2", "--out", str(out)]) == 0
+    record = json.loads((out / "table1.json").read_text())
+    assert len(record["runs"]) == 4 * 3 * 4
+    for run in record["runs"]:
+        if run["tasks"] != "A":
+            want = run["labelled_windows"] * (1 + run["auxiliary_multiple"])
+            assert abs(run["pool_windows"] - want) <= 1 + run["auxiliary_multiple"]
+    md = (out / "table1.md").read_text()
+    for row in ("| 0 |", "| 0.1 |", "| 0.9 |", "| 1 |", "Auxiliary unlabelled data 4x"):
+        assert row in md
