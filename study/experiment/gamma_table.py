@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from coach.datasets import load_windows, manifest_digest, read_manifest
-from study.experiment.training import _Journal, _mean_sd, _provenance, train_and_evaluate
+from study.experiment.training import (RunJournal, mean_sd, provenance, provenance_lines,
+                                       train_and_evaluate)
 from tracks.files import atomic_write_text
 
 GAMMAS = (0.0, 0.1, 0.9, 1.0)
@@ -116,7 +117,7 @@ def table1(directories: list[str | Path], out: str | Path, seeds: int = 3,
             for gamma in GAMMAS for multiple in AUXILIARY_MULTIPLES for tasks in TABLE1_TASKS
             for seed in range(seeds)]
     out.mkdir(parents=True, exist_ok=True)
-    journal = _Journal(out / JOURNAL, manifest_digest(directories), dataclasses.asdict(base),
+    journal = RunJournal(out / JOURNAL, manifest_digest(directories), dataclasses.asdict(base),
                        key=lambda run: _key(run) if isinstance(run, dict) else
                        _key({"gamma": run[0], **dataclasses.asdict(run[1])}))
     todo = [j for j in jobs if journal.key(j) not in journal.runs]
@@ -137,7 +138,7 @@ def table1(directories: list[str | Path], out: str | Path, seeds: int = 3,
               "recipes": [read_manifest(d)["config"] for d in directories],
               "seeds": seeds, "labelled_share": LABELLED_SHARE, "gammas": list(GAMMAS),
               "auxiliary_multiples": list(AUXILIARY_MULTIPLES),
-              "base": dataclasses.asdict(base), "command": command, **_provenance(),
+              "base": dataclasses.asdict(base), "command": command, **provenance(),
               "stretch_commits": sorted({c for c in journal.commits if c}),
               "wall_s": round(journal.wall_s(), 1), "workers": workers, "runs": runs}
     json_path, md_path = out / "table1.json", out / "table1.md"
@@ -152,18 +153,7 @@ def table1_markdown(record: dict) -> str:
     baseline."""
     runs = record["runs"]
     lines = ["# Table 1: teachers of several gammas, auxiliary unlabelled data, task sets", "",
-             f"Command: `{record['command'] or 'trackcoach evaluate --table1'}`"
-             + (f" at {record['commit'][:7]}" if record.get("commit") else "")
-             + (" (with changes not committed)" if record.get("dirty") else "")
-             + (", its runs resumed over the commits " + ", ".join(
-                 c[:7] for c in record["stretch_commits"])
-                if len(record.get("stretch_commits", [])) > 1 else "")
-             + f"; {record['wall_s'] / 60:.0f} min on {record['workers']} processes.", "",
-             f"Data: {', '.join(record['data'])} (manifest digest {record['data_digest']}), "
-             "made by " + "; ".join(
-                 f"`trackcoach dataset --coach {r['coach']} --shards {r['shards']} --students "
-                 f"{r['students']} --laps {r['laps']} --stride {r['stride_s']:g} --seed "
-                 f"{r['seed']}`" for r in record["recipes"]) + ".", "",
+             *provenance_lines(record, "trackcoach evaluate --table1"),
              "Each teacher is an oracle of that gamma replayed on the data sets' kept session "
              "logs, labelling the same windows with its spoken label (the categories it would "
              f"have said within 4 s). {100 * record['labelled_share']:.0f}% of the labelled "
@@ -177,9 +167,9 @@ def table1_markdown(record: dict) -> str:
         for gamma in record["gammas"]:
             pick = [r for r in runs if r["gamma"] == gamma and
                     r["auxiliary_multiple"] == multiple]
-            cells = [_mean_sd([r["coach"]["weighted_f1"] for r in pick if r["tasks"] == t])
+            cells = [mean_sd([r["coach"]["weighted_f1"] for r in pick if r["tasks"] == t])
                      for t in TABLE1_TASKS]
-            base = _mean_sd([r["weighted_random"]["weighted_f1"] for r in pick
+            base = mean_sd([r["weighted_random"]["weighted_f1"] for r in pick
                              if r["tasks"] == "AST"])
             lines.append(f"| {gamma:g} | " + " | ".join(cells) + f" | {base} |")
         lines.append("")

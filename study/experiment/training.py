@@ -163,7 +163,7 @@ def _cell(cfg) -> dict:
             **evaluation.to_dict()}
 
 
-def _provenance() -> dict:
+def provenance() -> dict:
     """The commit of the source tree this runs from, and whether it had changes not committed
     (None where it is not a git checkout)."""
     import subprocess
@@ -190,7 +190,7 @@ def _run_key(run) -> tuple:
             get("labelled_count"), get("seed"))
 
 
-class _Journal:
+class RunJournal:
     """The runs of a Table 3 folder finished so far, one JSON line each, appended as each one
     finishes (a killed job keeps them and resumes with the rest), with the start of every
     stretch of work: the table's wall time is the sum of the stretches up to their last run.
@@ -221,7 +221,7 @@ class _Journal:
                     self._stretches[-1][1] = entry["finished"]
         self.started = time.time()
         self._stretches.append([self.started, self.started])
-        here = _provenance()
+        here = provenance()
         self.commits.append(here["commit"])
         with open(path, "a", encoding="utf-8") as f:
             if not path.stat().st_size:
@@ -260,7 +260,7 @@ def table3(directories: list[str | Path], out: str | Path, seeds: int = 5, split
             for target in targets for split in range(splits) for tasks in TABLE3_TASKS
             for _, fraction, count in TABLE3_SIZES for seed in range(seeds)]
     out.mkdir(parents=True, exist_ok=True)
-    journal = _Journal(out / RUNS_JOURNAL, manifest_digest(directories),
+    journal = RunJournal(out / RUNS_JOURNAL, manifest_digest(directories),
                        dataclasses.asdict(base))
     data = load_windows(directories)
     ceilings = []
@@ -286,7 +286,7 @@ def table3(directories: list[str | Path], out: str | Path, seeds: int = 5, split
               "targets": [read_manifest(d).get("targets") for d in directories][0],
               "seeds": seeds, "splits": splits, "label_targets": list(targets),
               "base": {k: v for k, v in dataclasses.asdict(base).items()},
-              "command": command, **_provenance(),
+              "command": command, **provenance(),
               "stretch_commits": sorted({c for c in journal.commits if c}),
               "wall_s": round(journal.wall_s(), 1),
               "workers": workers, "ceilings": ceilings, "runs": runs}
@@ -297,11 +297,28 @@ def table3(directories: list[str | Path], out: str | Path, seeds: int = 5, split
     return md_path, json_path
 
 
-def _mean_sd(vals) -> str:
+def mean_sd(vals) -> str:
     vals = np.asarray(vals, dtype=float)
     if not vals.size:
         return "n/a"
     return f"{vals.mean():.3f} +- {vals.std(ddof=1) if vals.size > 1 else 0.0:.3f}"
+
+
+def provenance_lines(record: dict, command: str) -> list[str]:
+    """A table's lines saying how it was made: the command (``command`` where the record names
+    none), the commit, the wall time and the data sets' recipes."""
+    return [f"Command: `{record['command'] or command}`"
+            + (f" at {record['commit'][:7]}" if record.get("commit") else "")
+            + (" (with changes not committed)" if record.get("dirty") else "")
+            + (", its runs resumed over the commits " + ", ".join(
+                c[:7] for c in record["stretch_commits"])
+               if len(record.get("stretch_commits", [])) > 1 else "")
+            + f"; {record['wall_s'] / 60:.0f} min on {record['workers']} processes.", "",
+            f"Data: {', '.join(record['data'])} (manifest digest {record['data_digest']}), "
+            "made by " + "; ".join(
+                f"`trackcoach dataset --coach {r['coach']} --shards {r['shards']} --students "
+                f"{r['students']} --laps {r['laps']} --stride {r['stride_s']:g} --seed "
+                f"{r['seed']}`" for r in record["recipes"]) + ".", ""]
 
 
 def table3_markdown(record: dict) -> str:
@@ -310,19 +327,8 @@ def table3_markdown(record: dict) -> str:
     beside the weighted-random baseline and the replica ceiling."""
     runs = record["runs"]
     n = record["seeds"] * record["splits"]
-    lines = [f"# Table 3: teacher-action prediction on held-out drivers", "",
-             f"Command: `{record['command'] or 'trackcoach evaluate --table3'}`"
-             + (f" at {record['commit'][:7]}" if record.get("commit") else "")
-             + (" (with changes not committed)" if record.get("dirty") else "")
-             + (", its runs resumed over the commits " + ", ".join(
-                 c[:7] for c in record["stretch_commits"])
-                if len(record.get("stretch_commits", [])) > 1 else "")
-             + f"; {record['wall_s'] / 60:.0f} min on {record['workers']} processes.", "",
-             f"Data: {', '.join(record['data'])} (manifest digest {record['data_digest']}), "
-             "made by " + "; ".join(
-                 f"`trackcoach dataset --coach {r['coach']} --shards {r['shards']} --students "
-                 f"{r['students']} --laps {r['laps']} --stride {r['stride_s']:g} --seed "
-                 f"{r['seed']}`" for r in record["recipes"]) + ".", "",
+    lines = ["# Table 3: teacher-action prediction on held-out drivers", "",
+             *provenance_lines(record, "trackcoach evaluate --table3"),
              f"Each cell: mean +- standard deviation over {record['seeds']} seeds (the labelled "
              f"subset, the initial weights, the batches) on each of {record['splits']} driver "
              f"splits, {n} runs.", ""]
@@ -344,13 +350,13 @@ def table3_markdown(record: dict) -> str:
                       "| labelled data | " + " | ".join(TABLE3_TASKS) + " | weighted random |",
                       "| --- |" + " --- |" * (len(TABLE3_TASKS) + 1)]
             for size in TABLE3_SIZES:
-                cells = [_mean_sd([r["coach"][metric] for r in pick(target, size, t)])
+                cells = [mean_sd([r["coach"][metric] for r in pick(target, size, t)])
                          for t in TABLE3_TASKS]
-                base = _mean_sd([r["weighted_random"][metric] for r in pick(target, size, "AST")])
+                base = mean_sd([r["weighted_random"][metric] for r in pick(target, size, "AST")])
                 lines.append(f"| {size[0]} | " + " | ".join(cells) + f" | {base} |")
             if ceiling:
                 lines.append("| replica ceiling | " + " | ".join(
-                    [_mean_sd([c[metric] for c in ceiling])] * len(TABLE3_TASKS)) + " | |")
+                    [mean_sd([c[metric] for c in ceiling])] * len(TABLE3_TASKS)) + " | |")
             lines.append("")
         if ceiling:
             best = np.mean([r["coach"]["weighted_f1"] for r in pick(target, TABLE3_SIZES[0],
