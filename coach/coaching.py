@@ -13,7 +13,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from coach.instructions import CATEGORIES, Instruction, Judgement, Student, Teacher, take_judgements
+from coach.instructions import (CATEGORIES, Instruction, Judgement, Student, Teacher,
+                                take_judgements)
 from sim.driver import Driver, LogMessage, Observation
 from sim.logs.schema import TOPIC_INSTRUCTION, TOPIC_SCORES
 

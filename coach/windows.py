@@ -37,8 +37,8 @@ from coach.features import (FUTURE_S, HISTORY_FEATURES, HISTORY_S, MAP_FEATURES,
                             RATE_HZ, SKILL_FEATURES, history_features, line_errors, local_map,
                             to_frame)
 from coach.instructions import CATEGORIES, INDEX
-from sim.logs.reader import RunLog
 from coach.targets import APPLICABLE_S, horizon_scores
+from sim.logs.reader import RunLog
 from sim.logs.schema import TOPIC_CONTROLS, TOPIC_INSTRUCTION, TOPIC_SCORES, TOPIC_STATE
 from tracks.geometry import Track
 from tracks.racing_line import RacingLine
