@@ -24,6 +24,23 @@ REPLICA_PHASE_S = 0.05  # half its decision period: its decisions fall between t
 REPLICA_START_BAR = 0.7  # the oracle starts at 1
 
 
+def most_urgent(scores) -> np.ndarray:
+    """The most urgent category's index at each decision of ``scores`` [decisions,
+    categories], -1 where the teacher saw no error."""
+    scores = np.asarray(scores, dtype=float).reshape(-1, len(CATEGORIES))
+    return np.where(scores.max(axis=1, initial=0.0) > 0.0, scores.argmax(axis=1), -1)
+
+
+def words_right(word_t_s, word_k, decision_t_s, decision_k) -> int:
+    """How many words (times, category indices) name the category the teacher judged the most
+    urgent at its latest decision at or before each (``decision_t_s`` ascending)."""
+    word_t, word_k = np.asarray(word_t_s, dtype=float), np.asarray(word_k, dtype=int)
+    decision_k = np.asarray(decision_k, dtype=int)
+    at = np.searchsorted(np.asarray(decision_t_s, dtype=float), word_t + 1e-9) - 1
+    return int(((at >= 0) & (decision_k[np.maximum(at, 0)] == word_k)).sum()) \
+        if decision_k.size else 0
+
+
 @dataclass
 class OracleReplay:
     """An oracle replayed on a session log's states.
@@ -63,11 +80,11 @@ def replay_oracle(log_path: str | Path, line, track_length_m: float, phase_s: fl
     judged = oracle.take_judgements()
     scores = np.array([j.scores for j in judged], dtype=float).reshape(len(judged),
                                                                        len(CATEGORIES))
-    best = np.where(scores.max(axis=1, initial=0.0) > 0.0, scores.argmax(axis=1), -1)
     words = oracle.spoken
     return OracleReplay(np.array([w.t_s for w in words], dtype=float),
                         np.array([INDEX[w.category] for w in words], dtype=int),
-                        np.array([j.t_s for j in judged], dtype=float), best.astype(int), scores)
+                        np.array([j.t_s for j in judged], dtype=float),
+                        most_urgent(scores).astype(int), scores)
 
 
 def replica(log_path: str | Path, line, track_length_m: float, gamma: float = 0.0

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coach.ceiling import most_urgent, words_right
 from coach.instructions import CATEGORIES, INDEX, Seat
 from coach.model import odds
 from coach.speaking import SpeakingBar, SpeakingSettings
@@ -94,9 +95,8 @@ def replay_session(ckpt, log_path: str | Path, track, line, driver: str | None =
     judged = log.topics.get(TOPIC_SCORES)
     judged_t, judged_k = np.zeros(0), np.zeros(0, dtype=int)
     if judged is not None:
-        scores = np.nan_to_num(np.asarray(judged["scores"], dtype=float))
         judged_t = np.asarray(judged["t"], dtype=float)
-        judged_k = np.where(scores.max(axis=1) > 0.0, scores.argmax(axis=1), -1)
+        judged_k = most_urgent(np.nan_to_num(np.asarray(judged["scores"], dtype=float)))
     return Replay(str(driver or log.metadata.get("driver", "unknown")), np.asarray(w.t0_s),
                   probs, quiet, t_said[inside], cats[inside], judged_t, judged_k)
 
@@ -162,8 +162,7 @@ def _right(replays: list[Replay], spoken: list[tuple[np.ndarray, np.ndarray]]) -
     for r, (t, k) in zip(replays, spoken):
         if r.judged_t_s.size == 0:
             continue
-        at = np.searchsorted(r.judged_t_s, t + 1e-9) - 1
-        right += int(((at >= 0) & (r.judged_category[np.maximum(at, 0)] == k)).sum())
+        right += words_right(t, k, r.judged_t_s, r.judged_category)
         words += int(t.size)
     return right / words if words else float("nan")
 

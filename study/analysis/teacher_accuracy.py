@@ -26,7 +26,7 @@ def word_accuracy(log_path: str | Path, line, track_length_m: float, gamma: floa
     """(words, right) of a session log: its words on ``/coach/instruction``, and how many the
     oracle (habit weighed by ``gamma``), replayed on its states, judged the same at that
     moment."""
-    from coach.ceiling import replay_oracle
+    from coach.ceiling import replay_oracle, words_right
     from sim.logs.reader import read_log
     from sim.logs.schema import TOPIC_INSTRUCTION
 
@@ -36,9 +36,7 @@ def word_accuracy(log_path: str | Path, line, track_length_m: float, gamma: floa
         return 0, 0
     word_k = np.array([INDEX[str(c)] for c in said["category"]], dtype=int)
     replay = replay_oracle(log_path, line, track_length_m, gamma=gamma)
-    at = np.searchsorted(replay.decision_t_s, word_t + 1e-9) - 1
-    right = (at >= 0) & (replay.decision_k[np.maximum(at, 0)] == word_k)
-    return int(word_t.size), int(right.sum())
+    return int(word_t.size), words_right(word_t, word_k, replay.decision_t_s, replay.decision_k)
 
 
 def _one(job) -> tuple[int, int]:
