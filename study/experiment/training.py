@@ -30,6 +30,12 @@ from tracks.files import atomic_write_text
 TABLE3_TASKS = ("A", "AS", "AT", "AST")
 TABLE3_SIZES = (("100%", 1.0, None), ("50%", 0.5, None), ("20%", 0.2, None),
                 ("20 examples", 1.0, 20))
+# The paper's weighted F1 (in percent) of task sets A and AST at two labelled sizes, as issue 22
+# quotes its Table 3: the claim this table is set beside (the auxiliary tasks help, most with
+# few labels).
+PAPER_TABLE3_F1_PCT = {"100%": {"A": 75.8, "AST": 77.8}, "20 examples": {"A": 34.5, "AST": 38.1}}
+# The share of each label's replica ceiling that AST with all its labels is to reach (issue 22).
+CEILING_SHARE_ASKED = {"spoken": 0.9, "applicable": 0.85}
 
 
 def train_and_evaluate(data, cfg, progress=None):
@@ -289,12 +295,43 @@ def table3(directories: list[str | Path], out: str | Path, seeds: int = 5, split
               "command": command, **provenance(),
               "stretch_commits": sorted({c for c in journal.commits if c}),
               "wall_s": round(journal.wall_s(), 1),
-              "workers": workers, "ceilings": ceilings, "runs": runs}
+              "workers": workers, "ceilings": ceilings, "runs": runs,
+              "gains": {target: {size[0]: {tasks: paired_gain(runs, target, size, tasks)
+                                           for tasks in TABLE3_TASKS[1:]}
+                                 for size in TABLE3_SIZES} for target in targets}}
     out.mkdir(parents=True, exist_ok=True)
     json_path, md_path = out / "table3.json", out / "table3.md"
     atomic_write_text(json_path, json.dumps(record, indent=1) + "\n")
     atomic_write_text(md_path, table3_markdown(record))
     return md_path, json_path
+
+
+def _pick(runs, target, size, tasks) -> list[dict]:
+    """The runs of one cell: a label, a labelled size of ``TABLE3_SIZES`` and a task set."""
+    _, fraction, count = size
+    return [r for r in runs if r["target"] == target and r["tasks"] == tasks and
+            r["labelled_count"] == count and
+            (count is not None or r["labelled_fraction"] == fraction)]
+
+
+def paired_gain(runs, target: str, size, tasks: str = "AST", against: str = "A",
+                metric: str = "weighted_f1") -> dict | None:
+    """``tasks`` minus ``against`` on one label and size, paired by driver split and seed (a
+    pair shares its labelled subset and test drivers): the mean difference, its 95% t-interval
+    over the pairs and the pairs' count; None without two pairs."""
+    from scipy import stats
+
+    def by_pair(t):
+        return {(r["split_seed"], r["seed"]): r["coach"][metric]
+                for r in _pick(runs, target, size, t)}
+    ours, theirs = by_pair(tasks), by_pair(against)
+    pairs = sorted(set(ours) & set(theirs))
+    if len(pairs) < 2:
+        return None
+    diff = np.array([ours[p] - theirs[p] for p in pairs])
+    low, high = stats.ttest_1samp(diff, 0.0).confidence_interval(0.95)
+    return {"mean": float(diff.mean()), "low": float(low), "high": float(high),
+            "pairs": len(pairs)}
 
 
 def mean_sd(vals) -> str:
@@ -333,12 +370,6 @@ def table3_markdown(record: dict) -> str:
              f"subset, the initial weights, the batches) on each of {record['splits']} driver "
              f"splits, {n} runs.", ""]
 
-    def pick(target, size, tasks):
-        name, fraction, count = size
-        return [r for r in runs if r["target"] == target and r["tasks"] == tasks and
-                r["labelled_count"] == count and
-                (count is not None or r["labelled_fraction"] == fraction)]
-
     for target in record["label_targets"]:
         horizon = (record.get("targets") or {}).get(target, {})
         ceiling = [c[target] for c in record["ceilings"] if target in c]
@@ -350,22 +381,47 @@ def table3_markdown(record: dict) -> str:
                       "| labelled data | " + " | ".join(TABLE3_TASKS) + " | weighted random |",
                       "| --- |" + " --- |" * (len(TABLE3_TASKS) + 1)]
             for size in TABLE3_SIZES:
-                cells = [mean_sd([r["coach"][metric] for r in pick(target, size, t)])
+                cells = [mean_sd([r["coach"][metric] for r in _pick(runs, target, size, t)])
                          for t in TABLE3_TASKS]
-                base = mean_sd([r["weighted_random"][metric] for r in pick(target, size, "AST")])
+                base = mean_sd([r["weighted_random"][metric]
+                                for r in _pick(runs, target, size, "AST")])
                 lines.append(f"| {size[0]} | " + " | ".join(cells) + f" | {base} |")
             if ceiling:
                 lines.append("| replica ceiling | " + " | ".join(
                     [mean_sd([c[metric] for c in ceiling])] * len(TABLE3_TASKS)) + " | |")
             lines.append("")
         if ceiling:
-            best = np.mean([r["coach"]["weighted_f1"] for r in pick(target, TABLE3_SIZES[0],
-                                                                     "AST")] or [np.nan])
+            best = np.mean([r["coach"]["weighted_f1"]
+                            for r in _pick(runs, target, TABLE3_SIZES[0], "AST")] or [np.nan])
             top = np.mean([c["weighted_f1"] for c in ceiling])
+            asked = CEILING_SHARE_ASKED.get(target)
             lines += [f"The replica ceiling (`coach.ceiling`, a replica oracle on each split's "
                       f"test drivers' logged states, mean +- SD over splits) on this label: "
                       f"weighted F1 {top:.3f}; AST with all its labels reaches {best:.3f}, "
-                      f"{best / top:.2f} of it.", ""]
+                      f"{best / top:.2f} of it"
+                      + ("" if asked is None else
+                         f" (asked: at least {asked:g}, "
+                         f"{'met' if best / top >= asked else 'not met'})") + ".", ""]
+        paper = target == "spoken"  # the paper's label: instructions spoken in the horizon
+        lines += ["The auxiliary tasks' gain in weighted F1, each task set minus A on the same "
+                  "split and seed (mean [95% t-interval] over the pairs)"
+                  + (", beside the paper's (its Table 3)" if paper else "") + ":", "",
+                  "| labelled data | " + " | ".join(f"{t} - A" for t in TABLE3_TASKS[1:])
+                  + " |" + (" the paper's AST - A |" if paper else ""),
+                  "| --- |" + " --- |" * len(TABLE3_TASKS[1:]) + (" --- |" if paper else "")]
+        for size in TABLE3_SIZES:
+            cells = []
+            for tasks in TABLE3_TASKS[1:]:
+                gain = paired_gain(runs, target, size, tasks)
+                cells.append("n/a" if gain is None else
+                             f"{gain['mean']:+.3f} [{gain['low']:+.3f}, {gain['high']:+.3f}]")
+            theirs = PAPER_TABLE3_F1_PCT.get(size[0])
+            if paper:
+                cells.append("" if theirs is None else
+                             f"{(theirs['AST'] - theirs['A']) / 100:+.3f} (AST {theirs['AST']:g}"
+                             f" against A {theirs['A']:g}, in percent)")
+            lines.append(f"| {size[0]} | " + " | ".join(cells) + " |")
+        lines.append("")
         labelled = {(r["labelled_count"] or r["labelled_fraction"]): r["labelled_windows"]
                     for r in runs if r["target"] == target and r["split_seed"] == 0}
         lines += ["Labelled training windows per size (split 0): " +

@@ -133,6 +133,10 @@ def test_table3_runs_every_cell_and_writes_markdown_and_json(dataset, tmp_path) 
     assert held[0] != held[1]
     assert record["command"].startswith("trackcoach evaluate --table3") and record["wall_s"] > 0
     assert record["recipes"][0]["coach"] == "oracle"
+    # the paired gains in the JSON are the ones the markdown prints
+    from study.experiment.training import TABLE3_SIZES, paired_gain
+    assert record["gains"]["spoken"]["20%"]["AST"] == paired_gain(
+        record["runs"], "spoken", TABLE3_SIZES[2], "AST")
     # run again, it resumes from its journal: nothing left to train, the same runs
     journal = (out / "runs.jsonl").read_text()
     assert main(["evaluate", "--table3", "--data", str(dataset), "--seeds", "2", "--splits", "2",
@@ -174,3 +178,47 @@ def test_bench_coach_measures_a_checkpoint(checkpoint) -> None:
     assert str(out) in report
     for line in ("decision", "online", "batched"):
         assert any(r.startswith(line) for r in report.splitlines())
+
+
+def _table3_record(gain: float, noise: float, rng) -> dict:
+    """A Table 3 record of made-up runs: AST beats A by ``gain`` in weighted F1 on every pair
+    of split and seed, plus noise; the other task sets equal A."""
+    from study.experiment.training import TABLE3_SIZES, TABLE3_TASKS
+    runs = []
+    for target in ("spoken", "applicable"):
+        for split in range(3):
+            for _, fraction, count in TABLE3_SIZES:
+                for seed in range(5):
+                    base = rng.uniform(0.5, 0.7)  # a pair's own level, shared by its task sets
+                    for tasks in TABLE3_TASKS:
+                        f1 = base + (gain + rng.normal(0, noise) if tasks == "AST" else 0.0)
+                        runs.append({"target": target, "split_seed": split, "tasks": tasks,
+                                     "labelled_fraction": fraction, "labelled_count": count,
+                                     "seed": seed, "labelled_windows": count or 100,
+                                     "coach": {"weighted_f1": f1, "hamming_loss": 1 - f1},
+                                     "weighted_random": {"weighted_f1": 0.2,
+                                                         "hamming_loss": 0.5}})
+    return {"runs": runs, "seeds": 5, "splits": 3, "label_targets": ["spoken", "applicable"],
+            "targets": {}, "ceilings": [{"spoken": {"weighted_f1": 0.9, "hamming_loss": 0.02},
+                                         "applicable": {"weighted_f1": 0.95,
+                                                        "hamming_loss": 0.01}}] * 3,
+            "command": "trackcoach evaluate --table3", "commit": "0" * 40, "wall_s": 60.0,
+            "workers": 2, "data": ["d"], "data_digest": "x", "recipes": [],
+            "stretch_commits": []}
+
+
+def test_table3_pairs_each_task_set_with_a_on_the_same_split_and_seed() -> None:
+    from study.experiment.training import TABLE3_SIZES, paired_gain, table3_markdown
+    rng = np.random.default_rng(3)
+    record = _table3_record(0.03, 0.01, rng)
+    gain = paired_gain(record["runs"], "spoken", TABLE3_SIZES[0], "AST")
+    # the pairs' own levels spread by 0.2; paired, the interval is the noise's, about the gain
+    assert gain["pairs"] == 15 and gain["low"] < 0.03 < gain["high"]
+    assert gain["high"] - gain["low"] < 0.02 and gain["low"] > 0
+    assert paired_gain(record["runs"], "spoken", TABLE3_SIZES[0], "AS")["mean"] == 0.0
+    md = table3_markdown(record)
+    # the paper's gain is beside the spoken label's (its label), not the applicable one's
+    assert md.count("the paper's AST - A") == 1
+    assert "+0.020 (AST 77.8 against A 75.8, in percent)" in md
+    assert "+0.036 (AST 38.1 against A 34.5, in percent)" in md
+    assert "(asked: at least 0.9, not met)" in md and "(asked: at least 0.85, not met)" in md
