@@ -1,4 +1,4 @@
-"""``trackcoach evaluate``: a checkpoint scored again on its held-out drivers beside the weighted-random baseline, or the paper's Table 3."""
+"""``trackcoach evaluate``: a checkpoint scored again on its held-out drivers beside the weighted-random baseline, or the paper's Tables 3 and 1, or the trees' table."""
 
 from __future__ import annotations
 
@@ -24,11 +24,17 @@ def configure(name: str, parser: argparse.ArgumentParser) -> None:
                         help="the paper's gamma table (its Table 1): teachers of gamma 0, 0.1, "
                              "0.9 and 1 replayed on the kept logs, by auxiliary unlabelled data "
                              "and task set")
+    parser.add_argument("--trees", action="store_true",
+                        help="gradient-boosted trees on each label, from the past alone and with "
+                             "the future, over --splits driver splits, beside the network's "
+                             "Table 3 where --out holds it")
     parser.add_argument("--seeds", type=int, default=None,
                         help="seeds per cell (Table 3: 5 on each split; Table 1: 3)")
     parser.add_argument("--splits", type=int, default=3,
-                        help="driver splits per Table 3 cell (split seeds 0, 1, ...)")
-    parser.add_argument("--workers", type=int, default=None, help="processes for Table 3")
+                        help="driver splits per Table 3 cell or of the trees (split seeds 0, "
+                             "1, ...)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="processes for Table 3, Table 1 or the trees")
     parser.add_argument("--out", help="Table 3 folder, or a JSON file for one checkpoint's "
                                       "scores")
     parser.set_defaults(func=run)
@@ -40,6 +46,8 @@ def run(args: argparse.Namespace) -> int:
         return _table3(args, dirs)
     if args.table1:
         return _table1(args, dirs)
+    if args.trees:
+        return _trees(args, dirs)
     from coach.checkpoint import CheckpointError, load_checkpoint
     from coach.datasets import dataset_targets, load_windows
     from coach.targets import record_difference, target_arrays
@@ -148,6 +156,26 @@ def _table1(args: argparse.Namespace, dirs: list[str]) -> int:
                             command=command)
         except ValueError as exc:
             raise CliError(str(exc)) from None
+    print(md.read_text(encoding="utf-8"))
+    print(f"written    {md}, {js}")
+    return 0
+
+
+def _trees(args: argparse.Namespace, dirs: list[str]) -> int:
+    import shlex
+
+    from study.experiment.trees_table import trees_table
+
+    if not args.out:
+        raise CliError("--trees needs --out (the folder for trees.md and trees.json)")
+    if args.splits < 1:
+        raise CliError(f"--splits {args.splits}: must be at least 1")
+    command = "trackcoach " + " ".join(shlex.quote(a) for a in args.command_line)
+    try:
+        md, js = trees_table(dirs, args.out, splits=args.splits, workers=args.workers,
+                             command=command)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
     print(md.read_text(encoding="utf-8"))
     print(f"written    {md}, {js}")
     return 0

@@ -154,6 +154,24 @@ def test_table3_runs_every_cell_and_writes_markdown_and_json(dataset, tmp_path) 
 
 
 @pytest.mark.slow
+def test_the_trees_table_fits_each_label_with_and_without_the_future(dataset, tmp_path,
+                                                                     capsys) -> None:
+    out = tmp_path / "trees"
+    assert main(["evaluate", "--trees", "--data", str(dataset), "--splits", "1", "--workers",
+                 "2", "--out", str(out)]) == 0
+    record = json.loads((out / "trees.json").read_text())
+    assert {(f["target"], f["with_future"]) for f in record["fits"]} == {
+        (t, w) for t in ("spoken", "applicable") for w in (False, True)}
+    assert record["command"].startswith("trackcoach evaluate --trees") and record["commit"]
+    md = (out / "trees.md").read_text()
+    for row in ("## The spoken label", "## The applicable label", "| trees, past |",
+                "| trees, past and future |"):
+        assert row in md
+    assert main(["evaluate", "--trees", "--data", str(dataset)]) == 2
+    assert "--trees needs --out" in capsys.readouterr().err
+
+
+@pytest.mark.slow
 def test_drive_with_the_model_coach_logs_its_instructions(checkpoint, tmp_path) -> None:
     out, _ = checkpoint
     log = tmp_path / "coached.mcap"
