@@ -110,8 +110,6 @@ def run(args: argparse.Namespace) -> int:
 def _table3(args: argparse.Namespace, dirs: list[str]) -> int:
     from tqdm import tqdm
 
-    import shlex
-
     from coach.targets import TARGETS
     from study.experiment.training import TABLE3_SIZES, TABLE3_TASKS, table3
 
@@ -121,22 +119,14 @@ def _table3(args: argparse.Namespace, dirs: list[str]) -> int:
     if seeds < 1 or args.splits < 1:
         raise CliError(f"--seeds {seeds} --splits {args.splits}: each must be at least 1")
     total = len(TABLE3_TASKS) * len(TABLE3_SIZES) * seeds * args.splits * len(TARGETS)
-    command = "trackcoach " + " ".join(shlex.quote(a) for a in args.command_line)
     with tqdm(total=total, desc="Table 3", unit="run") as bar:
-        try:
-            md, js = table3(dirs, args.out, seeds=seeds, splits=args.splits,
-                            targets=TARGETS, workers=args.workers, base=train_config(args),
-                            progress=lambda run: bar.update(1), command=command)
-        except ValueError as exc:
-            raise CliError(str(exc)) from None
-    print(md.read_text(encoding="utf-8"))
-    print(f"written    {md}, {js}")
-    return 0
+        return _write_table(args, lambda command: table3(
+            dirs, args.out, seeds=seeds, splits=args.splits, targets=TARGETS,
+            workers=args.workers, base=train_config(args),
+            progress=lambda run: bar.update(1), command=command))
 
 
 def _table1(args: argparse.Namespace, dirs: list[str]) -> int:
-    import shlex
-
     from tqdm import tqdm
 
     from study.experiment.gamma_table import (AUXILIARY_MULTIPLES, GAMMAS, TABLE1_TASKS,
@@ -148,32 +138,31 @@ def _table1(args: argparse.Namespace, dirs: list[str]) -> int:
     if seeds < 1:
         raise CliError(f"--seeds {seeds}: must be at least 1")
     total = len(GAMMAS) * len(AUXILIARY_MULTIPLES) * len(TABLE1_TASKS) * seeds
-    command = "trackcoach " + " ".join(shlex.quote(a) for a in args.command_line)
     with tqdm(total=total, desc="Table 1", unit="run") as bar:
-        try:
-            md, js = table1(dirs, args.out, seeds=seeds, workers=args.workers,
-                            base=train_config(args), progress=lambda run: bar.update(1),
-                            command=command)
-        except ValueError as exc:
-            raise CliError(str(exc)) from None
-    print(md.read_text(encoding="utf-8"))
-    print(f"written    {md}, {js}")
-    return 0
+        return _write_table(args, lambda command: table1(
+            dirs, args.out, seeds=seeds, workers=args.workers, base=train_config(args),
+            progress=lambda run: bar.update(1), command=command))
 
 
 def _trees(args: argparse.Namespace, dirs: list[str]) -> int:
-    import shlex
-
     from study.experiment.trees_table import trees_table
 
     if not args.out:
         raise CliError("--trees needs --out (the folder for trees.md and trees.json)")
     if args.splits < 1:
         raise CliError(f"--splits {args.splits}: must be at least 1")
+    return _write_table(args, lambda command: trees_table(
+        dirs, args.out, splits=args.splits, workers=args.workers, command=command))
+
+
+def _write_table(args: argparse.Namespace, make) -> int:
+    """Make a results table by ``make(command)`` (the command line it records), print its
+    markdown and where it went; a ``ValueError`` is the one-line error."""
+    import shlex
+
     command = "trackcoach " + " ".join(shlex.quote(a) for a in args.command_line)
     try:
-        md, js = trees_table(dirs, args.out, splits=args.splits, workers=args.workers,
-                             command=command)
+        md, js = make(command)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     print(md.read_text(encoding="utf-8"))
