@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
+import filelock
 import numpy as np
 
 from drivers import ocp_vehicle, recovery
@@ -557,14 +558,26 @@ def _cached_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: Expe
 
     The cache holds the solver's description (``expert_nmpc_KEY.casadi``) and the shared library
     of its compiled functions (in ``jit/KEY-*/``), which the description links to by path:
-    loading only reads, so processes starting side by side can share one entry.
+    loading only reads, so processes starting side by side can share one entry. An entry is built
+    under a lock of its own: a process that asks for it while another builds it waits and loads
+    it, rather than compiling the same solver beside it (a study's workers on a fresh cache).
     """
     path = cache_dir() / f"expert_nmpc_{key}.casadi"
-    if settings.compiled and path.exists():
-        try:
-            return _load(str(path))
-        except RuntimeError:
-            path.unlink(missing_ok=True)  # a damaged entry or a library gone: build afresh
+    if not settings.compiled:
+        return _build_solver(opti, inputs, X, U, settings, key, barrier, path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with filelock.FileLock(f"{path}.lock"):
+        if path.exists():
+            try:
+                return _load(str(path))
+            except RuntimeError:
+                path.unlink(missing_ok=True)  # a damaged entry or a library gone: build afresh
+        return _build_solver(opti, inputs, X, U, settings, key, barrier, path)
+
+
+def _build_solver(opti: ca.Opti, inputs: list, X: list, U: list, settings: ExpertSettings,
+                  key: str, barrier: float, path: Path) -> ca.Function:
+    """``_cached_solver``'s build: the solver made afresh and, compiled, saved at ``path``."""
     options = {"expand": True, "structure_detection": "auto", "debug": False,
                "print_time": False, "fatrop.print_level": 0, "fatrop.max_iter": settings.max_iter,
                "fatrop.tol": settings.tol, "fatrop.mu_init": barrier}

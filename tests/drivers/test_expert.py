@@ -4,7 +4,12 @@ track, read from the lap's MCAP log."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -35,12 +40,24 @@ def test_compiled_solver_is_cached(setup, tmp_path, monkeypatch) -> None:
     work.mkdir()
     monkeypatch.chdir(work)
     # a short horizon: the same formulation, cache and compiler, compiled in a quarter of the
-    # default solver's time (which the session's cache compiles once for the other tests)
-    short = ExpertSettings(horizon_steps=3)
-    ExpertDriver(track, line, params, short)
-    # two solvers: a plan carried on from the last, and one from scratch (its own barrier)
+    # default solver's time (which the session's cache compiles once for the other tests);
+    # built by two processes at once on the empty cache, as a study's workers start
+    build = ("from drivers.expert import ExpertDriver, ExpertSettings\n"
+             "from tracks.catalog import load_track\n"
+             "from tracks.racing_line import read_raceline_csv, shipped_path\n"
+             "from vehicles.params import load_vehicle\n"
+             "ExpertDriver(load_track('thunderhill_west'), read_raceline_csv(shipped_path("
+             "'thunderhill_west', 'lc500')), load_vehicle(), ExpertSettings(horizon_steps=3))\n")
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    both = [subprocess.Popen([sys.executable, "-c", build], cwd=work, env=env,
+                             stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    for p in both:
+        assert p.wait(timeout=600) == 0, p.stderr.read()[-2000:]
+    # two solvers: a plan carried on from the last, and one from scratch (its own barrier), each
+    # compiled once: the process that came second waited for the first's and loaded it
     assert len(list(cache_dir().glob("expert_nmpc_*.casadi"))) == 2
     assert len(list((cache_dir() / "jit").glob("*/*.so"))) == 2  # the libraries they link to
+    short = ExpertSettings(horizon_steps=3)
     start = time.perf_counter()
     ExpertDriver(track, line, params, short)
     assert time.perf_counter() - start < 5.0  # loaded, not compiled again
