@@ -7,6 +7,7 @@ import os
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,7 @@ import pytest
 from study.cli import main
 from coach.coaching import shipped_coach
 from study.experiment.protocol import load_study
+from tests.conftest import made_once
 
 GROUPS = """
 [[groups]]
@@ -38,14 +40,18 @@ def _file(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
 @pytest.fixture(scope="session")
 def tiny(tmp_path_factory):
     """A placebo subject against an uncoached one, two practice laps (the first from rest) and a
-    lap each of training and retention, driven through the command."""
+    lap each of training and retention, driven through the command (once for the run: tests
+    read its folder, and one that would change it copies it first)."""
     if shipped_coach() is None:
         pytest.skip("no coach checkpoint shipped in assets/coach")
-    tmp = tmp_path_factory.mktemp("study")
-    path = _file(tmp, TINY)
-    out = tmp / "out"
-    assert main(["study", "--config", str(path), "--out", str(out), "--workers", "2"]) == 0
-    return load_study(path), out
+
+    def make(tmp: Path) -> None:
+        path = _file(tmp, TINY)
+        assert main(["study", "--config", str(path), "--out", str(tmp / "out"),
+                     "--workers", "2"]) == 0
+
+    tmp = made_once(tmp_path_factory, "tiny_study", make)
+    return load_study(tmp / "s.toml"), tmp / "out"
 
 
 @pytest.fixture(scope="session")
@@ -55,18 +61,26 @@ def short_logs(tmp_path_factory) -> list[Path]:
     from drivers.profiles import profile
     from study.experiment.session import Session, drive_session, profile_metadata
 
-    out = tmp_path_factory.mktemp("short")
     students = (profile("novice"), profile("intermediate"))
-    logs = tuple(str(out / f"student_{k:03d}.mcap") for k in range(len(students)))
-    drive_session(Session(profiles=students, coach="oracle", duration_s=10.0, seed=2,
-                          logs=logs, car_metadata=tuple(map(profile_metadata, students))))
-    return [Path(p) for p in logs]
+
+    def make(out: Path) -> None:
+        logs = tuple(str(out / f"student_{k:03d}.mcap") for k in range(len(students)))
+        drive_session(Session(profiles=students, coach="oracle", duration_s=10.0, seed=2,
+                              logs=logs, car_metadata=tuple(map(profile_metadata, students))))
+
+    out = made_once(tmp_path_factory, "short_logs", make)
+    return [out / f"student_{k:03d}.mcap" for k in range(len(students))]
 
 
 @pytest.fixture(scope="session")
 def cluster(tmp_path_factory):
     """A Ray head on 127.0.0.1 with two CPUs, started as a user starts a cluster's head, its
-    address; stopped after the session."""
+    address; stopped after the session.
+
+    The head runs under ``ray start --block``, whose processes die with it: stopping it stops
+    this cluster alone (``ray stop`` would stop every Ray on the machine, a parallel test
+    worker's and a user's included).
+    """
     pytest.importorskip("ray")
     ray = Path(sys.executable).with_name("ray")
     with socket.socket() as s:
@@ -74,13 +88,24 @@ def cluster(tmp_path_factory):
         port = s.getsockname()[1]
     temp = tmp_path_factory.mktemp("ray")
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-    started = subprocess.run(
-        [str(ray), "start", "--head", f"--port={port}", "--node-ip-address=127.0.0.1",
-         "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats",
-         f"--temp-dir={temp}"], env=env, capture_output=True, text=True, timeout=180)
-    assert started.returncode == 0, started.stderr[-2000:]
+    with open(temp / "head.log", "w") as log:
+        head = subprocess.Popen(
+            [str(ray), "start", "--head", "--block", f"--port={port}",
+             "--node-ip-address=127.0.0.1", "--num-cpus=2", "--include-dashboard=false",
+             "--disable-usage-stats", f"--temp-dir={temp}"],
+            env=env, stdout=log, stderr=subprocess.STDOUT)
     try:
+        # the head writes its address there once it is up, just before it blocks
+        deadline = time.monotonic() + 180.0
+        while not (temp / "ray_current_cluster").exists():
+            assert head.poll() is None, (temp / "head.log").read_text()[-2000:]
+            assert time.monotonic() < deadline, "the Ray head did not start in 180 s"
+            time.sleep(0.5)
         yield f"127.0.0.1:{port}"
     finally:
-        subprocess.run([str(ray), "stop", "--force"], env=env, capture_output=True,
-                       timeout=120)
+        head.terminate()
+        try:
+            head.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            head.kill()
+            head.wait()

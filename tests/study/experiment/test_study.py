@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -130,7 +131,8 @@ def test_each_subject_is_logged_with_its_group_and_the_phase_of_each_lap(tiny) -
 
 
 @pytest.mark.slow
-def test_the_report_is_complete_and_a_finished_study_is_kept(tiny, capsys) -> None:
+def test_the_report_is_complete_and_a_finished_study_is_kept(tiny, tmp_path: Path,
+                                                              capsys) -> None:
     cfg, out = tiny
     report = out / "report"
     md = (report / "report.md").read_text(encoding="utf-8")
@@ -154,6 +156,10 @@ def test_the_report_is_complete_and_a_finished_study_is_kept(tiny, capsys) -> No
     assert np.all(trials.lap_time[:, 0] > 1.0)
     assert np.all(np.isfinite(trials.lap_time_s))
     # run again: every log is there, nothing is driven; a lost log is the batch driven again
+    # (in a copy: the fixture's folder is read by other tests, perhaps in parallel)
+    out = tmp_path / "study"
+    shutil.copytree(tiny[1], out)
+    report = out / "report"
     assert pending(cfg, out, 2) == []
     stamp = log_path(out, 0).stat().st_mtime_ns
     capsys.readouterr()
@@ -231,7 +237,6 @@ def test_publishing_is_refused_from_a_tree_with_changes_not_committed(
 def test_a_published_report_names_its_commit_and_command(tiny, tmp_path: Path, capsys,
                                                          monkeypatch) -> None:
     import json
-    import shutil
 
     import study.analysis.publish as publish
 
