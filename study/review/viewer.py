@@ -545,6 +545,8 @@ class Viewer:
 
     def _camera_follow_changed(self) -> None:
         if not self._follow.value:
+            cam = self.server.initial_camera
+            cam.position, cam.look_at = self._overview
             for client in self.server.get_clients().values():
                 client.camera.position, client.camera.look_at = self._overview
         else:
@@ -556,6 +558,13 @@ class Viewer:
         heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
         eye = position - 16.0 * heading + np.array([0.0, 0.0, 7.0])
         target = position + 8.0 * heading
+        if not self._playing:
+            # a page that connects starts behind the car: a camera set on its connection alone
+            # raced the page's own first pose, and a slow page (software WebGL under load)
+            # stayed at the overview with the road a thin ribbon; not while playing, where a
+            # new initial pose would be sent to every page each frame
+            cam = self.server.initial_camera
+            cam.position, cam.look_at = eye, target
         for client in self.server.get_clients().values():
             with client.atomic():
                 client.camera.position = eye
