@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -53,6 +55,59 @@ def survey_dir() -> Path:
     return THUNDERHILL_SURVEY
 
 
+# builds the compiled solvers of an expert planning every PERIOD seconds, run as ``python -c
+# _BUILD PERIOD``: the slow tests drive with the expert's (20 Hz) and the students' (10 Hz)
+_BUILD = """
+import sys
+from drivers.expert import ExpertDriver, ExpertSettings
+from tracks.catalog import load_track
+from tracks.racing_line import read_raceline_csv, shipped_path
+from vehicles.params import load_vehicle
+ExpertDriver(load_track("thunderhill_west"),
+             read_raceline_csv(shipped_path("thunderhill_west", "lc500")), load_vehicle(),
+             ExpertSettings(plan_period_s=float(sys.argv[1])))
+"""
+
+
+def _session_cache(config) -> Path | None:
+    """The run's cache of compiled solvers (``compiled_cache``), None where pytest's cache is
+    off (each worker then has a temporary one of its own)."""
+    cache = getattr(config, "cache", None)
+    return None if cache is None else Path(cache.mkdir("trackcoach"))
+
+
+def pytest_sessionstart(session) -> None:
+    """On a fresh cache the first test that drives a car compiles its solvers (a minute or two
+    each), and the tests behind it wait on it: the run starts both builds at once, beside the
+    first tests, and a test that needs one waits on its lock (``drivers.expert``) and loads it.
+    Started once for the run, by the process that starts the workers."""
+    if hasattr(session.config, "workerinput"):  # a test worker: its controller started them
+        return
+    path = _session_cache(session.config)
+    if path is None:
+        return
+    from drivers.expert import ExpertSettings
+    from drivers.human import PLAN_PERIOD_S
+
+    env = {**os.environ, "TRACKCOACH_CACHE": str(path),
+           "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[1]),
+                                          os.environ.get("PYTHONPATH", "")])}
+    session.config.stash[_BUILDS] = [
+        subprocess.Popen([sys.executable, "-c", _BUILD, repr(period_s)], env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        for period_s in (ExpertSettings().plan_period_s, PLAN_PERIOD_S)]
+
+
+def pytest_sessionfinish(session) -> None:
+    for build in session.config.stash.get(_BUILDS, []):
+        if build.poll() is None:  # the run ended first (a narrow selection, an interrupt)
+            build.kill()
+        build.wait()
+
+
+_BUILDS = pytest.StashKey[list]()
+
+
 @pytest.fixture(scope="session", autouse=True)
 def compiled_cache(request, tmp_path_factory):
     """One cache of compiled solvers for every run of the tests and the commands they run, in
@@ -60,9 +115,7 @@ def compiled_cache(request, tmp_path_factory):
     is off), never the user's own: each solver compiles once, not once a run (nor once a test
     worker: a solver is built under a lock). A solver's key holds its formulation's source, so a
     changed one compiles afresh."""
-    cache = getattr(request.config, "cache", None)
-    path = cache.mkdir("trackcoach") if cache is not None else \
-        tmp_path_factory.mktemp("trackcoach_cache")
+    path = _session_cache(request.config) or tmp_path_factory.mktemp("trackcoach_cache")
     old = os.environ.get("TRACKCOACH_CACHE")
     os.environ["TRACKCOACH_CACHE"] = str(path)
     yield path
