@@ -5,7 +5,8 @@ objects: about 12 s for a 12-lap session log (67,000 states and as many controls
 a dozen numbers per message, so this module takes the summary's chunk index and each chunk's
 message index (written by ``mcap.writer.Writer``), slices the wanted channels' messages out of the
 decompressed chunks by their indexed offsets, and decodes each topic in one msgspec call into
-structs of only the wanted fields: under a second for the same log.
+structs of only the wanted fields: under a second for the same log. A protobuf topic's messages
+are sliced out the same way and decoded as ``read_log`` decodes them (``reader.decode_topic``).
 
 A log without a usable summary (a killed run's ``.partial``, a cut copy) falls back to
 ``read_log``, which reads it up to its last complete chunk.
@@ -24,7 +25,7 @@ import numpy as np
 import zstandard
 from mcap.reader import SeekingReader
 
-from sim.logs.reader import open_log, read_log
+from sim.logs.reader import decode_topic, open_log, read_log
 from sim.logs.schema import LOG_TIME_COLUMN, LogFileError
 
 _CHUNK_OPCODE = 0x06
@@ -49,8 +50,16 @@ def read_numeric(path: str | Path, wanted: Mapping[str, Sequence[str]]
     if raw is None:
         return _via_read_log(path, wanted)
     out = {}
-    for topic, (payload, times) in raw.items():
+    for topic, (payload, times, schema) in raw.items():
         fields = list(wanted[topic])
+        if isinstance(payload, list):  # protobuf: read_log's decoding, the wanted fields kept
+            columns = decode_topic(path, topic, "protobuf", schema, payload)
+            missing = [name for name in fields if name not in columns]
+            if missing:
+                raise LogFileError(path, f"topic {topic}: messages lack field {missing[0]!r}")
+            out[topic] = {name: np.asarray(columns[name], dtype=np.float64) for name in fields}
+            out[topic][LOG_TIME_COLUMN] = times
+            continue
         struct_type = msgspec.defstruct("Row", [(name, float | None) for name in fields])
         try:
             rows = msgspec.json.decode(payload, type=list[struct_type])
@@ -85,7 +94,8 @@ def _via_read_log(path: Path, wanted: Mapping[str, Sequence[str]]
 
 def _indexed_messages(path: Path, data: bytes, wanted: Mapping[str, Sequence[str]]
                       ) -> dict[str, tuple[bytes, np.ndarray]] | None:
-    """topic -> (a JSON array of its messages, their log times), or None without an index."""
+    """topic -> (a JSON array of its messages, or a protobuf topic's list of messages; their
+    log times; the topic's schema), or None without an index."""
     try:
         summary = SeekingReader(io.BytesIO(data), validate_crcs=True).get_summary()
     except Exception:  # noqa: BLE001 - no readable summary: the slow reader decides
@@ -93,10 +103,11 @@ def _indexed_messages(path: Path, data: bytes, wanted: Mapping[str, Sequence[str
     if summary is None or not summary.chunk_indexes:
         return None
     channel_topic = {c.id: c.topic for c in summary.channels.values() if c.topic in wanted}
-    for cid in channel_topic:
-        if summary.channels[cid].message_encoding != "json":
+    encodings = {cid: summary.channels[cid].message_encoding for cid in channel_topic}
+    for cid, encoding in encodings.items():
+        if encoding not in ("json", "protobuf"):
             raise LogFileError(path, f"topic {channel_topic[cid]}: message encoding "
-                                     f"{summary.channels[cid].message_encoding!r} is not json")
+                                     f"{encoding!r} is not json or protobuf")
     # per chunk only what must be: decompress, check, and take its message indexes; the
     # offsets are then handled for all chunks at once in one buffer
     blocks: list[bytes] = []
@@ -135,8 +146,10 @@ def _indexed_messages(path: Path, data: bytes, wanted: Mapping[str, Sequence[str
             if np.any(ends > len(whole)):
                 raise ValueError("a message runs past its chunk")
             starts = (offsets + _MESSAGE_DATA_OFFSET).tolist()
-            payload = b"[" + b",".join([whole[a:b] for a, b in zip(starts, ends.tolist())]) + b"]"
-            out[topic] = (payload, found[:, 0])
+            items = [whole[a:b] for a, b in zip(starts, ends.tolist())]
+            schema = summary.schemas.get(summary.channels[cid].schema_id)
+            payload = items if encodings[cid] == "protobuf" else b"[" + b",".join(items) + b"]"
+            out[topic] = (payload, found[:, 0], schema)
     except (ValueError, struct.error, zstandard.ZstdError) as error:
         raise LogFileError(path, f"corrupt MCAP log: {error}") from None
     return out

@@ -22,6 +22,7 @@ from mcap.reader import SeekingReader
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
+from sim.logs import proto
 from sim.logs.schema import LOG_TIME_COLUMN, MCAP_MAGIC, METADATA_NAME, LogFileError
 
 @dataclass(frozen=True, eq=False)
@@ -39,7 +40,9 @@ class RunLog:
         plus ``log_time_ns`` (int64). Only topics with at least one message appear.
       truncated: the file has no complete footer and summary (a killed run, a ``.partial``, a
         cut copy): read up to its last complete chunk.
-      raw_json: topic -> each message's JSON bytes, in the same order as ``topics``.
+      raw: topic -> each message's bytes as logged, in the same order as ``topics``.
+      encodings: topic -> its messages' encoding, ``"json"`` or ``"protobuf"`` (logs written
+        before the high-rate topics moved to protobuf are JSON throughout).
     """
 
     path: Path
@@ -48,11 +51,32 @@ class RunLog:
     attachment_media_types: dict[str, str]
     topics: dict[str, dict[str, np.ndarray]]
     truncated: bool
-    raw_json: dict[str, list[bytes]] = field(repr=False)
+    raw: dict[str, list[bytes]] = field(repr=False)
+    encodings: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def raw_json(self) -> dict[str, list[bytes]]:
+        """topic -> each message's JSON bytes, for the topics logged as JSON."""
+        return {t: data for t, data in self.raw.items() if self.encodings.get(t) == "json"}
 
     def messages(self, topic: str) -> list[dict[str, Any]]:
-        """The topic's messages as freshly decoded dicts, in log-time order ([] if none)."""
-        return [json.loads(data) for data in self.raw_json.get(topic, ())]
+        """The topic's messages as freshly decoded dicts, in log-time order ([] if none); a
+        protobuf topic's as its columns give them (nested fields nested again, a repeated
+        field a list)."""
+        if self.encodings.get(topic) != "protobuf":
+            return [json.loads(data) for data in self.raw.get(topic, ())]
+        columns = {k: v for k, v in self.topics.get(topic, {}).items() if k != LOG_TIME_COLUMN}
+        out = []
+        for row in zip(*(column.tolist() for column in columns.values())):
+            message: dict[str, Any] = {}
+            for name, value in zip(columns, row):
+                node = message
+                *parents, leaf = name.split(".")
+                for part in parents:
+                    node = node.setdefault(part, {})
+                node[leaf] = value
+            out.append(message)
+        return out
 
 
 class _ExactReads:
@@ -221,28 +245,64 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> RunLog:
 
     topics: dict[str, dict[str, np.ndarray]] = {}
     raw: dict[str, list[bytes]] = {}
+    encodings: dict[str, str] = {}
     schema_by_topic = {c.topic: collected.schemas.get(c.schema_id)
                        for c in collected.channels.values()}
     for topic, items in collected.messages.items():
         channel = next(c for c in collected.channels.values() if c.topic == topic)
-        if channel.message_encoding != "json":
-            raise LogFileError(path, f"topic {topic}: message encoding "
-                                     f"{channel.message_encoding!r} is not json")
         # stable: messages with equal log times keep their write order
         items = sorted(items, key=lambda item: item[0])
         raw[topic] = [data for _, data in items]
-        try:
-            decoded = [json.loads(data) for data in raw[topic]]
-        except (ValueError, UnicodeDecodeError) as error:
-            raise LogFileError(path, f"topic {topic}: a message is not valid JSON: "
-                                     f"{error}") from None
-        kinds = _field_kinds(schema_by_topic.get(topic))
-        columns = _columns(decoded, kinds)
+        encodings[topic] = channel.message_encoding
+        columns = decode_topic(path, topic, channel.message_encoding,
+                               schema_by_topic.get(topic), raw[topic])
         columns[LOG_TIME_COLUMN] = np.array([t for t, _ in items], dtype=np.int64)
         topics[topic] = columns
     return RunLog(path=path, metadata=collected.metadata, attachments=collected.attachments,
                   attachment_media_types=collected.media_types, topics=topics,
-                  truncated=truncated, raw_json=raw)
+                  truncated=truncated, raw=raw, encodings=encodings)
+
+
+def decode_topic(path: Path, topic: str, encoding: str, schema: Schema | None,
+                 data: list[bytes]) -> dict[str, np.ndarray]:
+    """One topic's messages (their bytes, in order) as columns, by the channel's message
+    encoding: JSON by its JSON schema's field types, protobuf by the message class its
+    embedded schema describes. ``read_numeric`` decodes protobuf topics here too.
+
+    Raises:
+      LogFileError: an encoding other than json and protobuf, a protobuf channel without its
+        schema, or a message that does not decode (named by topic and index).
+    """
+    if encoding == "json":
+        decoded = []
+        for index, item in enumerate(data):
+            try:
+                decoded.append(json.loads(item))
+            except (ValueError, UnicodeDecodeError) as error:
+                raise LogFileError(path, f"topic {topic}: message {index} is not valid JSON: "
+                                         f"{error}") from None
+        return _columns(decoded, _field_kinds(schema))
+    if encoding == "protobuf":
+        cls = protobuf_class(path, topic, schema)
+        try:
+            return proto.decode_columns(cls, data)
+        except proto.DecodeError as error:
+            raise LogFileError(path, f"topic {topic}: message {error.index} does not parse as "
+                                     f"{schema.name}: {error}") from None
+    raise LogFileError(path, f"topic {topic}: message encoding {encoding!r} is not json or "
+                             f"protobuf")
+
+
+def protobuf_class(path: Path, topic: str, schema: Schema | None) -> type:
+    """The message class of a protobuf channel, from the schema the log embeds."""
+    if schema is None or schema.encoding != "protobuf":
+        found = "none" if schema is None else repr(schema.encoding)
+        raise LogFileError(path, f"topic {topic}: a protobuf channel needs a protobuf schema, "
+                                 f"its schema encoding is {found}")
+    try:
+        return proto.class_from_schema(schema.name, bytes(schema.data))
+    except ValueError as error:
+        raise LogFileError(path, f"topic {topic}: {error}") from None
 
 
 def _field_kinds(schema: Schema | None) -> dict[str, str]:

@@ -1,9 +1,10 @@
 """The log schemas of DESIGN.md: topics, schema names, the instruction vocabulary, study phases, metadata and JSON schemas.
 
 One file per driving session. Messages are JSON (``message_encoding="json"``) described by JSON
-Schema (``encoding="jsonschema"``); log time and publish time are the simulation time in integer
-nanoseconds. ``sim.logs.writer`` writes them, ``sim.logs.reader`` reads them back,
-``sim.logs.scene`` builds the Foxglove messages of the 3D panel.
+Schema (``encoding="jsonschema"``), or for the high-rate topics protobuf (``sim.logs.proto``);
+log time and publish time are the simulation time in integer nanoseconds. ``sim.logs.writer``
+writes them, ``sim.logs.reader`` reads them back, ``sim.logs.scene`` builds the Foxglove
+messages of the 3D panel.
 
 Instruction probabilities are a JSON object with the five category names as keys (``{"brake":
 0.7, "accelerate": 0.1, ...}``), not an array, so a log reads the same if the vocabulary's order

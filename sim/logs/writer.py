@@ -1,7 +1,9 @@
-"""MCAP run logs written atomically: one session's messages as JSON in zstd-compressed chunks, ``<path>.partial`` until closed.
+"""MCAP run logs written atomically: one session's messages in zstd-compressed chunks, ``<path>.partial`` until closed.
 
-Each topic's messages follow its schema in ``sim.logs.schema``; the summary section and indexes
-are those that ``mcap.writer.Writer`` writes by default.
+Each topic's messages follow its schema in ``sim.logs.schema``, as JSON; with ``encoding=
+"protobuf"`` the high-rate topics are protobuf instead (``sim.logs.proto``, the schemas embedded
+as descriptor sets). The summary section and indexes are those that ``mcap.writer.Writer``
+writes by default.
 
 File layout as written here: header, the metadata record ``trackcoach.run``, the attachments,
 then chunks (each topic's schema and channel records travel in the chunk that holds its first
@@ -30,10 +32,14 @@ import msgspec
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
+from sim.logs import proto
 from sim.logs.schema import (LOG_TIME_COLUMN, METADATA_NAME, REQUIRED_FIELDS,
                              REQUIRED_METADATA_KEYS, SCHEMAS, TOPICS)
 
 DEFAULT_CHUNK_SIZE_BYTES = 1024 * 1024
+# "json": every topic JSON; "protobuf": the high-rate topics (``proto.PROTOBUF_SCHEMAS``) as
+# protobuf with their descriptor sets embedded, the others JSON
+ENCODINGS = ("json", "protobuf")
 
 # msgspec's encoder writes compact JSON at a fourteenth of the cost of Python's json (a state
 # message in 1.0 us against 14; the logging of a student lap was a tenth of its time) and a NaN
@@ -88,6 +94,16 @@ def _encode(message: Mapping[str, Any]) -> bytes:
     except TypeError:
         # numpy values: convert, then encode again
         return _ENCODER.encode(_jsonable(message))
+
+
+def _flatten(message: Mapping[str, Any], prefix: str, out: dict[str, Any]) -> dict[str, Any]:
+    """A nested message's leaves under dotted names (lists are leaves)."""
+    for key, value in message.items():
+        if isinstance(value, Mapping):
+            _flatten(value, f"{prefix}{key}.", out)
+        else:
+            out[prefix + key] = value
+    return out
 
 
 def check_time_ns(t_ns: Any) -> int:
@@ -149,7 +165,7 @@ class LogWriter:
 
     def __init__(self, path: str | Path, metadata: Mapping[str, str],
                  attachments: Mapping[str, tuple[str, bytes]] | None = None,
-                 chunk_size: int = DEFAULT_CHUNK_SIZE_BYTES) -> None:
+                 chunk_size: int = DEFAULT_CHUNK_SIZE_BYTES, encoding: str = "json") -> None:
         """Opens ``<path>.partial`` and writes the header, metadata and attachments.
 
         Args:
@@ -159,7 +175,10 @@ class LogWriter:
           attachments: name -> (media type, bytes), e.g. ``{"track.csv": ("text/csv", data)}``.
           chunk_size: bytes of uncompressed messages per chunk; a killed run loses at most the
             chunk in progress (see also ``flush()``).
+          encoding: one of ``ENCODINGS``.
         """
+        if encoding not in ENCODINGS:
+            raise ValueError(f"log encoding {encoding!r} is not one of {', '.join(ENCODINGS)}")
         for key in REQUIRED_METADATA_KEYS:
             if key not in metadata:
                 raise ValueError(f"run metadata lacks the key {key!r} "
@@ -193,6 +212,7 @@ class LogWriter:
             self._file.close()
             self.partial_path.unlink(missing_ok=True)
             raise
+        self._encoding = encoding
         self._channels: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
         self._closed = False
@@ -212,13 +232,22 @@ class LogWriter:
         channel_id = self._channels.get(topic)
         if channel_id is None:
             name = TOPICS[topic]
-            schema_id = self._writer.register_schema(
-                name=name, encoding="jsonschema", data=json.dumps(SCHEMAS[name]).encode())
+            if self._is_protobuf(topic):
+                schema_id = self._writer.register_schema(
+                    name=name, encoding="protobuf", data=proto.schema_data(name))
+                encoding = "protobuf"
+            else:
+                schema_id = self._writer.register_schema(
+                    name=name, encoding="jsonschema", data=json.dumps(SCHEMAS[name]).encode())
+                encoding = "json"
             channel_id = self._writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_id)
+                topic=topic, message_encoding=encoding, schema_id=schema_id)
             self._channels[topic] = channel_id
             self._sequence[topic] = 0
         return channel_id
+
+    def _is_protobuf(self, topic: str) -> bool:
+        return self._encoding == "protobuf" and TOPICS[topic] in proto.PROTOBUF_SCHEMAS
 
     def _check_open(self, topic: str) -> None:
         if self._closed:
@@ -242,7 +271,12 @@ class LogWriter:
                             f"{type(message).__name__}")
         self._check_fields(topic, message)
         t = check_time_ns(t_ns)
-        data = _encode(message)
+        if self._is_protobuf(topic):
+            columns = _flatten(message, "", {})
+            data = proto.encode_rows(TOPICS[topic], {k: np.asarray([v]) for k, v in
+                                                     columns.items()}, 1)[0]
+        else:
+            data = _encode(message)
         channel_id = self._channel(topic)
         sequence = self._sequence[topic]
         self._writer.add_message(channel_id=channel_id, log_time=t, data=data,
@@ -277,17 +311,25 @@ class LogWriter:
             if clash:
                 raise ValueError(f"{topic}: column {sorted(clash)[0]!r} is both a value and "
                                  f"a group of dotted columns")
-        lists = []
+        arrays = {}
         for name in names:
             array = np.asarray(columns[name])
             if array.ndim == 0 or array.shape[0] != n:
                 raise ValueError(f"{topic}: column {name!r} has shape {array.shape}, "
                                  f"expected {n} rows")
-            lists.append(_column_list(name, array))
+            arrays[name] = array
 
         channel_id = self._channel(topic)
         sequence = self._sequence[topic]
         add = self._writer.add_message
+        if self._is_protobuf(topic):
+            for t, data in zip(times.tolist(), proto.encode_rows(TOPICS[topic], arrays, n)):
+                add(channel_id=channel_id, log_time=t, data=data, publish_time=t,
+                    sequence=sequence & 0xFFFFFFFF)
+                sequence += 1
+            self._sequence[topic] = sequence
+            return
+        lists = [_column_list(name, array) for name, array in arrays.items()]
         encode = _ENCODER.encode
         for t, row in zip(times.tolist(), zip(*lists)):
             if nested:

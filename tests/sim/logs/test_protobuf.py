@@ -1,0 +1,159 @@
+"""Logs with the high-rate topics in protobuf: they read back field by field as the same
+messages logged in JSON do, by ``read_log`` and the column reader alike, decode with Foxglove's
+published schemas and a protobuf-aware MCAP reader, and a bad message is named."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from sim.logs import proto
+from sim.logs.columns import read_numeric
+from sim.logs.reader import read_log
+from sim.logs.scene import frame_transform_columns
+from sim.logs.schema import (SCHEMA_STATE, TOPIC_CONTROLS, TOPIC_LAP, TOPIC_STATE, TOPIC_TF,
+                             LogFileError)
+from sim.logs.writer import LogWriter
+from tests.sim.logs.test_recording import ATTACHMENTS, METADATA, state_columns
+
+N = 240
+
+
+def _write(path: Path, encoding: str) -> None:
+    t_ns, state = state_columns(N, seed=3)
+    del state["wheel_load_n"]  # that test's own extra field; the simulation logs wheel_load
+    rng = np.random.default_rng(4)
+    state["x"][5] = np.nan  # a non-finite value: JSON's null, protobuf's NaN
+    state.update(gear=rng.integers(1, 9, N), engine_rpm=rng.uniform(800, 7000, N),
+                 distance=np.cumsum(rng.uniform(0, 1, N)), valid=rng.random(N) > 0.1,
+                 wheel_load=rng.uniform(0, 8000, (N, 4)), kappa=rng.normal(size=(N, 4)),
+                 alpha=rng.normal(size=(N, 4)))
+    controls = {"t": t_ns / 1e9, "steer": rng.normal(size=N), "throttle": rng.random(N),
+                "brake": rng.random(N), "gear": state["gear"]}
+    quat = rng.normal(size=(N, 4))
+    with LogWriter(path, METADATA, ATTACHMENTS, chunk_size=4096, encoding=encoding) as log:
+        log.write_many(TOPIC_STATE, t_ns[:100], {k: v[:100] for k, v in state.items()})
+        log.write(TOPIC_STATE, int(t_ns[100]), {k: v[100] for k, v in state.items()})
+        log.write_many(TOPIC_STATE, t_ns[101:], {k: v[101:] for k, v in state.items()})
+        log.write_many(TOPIC_CONTROLS, t_ns, controls)
+        log.write_many(TOPIC_TF, t_ns, frame_transform_columns(
+            t_ns, state["x"], state["y"], state["z"], quat / np.linalg.norm(quat, axis=1)[:, None]))
+        log.write(TOPIC_LAP, int(t_ns[-1]), {"lap": 0, "lap_time": 4.8,
+                                             "out_of_bounds_fraction": 0.0, "valid": True})
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("encodings")
+    paths = folder / "json.mcap", folder / "protobuf.mcap"
+    for path, encoding in zip(paths, ("json", "protobuf")):
+        _write(path, encoding)
+    return paths
+
+
+def test_every_field_reads_back_as_its_json_twin(logs) -> None:
+    as_json, as_proto = read_log(logs[0]), read_log(logs[1])
+    assert set(as_json.encodings.values()) == {"json"}
+    assert as_proto.encodings == {TOPIC_STATE: "protobuf", TOPIC_CONTROLS: "protobuf",
+                                  TOPIC_TF: "protobuf", TOPIC_LAP: "json"}
+    assert as_proto.metadata == as_json.metadata and as_proto.attachments == as_json.attachments
+    assert as_json.topics.keys() == as_proto.topics.keys()
+    for topic, columns in as_json.topics.items():
+        theirs = as_proto.topics[topic]
+        assert sorted(columns) == sorted(theirs), topic
+        for name, column in columns.items():
+            other = theirs[name]
+            assert (column.dtype, column.shape) == (other.dtype, other.shape), (topic, name)
+            if column.dtype.kind == "f":
+                np.testing.assert_array_equal(column, other, err_msg=f"{topic} {name}")
+            else:
+                assert column.tolist() == other.tolist(), (topic, name)
+    assert np.isnan(as_proto.topics[TOPIC_STATE]["x"][5])
+    assert as_proto.messages(TOPIC_TF)[7] == as_json.messages(TOPIC_TF)[7]
+    assert as_proto.raw_json.keys() == {TOPIC_LAP}
+    # a fifth of the state's bytes in the file's chunks would be the issue's aim; these random
+    # doubles are the worst case (nothing to compress), and still smaller than JSON
+    assert logs[1].stat().st_size < logs[0].stat().st_size
+
+
+def test_the_column_reader_decodes_protobuf_as_read_log_does(logs) -> None:
+    wanted = {TOPIC_STATE: ["t", "x", "speed", "wheels_off", "lap"],
+              TOPIC_CONTROLS: ["throttle", "brake"]}
+    fast, slow = read_numeric(logs[1], wanted), read_numeric(logs[0], wanted)
+    for topic, fields in wanted.items():
+        for name in [*fields, "log_time_ns"]:
+            np.testing.assert_array_equal(fast[topic][name], slow[topic][name])
+    with pytest.raises(LogFileError, match="messages lack field 'nope'"):
+        read_numeric(logs[1], {TOPIC_STATE: ["t", "nope"]})
+
+
+def test_a_protobuf_aware_reader_decodes_every_channel_with_the_published_schemas(logs) -> None:
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(logs[1], "rb") as file:
+        reader = make_reader(file, decoder_factories=[DecoderFactory()])
+        seen: dict[str, int] = {}
+        for schema, channel, message, decoded in reader.iter_decoded_messages(
+                topics=[TOPIC_STATE, TOPIC_CONTROLS, TOPIC_TF]):
+            assert schema.encoding == "protobuf" and channel.message_encoding == "protobuf"
+            seen[channel.topic] = seen.get(channel.topic, 0) + 1
+            if channel.topic == TOPIC_TF:
+                published = FrameTransform.FromString(message.data)
+                assert (published.parent_frame_id, published.child_frame_id) == ("world", "car")
+                assert published.timestamp.ToNanoseconds() == message.log_time
+                assert decoded.translation.y == published.translation.y
+            elif channel.topic == TOPIC_STATE:
+                assert len(decoded.wheel_load) == 4
+    assert seen == {TOPIC_STATE: N, TOPIC_CONTROLS: N, TOPIC_TF: N}
+
+
+def _hand_written(path: Path, encoding: str, schema_encoding: str, data: bytes,
+                  messages: list[bytes]) -> None:
+    with open(path, "wb") as file:
+        writer = Writer(file)
+        writer.start()
+        schema = writer.register_schema(SCHEMA_STATE, schema_encoding, data)
+        channel = writer.register_channel(TOPIC_STATE, encoding, schema)
+        for k, message in enumerate(messages):
+            writer.add_message(channel, log_time=k, data=message, publish_time=k)
+        writer.finish()
+
+
+@pytest.mark.parametrize("reader", [read_log, lambda p: read_numeric(p, {TOPIC_STATE: ["t"]})],
+                         ids=["read_log", "read_numeric"])
+def test_a_bad_message_or_encoding_is_one_line_naming_file_topic_and_message(tmp_path,
+                                                                             reader) -> None:
+    good = proto.encode_rows(SCHEMA_STATE, {"t": np.array([0.0, 0.02]),
+                                            "wheel_load": np.ones((2, 4))}, 2)
+    cut = tmp_path / "cut.mcap"
+    _hand_written(cut, "protobuf", "protobuf", proto.schema_data(SCHEMA_STATE),
+                  [good[0], good[1][:-3]])
+    with pytest.raises(LogFileError) as error:
+        reader(cut)
+    assert str(error.value).startswith(f"{cut}: topic {TOPIC_STATE}: message 1 does not parse")
+    assert "\n" not in str(error.value)
+    other = tmp_path / "cbor.mcap"
+    _hand_written(other, "cbor", "", b"", [b"\xa0"])
+    with pytest.raises(LogFileError, match="message encoding 'cbor' is not json or protobuf"):
+        reader(other)
+    unschemed = tmp_path / "unschemed.mcap"
+    _hand_written(unschemed, "protobuf", "jsonschema", b"{}", good)
+    with pytest.raises(LogFileError, match="needs a protobuf schema"):
+        reader(unschemed)
+
+
+def test_a_field_the_message_lacks_is_refused_before_anything_is_written(tmp_path) -> None:
+    path = tmp_path / "x.mcap"
+    with pytest.raises(ValueError, match="trackcoach.Controls has no field 'clutch'"):
+        with LogWriter(path, METADATA, encoding="protobuf") as log:
+            log.write_many(TOPIC_CONTROLS, np.array([0]), {
+                "t": np.array([0.0]), "steer": np.array([0.0]), "throttle": np.array([0.0]),
+                "brake": np.array([0.0]), "gear": np.array([1]), "clutch": np.array([0.0])})
+    assert not path.exists()
+    with pytest.raises(ValueError, match="log encoding 'cbor'"):
+        LogWriter(path, METADATA, encoding="cbor")
