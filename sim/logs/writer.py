@@ -232,7 +232,7 @@ class LogWriter:
         channel_id = self._channels.get(topic)
         if channel_id is None:
             name = TOPICS[topic]
-            if self._is_protobuf(topic):
+            if self.is_protobuf(topic):
                 schema_id = self._writer.register_schema(
                     name=name, encoding="protobuf", data=proto.schema_data(name))
                 encoding = "protobuf"
@@ -246,8 +246,21 @@ class LogWriter:
             self._sequence[topic] = 0
         return channel_id
 
-    def _is_protobuf(self, topic: str) -> bool:
+    def is_protobuf(self, topic: str) -> bool:
+        """Whether this log writes ``topic``'s messages as protobuf."""
         return self._encoding == "protobuf" and TOPICS[topic] in proto.PROTOBUF_SCHEMAS
+
+    def write_encoded(self, topic: str, t_ns: int, data: bytes) -> None:
+        """Writes one message already encoded as this log encodes ``topic`` (JSON, or protobuf
+        where ``is_protobuf``), as the bytes given: a converted log keeps the messages of a
+        topic whose encoding it keeps byte for byte."""
+        self._check_open(topic)
+        t = check_time_ns(t_ns)
+        channel_id = self._channel(topic)
+        sequence = self._sequence[topic]
+        self._writer.add_message(channel_id=channel_id, log_time=t, data=bytes(data),
+                                 publish_time=t, sequence=sequence & 0xFFFFFFFF)
+        self._sequence[topic] = sequence + 1
 
     def _check_open(self, topic: str) -> None:
         if self._closed:
@@ -271,7 +284,7 @@ class LogWriter:
                             f"{type(message).__name__}")
         self._check_fields(topic, message)
         t = check_time_ns(t_ns)
-        if self._is_protobuf(topic):
+        if self.is_protobuf(topic):
             columns = _flatten(message, "", {})
             data = proto.encode_rows(TOPICS[topic], {k: np.asarray([v]) for k, v in
                                                      columns.items()}, 1)[0]
@@ -322,7 +335,7 @@ class LogWriter:
         channel_id = self._channel(topic)
         sequence = self._sequence[topic]
         add = self._writer.add_message
-        if self._is_protobuf(topic):
+        if self.is_protobuf(topic):
             for t, data in zip(times.tolist(), proto.encode_rows(TOPICS[topic], arrays, n)):
                 add(channel_id=channel_id, log_time=t, data=data, publish_time=t,
                     sequence=sequence & 0xFFFFFFFF)

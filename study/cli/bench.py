@@ -27,6 +27,8 @@ BENCHES = {
                   "seed": "the students' population seed"}),
     "view": ("bench_view", "time for the viewer to open a log (budget 3 s for a 12-lap session)",
              ["repeats"], {"repeats": "openings to time"}),
+    "logs": ("bench_logs", "a log's bytes a lap and read time, JSON against protobuf",
+             [], {}),
     "study": ("bench_study", "the default study end to end (budget 10 minutes)",
               [("--config", "study"), "workers", ("--out", "directory")],
               {"study": "study file or bundled study", "workers": "worker processes",
@@ -42,11 +44,11 @@ def configure(name: str, parser: argparse.ArgumentParser) -> None:
     for what, (function, help_line, options, helps) in BENCHES.items():
         p = sub.add_parser(what, help=help_line, description=help_line[0].upper() +
                            help_line[1:] + ".")
-        if what == "view":
+        if what in ("view", "logs"):
             p.add_argument("log", help="the MCAP log to open (a study's subject log has 12 laps)")
         fn = getattr(bench, function)
         dests = add_options(p, fn, options, help=helps)
-        if what == "view":
+        if what in ("view", "logs"):
             dests = ["log", *dests]
         p.set_defaults(func=lambda args, fn=fn, dests=dests: _run(fn, dests, args))
 

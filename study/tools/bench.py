@@ -381,3 +381,55 @@ def bench_view(log: str, repeats: int = 3) -> str:
         f"worst      {worst:.2f} s (budget {BUDGET_VIEW_OPEN_S:.0f} s for a 12-lap session); "
         f"{'within budget' if worst <= BUDGET_VIEW_OPEN_S else 'OVER BUDGET'}",
     ])
+
+
+def bench_logs(log: str) -> str:
+    """A session log in both encodings, in one run: bytes per lap, and seconds to read its
+    states and controls into arrays (``read_log``, and the column reader for the viewer's
+    fields), JSON against protobuf. The log is converted to the other encoding in a temporary
+    folder (``sim.logs.convert``)."""
+    import tempfile
+
+    from sim.logs.columns import read_numeric
+    from sim.logs.convert import convert_log
+    from sim.logs.reader import read_log
+    from sim.logs.schema import TOPIC_CONTROLS, TOPIC_LAP, TOPIC_STATE
+    from study.review.replay import CONTROL_FIELDS, STATE_FIELDS
+
+    path = Path(log)
+    laps = len(read_log(path, topics=[TOPIC_LAP]).topics.get(TOPIC_LAP, {}).get("lap", []))
+    high_rate = [TOPIC_STATE, TOPIC_CONTROLS]
+    wanted = {TOPIC_STATE: STATE_FIELDS, TOPIC_CONTROLS: CONTROL_FIELDS}
+    with tempfile.TemporaryDirectory() as tmp:
+        source_encoding = read_log(path, topics=[TOPIC_CONTROLS]).encodings.get(TOPIC_CONTROLS)
+        other = Path(tmp) / "other.mcap"
+        start = time.perf_counter()
+        convert_log(path, other, "json" if source_encoding == "protobuf" else "protobuf")
+        convert_s = time.perf_counter() - start
+        files = {source_encoding: path, "protobuf" if source_encoding != "protobuf" else
+                 "json": other}
+        rows, results = [], {}
+        for encoding in ("json", "protobuf"):
+            file = files[encoding]
+            start = time.perf_counter()
+            full = read_log(file, topics=high_rate)
+            read_s = time.perf_counter() - start
+            start = time.perf_counter()
+            read_numeric(file, wanted)
+            columns_s = time.perf_counter() - start
+            size = file.stat().st_size
+            results[encoding] = (size, read_s, columns_s)
+            states = len(full.topics[TOPIC_STATE]["t"])
+            rows.append(f"{encoding:10s} {size / max(laps, 1) / 1e6:6.2f} MB a lap "
+                        f"({size / 1e6:.1f} MB); read_log of its {states} states and controls "
+                        f"{read_s:6.2f} s; the column reader (the viewer's fields) "
+                        f"{columns_s:5.2f} s")
+    (js, js_read, js_cols), (pb, pb_read, pb_cols) = results["json"], results["protobuf"]
+    return "\n".join([
+        machine(),
+        f"log        {path} ({laps} laps; converted to the other encoding in {convert_s:.1f} s)",
+        *rows,
+        f"share      protobuf {pb / js:.2f} of JSON's bytes (aim 0.20); read_log "
+        f"{pb_read / js_read:.3f} of JSON's time (aim 0.10); the column reader "
+        f"{pb_cols / js_cols:.2f} of JSON's",
+    ])

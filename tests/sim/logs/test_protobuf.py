@@ -157,3 +157,57 @@ def test_a_field_the_message_lacks_is_refused_before_anything_is_written(tmp_pat
     assert not path.exists()
     with pytest.raises(ValueError, match="log encoding 'cbor'"):
         LogWriter(path, METADATA, encoding="cbor")
+
+
+def _same_columns(a, b) -> None:
+    assert a.topics.keys() == b.topics.keys()
+    for topic, columns in a.topics.items():
+        assert sorted(columns) == sorted(b.topics[topic]), topic
+        for name, column in columns.items():
+            other = b.topics[topic][name]
+            assert (column.dtype, column.shape) == (other.dtype, other.shape), (topic, name)
+            if column.dtype.kind == "f":
+                np.testing.assert_array_equal(column, other, err_msg=f"{topic} {name}")
+            else:
+                assert column.tolist() == other.tolist(), (topic, name)
+
+
+def test_log_convert_rewrites_an_old_log_losslessly_and_back(logs, tmp_path, capsys) -> None:
+    from study.cli import main
+
+    new = tmp_path / "new.mcap"
+    assert main(["log", "convert", str(logs[0]), str(new)]) == 0
+    said = capsys.readouterr().out
+    assert f"{TOPIC_STATE:20s} {N:7d} messages  protobuf" in said and "written" in said
+    old, converted = read_log(logs[0]), read_log(new)
+    assert converted.encodings[TOPIC_STATE] == "protobuf"
+    assert (converted.metadata, converted.attachments) == (old.metadata, old.attachments)
+    _same_columns(old, converted)
+    assert converted.raw[TOPIC_LAP] == old.raw[TOPIC_LAP]  # a JSON topic: byte for byte
+    back = tmp_path / "back.mcap"
+    assert main(["log", "convert", str(new), str(back), "--encoding", "json"]) == 0
+    _same_columns(old, read_log(back))
+    assert read_log(back).encodings[TOPIC_STATE] == "json"
+
+
+def test_a_conversion_that_fails_leaves_nothing_and_an_existing_file_is_kept(logs, tmp_path,
+                                                                             capsys) -> None:
+    from study.cli import main
+
+    odd = tmp_path / "odd.mcap"  # a JSON log with a state field the protobuf message lacks
+    t_ns, state = state_columns(20)
+    with LogWriter(odd, METADATA) as log:
+        log.write_many(TOPIC_STATE, t_ns, state)
+    new = tmp_path / "new.mcap"
+    assert main(["log", "convert", str(odd), str(new)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{odd}: topic {TOPIC_STATE}:" in err and "wheel_load_n" in err
+    assert list(tmp_path.iterdir()) == [odd]
+    kept = tmp_path / "kept.mcap"
+    kept.write_bytes(b"mine")
+    assert main(["log", "convert", str(logs[0]), str(kept)]) == 2
+    assert "exists" in capsys.readouterr().err and kept.read_bytes() == b"mine"
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(logs[0].read_bytes()[:-100])
+    assert main(["log", "convert", str(cut), str(new)]) == 2
+    assert "not a finished log" in capsys.readouterr().err and not new.exists()
