@@ -69,6 +69,9 @@ ExpertDriver(load_track("thunderhill_west"),
 """
 
 
+_BUILDS = pytest.StashKey[list]()  # the build processes pytest_sessionstart started
+
+
 def _session_cache(config) -> Path | None:
     """The run's cache of compiled solvers (``compiled_cache``), None where pytest's cache is
     off (each worker then has a temporary one of its own)."""
@@ -104,8 +107,6 @@ def pytest_sessionfinish(session) -> None:
             build.kill()
         build.wait()
 
-
-_BUILDS = pytest.StashKey[list]()
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -54,11 +54,7 @@ def read_numeric(path: str | Path, wanted: Mapping[str, Sequence[str]]
         fields = list(wanted[topic])
         if isinstance(payload, list):  # protobuf: read_log's decoding, the wanted fields kept
             columns = decode_topic(path, topic, "protobuf", schema, payload)
-            missing = [name for name in fields if name not in columns]
-            if missing:
-                raise LogFileError(path, f"topic {topic}: messages lack field {missing[0]!r}")
-            out[topic] = {name: np.asarray(columns[name], dtype=np.float64) for name in fields}
-            out[topic][LOG_TIME_COLUMN] = times
+            out[topic] = _wanted(path, topic, columns, fields, times)
             continue
         struct_type = msgspec.defstruct("Row", [(name, float | None) for name in fields])
         try:
@@ -82,13 +78,19 @@ def _via_read_log(path: Path, wanted: Mapping[str, Sequence[str]]
     out = {}
     for topic, fields in wanted.items():
         columns = log.topics.get(topic)
-        if columns is None:
-            continue
-        missing = [name for name in fields if name not in columns]
-        if missing:
-            raise LogFileError(path, f"topic {topic}: messages lack field {missing[0]!r}")
-        out[topic] = {name: np.asarray(columns[name], dtype=np.float64) for name in fields}
-        out[topic][LOG_TIME_COLUMN] = columns[LOG_TIME_COLUMN]
+        if columns is not None:
+            out[topic] = _wanted(path, topic, columns, fields, columns[LOG_TIME_COLUMN])
+    return out
+
+
+def _wanted(path: Path, topic: str, columns: Mapping[str, np.ndarray], fields: Sequence[str],
+            times: np.ndarray) -> dict[str, np.ndarray]:
+    """The wanted fields of a topic's decoded columns as float64, and its log times."""
+    missing = [name for name in fields if name not in columns]
+    if missing:
+        raise LogFileError(path, f"topic {topic}: messages lack field {missing[0]!r}")
+    out = {name: np.asarray(columns[name], dtype=np.float64) for name in fields}
+    out[LOG_TIME_COLUMN] = times
     return out
 
 

@@ -29,8 +29,7 @@ FILE_NAME = "trackcoach/logs.proto"
 PACKAGE = "trackcoach"
 
 _FIELD = descriptor_pb2.FieldDescriptorProto
-_TYPES = {"double": _FIELD.TYPE_DOUBLE, "int64": _FIELD.TYPE_INT64, "int32": _FIELD.TYPE_INT32,
-          "bool": _FIELD.TYPE_BOOL}
+_TYPES = {"double": _FIELD.TYPE_DOUBLE, "int64": _FIELD.TYPE_INT64, "bool": _FIELD.TYPE_BOOL}
 
 # schema name -> (field, protobuf type, values per message: 1, or a fixed count as a repeated
 # field); the units and meanings are those of sim.logs.schema's JSON schemas

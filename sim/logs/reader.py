@@ -337,17 +337,19 @@ def _field_kinds(schema: Schema | None) -> dict[str, str]:
     return kinds
 
 
-def _flatten(message: Mapping[str, Any], prefix: str, out: dict[str, Any]) -> dict[str, Any]:
+def flatten(message: Mapping[str, Any], prefix: str, out: dict[str, Any]) -> dict[str, Any]:
+    """A nested message's leaves in ``out`` under dotted names (lists and empty objects are
+    leaves)."""
     for key, value in message.items():
         if isinstance(value, dict) and value:
-            _flatten(value, f"{prefix}{key}.", out)
+            flatten(value, f"{prefix}{key}.", out)
         else:
             out[prefix + key] = value
     return out
 
 
 def _columns(messages: list[Any], kinds: Mapping[str, str]) -> dict[str, np.ndarray]:
-    rows = [_flatten(m, "", {}) if isinstance(m, dict) else {"value": m} for m in messages]
+    rows = [flatten(m, "", {}) if isinstance(m, dict) else {"value": m} for m in messages]
     names: dict[str, None] = {}
     for row in rows:
         names.update(dict.fromkeys(row))

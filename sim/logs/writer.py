@@ -33,6 +33,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from sim.logs import proto
+from sim.logs.reader import flatten
 from sim.logs.schema import (LOG_TIME_COLUMN, METADATA_NAME, REQUIRED_FIELDS,
                              REQUIRED_METADATA_KEYS, SCHEMAS, TOPICS)
 
@@ -94,16 +95,6 @@ def _encode(message: Mapping[str, Any]) -> bytes:
     except TypeError:
         # numpy values: convert, then encode again
         return _ENCODER.encode(_jsonable(message))
-
-
-def _flatten(message: Mapping[str, Any], prefix: str, out: dict[str, Any]) -> dict[str, Any]:
-    """A nested message's leaves under dotted names (lists are leaves)."""
-    for key, value in message.items():
-        if isinstance(value, Mapping):
-            _flatten(value, f"{prefix}{key}.", out)
-        else:
-            out[prefix + key] = value
-    return out
 
 
 def check_time_ns(t_ns: Any) -> int:
@@ -285,7 +276,7 @@ class LogWriter:
         self._check_fields(topic, message)
         t = check_time_ns(t_ns)
         if self.is_protobuf(topic):
-            columns = _flatten(message, "", {})
+            columns = flatten(message, "", {})
             data = proto.encode_rows(TOPICS[topic], {k: np.asarray([v]) for k, v in
                                                      columns.items()}, 1)[0]
         else:

@@ -397,17 +397,18 @@ def bench_logs(log: str) -> str:
     from study.review.replay import CONTROL_FIELDS, STATE_FIELDS
 
     path = Path(log)
-    laps = len(read_log(path, topics=[TOPIC_LAP]).topics.get(TOPIC_LAP, {}).get("lap", []))
+    head = read_log(path, topics=[TOPIC_LAP, TOPIC_CONTROLS])
+    laps = len(head.topics.get(TOPIC_LAP, {}).get("lap", []))
+    mine = head.encodings.get(TOPIC_CONTROLS, "json")
+    theirs = "json" if mine == "protobuf" else "protobuf"
     high_rate = [TOPIC_STATE, TOPIC_CONTROLS]
     wanted = {TOPIC_STATE: STATE_FIELDS, TOPIC_CONTROLS: CONTROL_FIELDS}
     with tempfile.TemporaryDirectory() as tmp:
-        source_encoding = read_log(path, topics=[TOPIC_CONTROLS]).encodings.get(TOPIC_CONTROLS)
         other = Path(tmp) / "other.mcap"
         start = time.perf_counter()
-        convert_log(path, other, "json" if source_encoding == "protobuf" else "protobuf")
+        convert_log(path, other, theirs)
         convert_s = time.perf_counter() - start
-        files = {source_encoding: path, "protobuf" if source_encoding != "protobuf" else
-                 "json": other}
+        files = {mine: path, theirs: other}
         rows, results = [], {}
         for encoding in ("json", "protobuf"):
             file = files[encoding]
