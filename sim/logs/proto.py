@@ -29,7 +29,8 @@ FILE_NAME = "trackcoach/logs.proto"
 PACKAGE = "trackcoach"
 
 _FIELD = descriptor_pb2.FieldDescriptorProto
-_TYPES = {"double": _FIELD.TYPE_DOUBLE, "int64": _FIELD.TYPE_INT64, "bool": _FIELD.TYPE_BOOL}
+_TYPES = {"double": _FIELD.TYPE_DOUBLE, "sfixed64": _FIELD.TYPE_SFIXED64,
+          "bool": _FIELD.TYPE_BOOL}
 
 # schema name -> (field, protobuf type, values per message: 1, or a fixed count as a repeated
 # field); the units and meanings are those of sim.logs.schema's JSON schemas
@@ -39,28 +40,40 @@ MESSAGE_FIELDS: dict[str, tuple[tuple[str, str, int], ...]] = {
         ("roll", "double", 1), ("pitch", "double", 1), ("yaw", "double", 1),
         ("vx", "double", 1), ("vy", "double", 1), ("yaw_rate", "double", 1),
         ("speed", "double", 1), ("ax", "double", 1), ("ay", "double", 1),
-        ("s", "double", 1), ("n", "double", 1), ("lap", "int64", 1),
-        ("wheels_off", "int64", 1),
+        ("s", "double", 1), ("n", "double", 1), ("lap", "sfixed64", 1),
+        ("wheels_off", "sfixed64", 1),
         # beside the required fields: the gearbox and engine, the odometer, whether the
         # simulation is valid, and per tyre (FL, FR, RL, RR) its load (N), slip ratio and slip
         # angle (rad)
-        ("gear", "int64", 1), ("engine_rpm", "double", 1), ("distance", "double", 1),
+        ("gear", "sfixed64", 1), ("engine_rpm", "double", 1), ("distance", "double", 1),
         ("valid", "bool", 1), ("wheel_load", "double", 4), ("kappa", "double", 4),
         ("alpha", "double", 4)),
     SCHEMA_CONTROLS: (
         ("t", "double", 1), ("steer", "double", 1), ("throttle", "double", 1),
-        ("brake", "double", 1), ("gear", "int64", 1)),
+        ("brake", "double", 1), ("gear", "sfixed64", 1)),
 }
 
 
 def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
-    """The project's messages as one proto3 file."""
+    """The project's messages as one proto3 file.
+
+    Every single field has explicit presence (proto3 ``optional``) and every integer a fixed
+    width (``sfixed64``): a message written with all its fields then has the same bytes in the
+    same places whatever its values (a zero is written, not left out; a lap number takes eight
+    bytes whether it is 3 or 300), so ``decode_columns`` reads a topic's messages as arrays.
+    """
     proto = descriptor_pb2.FileDescriptorProto(name=FILE_NAME, package=PACKAGE, syntax="proto3")
     for full_name, fields in MESSAGE_FIELDS.items():
         message = proto.message_type.add(name=full_name.split(".", 1)[1])
         for number, (name, kind, count) in enumerate(fields, start=1):
+            if count > 1:  # packed, as proto3 packs repeated numbers
+                message.field.add(name=name, number=number, type=_TYPES[kind],
+                                  label=_FIELD.LABEL_REPEATED)
+                continue
+            message.oneof_decl.add(name=f"_{name}")
             message.field.add(name=name, number=number, type=_TYPES[kind],
-                              label=_FIELD.LABEL_REPEATED if count > 1 else _FIELD.LABEL_OPTIONAL)
+                              label=_FIELD.LABEL_OPTIONAL, proto3_optional=True,
+                              oneof_index=len(message.oneof_decl) - 1)
     return proto
 
 
@@ -164,6 +177,9 @@ def encode_rows(schema_name: str, columns: Mapping[str, np.ndarray], n: int) -> 
     unknown = [name for name in columns if name not in paths]
     if unknown:
         raise ValueError(f"{schema_name} has no field {unknown[0]!r}")
+    fixed = _encode_fixed(cls, columns, n)
+    if fixed is not None:
+        return fixed
     parts = [paths[name].split(".") for name in columns]
     values = [np.asarray(column).tolist() for column in columns.values()]
     out = []
@@ -181,24 +197,97 @@ def encode_rows(schema_name: str, columns: Mapping[str, np.ndarray], n: int) -> 
     return out
 
 
-def decode_columns(cls: type, data: Sequence[bytes]) -> dict[str, np.ndarray]:
-    """The messages' fields as columns, nested messages flattened with dots: doubles float64,
-    integers int64, booleans bool, strings objects, a repeated number field 2-D (one row a
-    message; objects where the rows' lengths differ).
+def _encode_fixed(cls: type, columns: Mapping[str, np.ndarray], n: int) -> list[bytes] | None:
+    """``encode_rows``'s messages built as arrays, where every column given is a top-level field
+    of a fixed width (a double, a fixed-width integer, a boolean, or a packed repeated double of
+    the same count in every row) and its values go into it unchanged; None otherwise, for the
+    message-by-message path. The bytes are those protobuf's serialiser writes: fields in number
+    order, each its tag and its value (a packed field's tag, length and values)."""
+    by_name = {field.name: field for field in cls.DESCRIPTOR.fields}
+    parts: list[tuple[int, np.ndarray]] = []  # (field number, [n, bytes] of tag and value)
+    for name, column in columns.items():
+        field = by_name.get(name)
+        array = np.asarray(column)
+        if field is None or len(array) != n:
+            return None
+        if field.type == _F.TYPE_BOOL and not _is_repeated(field) and array.dtype == np.bool_:
+            tag, values = _tag(field.number, _VARINT), array.astype(np.uint8)[:, None]
+        elif field.type in _FIXED:
+            wire, dtype = _FIXED[field.type]
+            floating = np.dtype(dtype).kind == "f"
+            if array.dtype.kind not in ("fiu" if floating else "i") or (
+                    np.dtype(dtype).itemsize < array.dtype.itemsize and not floating):
+                return None  # a value its field may not hold as it is: the parser's checks
+            values = np.ascontiguousarray(array.astype(dtype)).view(np.uint8)
+            if _is_repeated(field):
+                if array.ndim != 2 or not array.shape[1]:
+                    return None
+                length = array.shape[1] * np.dtype(dtype).itemsize
+                tag = _tag(field.number, _LEN) + _varint_bytes(length)
+            elif array.ndim == 1:
+                tag = _tag(field.number, wire)
+            else:
+                return None
+            values = values.reshape(n, -1)
+        else:
+            return None
+        head = np.broadcast_to(np.frombuffer(tag, dtype=np.uint8), (n, len(tag)))
+        parts.append((field.number, np.hstack([head, values])))
+    if not parts:
+        return None
+    rows = np.hstack([part for _, part in sorted(parts, key=lambda item: item[0])])
+    size = rows.shape[1]
+    data = rows.tobytes()
+    return [data[k:k + size] for k in range(0, n * size, size)]
+
+
+def _tag(number: int, wire: int) -> bytes:
+    return _varint_bytes(number << 3 | wire)
+
+
+def _varint_bytes(value: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte = value & 0x7F
+        value >>= 7
+        if value:
+            out.append(byte | 0x80)
+        else:
+            out.append(byte)
+            return bytes(out)
+
+
+def decode_columns(cls: type, buffer: bytes, starts: np.ndarray, ends: np.ndarray
+                   ) -> dict[str, np.ndarray]:
+    """The messages ``buffer[starts[i]:ends[i]]`` as columns, nested messages flattened with
+    dots: doubles float64, integers int64, booleans bool, strings objects, a repeated number
+    field 2-D (one row a message; objects where the rows' lengths differ).
+
+    A field that no message holds is left out, as a JSON log leaves out a field never written,
+    where protobuf can tell: one with explicit presence (the project's own single fields), or a
+    repeated one; a field without presence (Foxglove's numbers and strings) is its default.
+
+    Messages that all share one layout (``_Layout``: this module's own always do) are read as
+    arrays straight from the buffer; any others are parsed one by one by protobuf's own parser,
+    which gives the same columns.
 
     Raises:
       DecodeError: a message that does not parse; its ``index`` attribute is its place.
     """
+    layout = _Layout.of(cls, buffer, starts, ends)
+    if layout is not None:
+        return layout.columns(buffer, starts)
     messages = []
     parse = cls.FromString
-    for index, item in enumerate(data):
+    for index, (a, b) in enumerate(zip(starts.tolist(), ends.tolist())):
         try:
-            messages.append(parse(item))
+            messages.append(parse(buffer[a:b]))
         except DecodeError as error:
             error.index = index
             raise
     columns: dict[str, np.ndarray] = {}
-    leaves = _leaves(cls.DESCRIPTOR)
+    leaves = [(name, path, field) for name, path, field in _leaves(cls.DESCRIPTOR)
+              if not _never_written(field, path, messages)]
     scalar = [(name, path, field) for name, path, field in leaves if not _is_repeated(field)]
     if scalar:
         get = attrgetter(*(path for _, path, _ in scalar))
@@ -213,6 +302,158 @@ def decode_columns(cls: type, data: Sequence[bytes]) -> dict[str, np.ndarray]:
             columns[name] = _repeated_array([list(get(m)) for m in messages], field)
     order = [name for name, _, _ in leaves]
     return {name: columns[name] for name in order}
+
+
+def _never_written(field: FieldDescriptor, path: str, messages: Sequence) -> bool:
+    """Whether no message holds the top-level field ``path`` (a field with presence or a
+    repeated one; a nested field or one without presence never counts as not written)."""
+    if "." in path:
+        return False
+    if _is_repeated(field):
+        return not any(len(getattr(m, path)) for m in messages)
+    if field.has_presence:
+        return not any(m.HasField(path) for m in messages)
+    return False
+
+
+_VARINT, _I64, _LEN, _I32 = 0, 1, 2, 5  # the wire types read here
+_F = FieldDescriptor
+# fixed-width field types: (wire type, numpy dtype of their little-endian bytes)
+_FIXED = {_F.TYPE_DOUBLE: (_I64, "<f8"), _F.TYPE_FIXED64: (_I64, "<u8"),
+          _F.TYPE_SFIXED64: (_I64, "<i8"), _F.TYPE_FLOAT: (_I32, "<f4"),
+          _F.TYPE_FIXED32: (_I32, "<u4"), _F.TYPE_SFIXED32: (_I32, "<i4")}
+_VARINTS = (_F.TYPE_INT64, _F.TYPE_UINT64, _F.TYPE_INT32, _F.TYPE_UINT32, _F.TYPE_SINT64,
+            _F.TYPE_SINT32, _F.TYPE_BOOL, _F.TYPE_ENUM)
+
+
+def _varint(data: bytes, pos: int) -> tuple[int, int]:
+    """The varint at ``pos`` and the position after it."""
+    value = shift = 0
+    while True:
+        if pos >= len(data) or shift > 63:
+            raise ValueError("a varint runs past its message")
+        byte = data[pos]
+        value |= (byte & 0x7F) << shift
+        pos += 1
+        shift += 7
+        if byte < 0x80:
+            return value, pos
+
+
+class _Layout:
+    """Where each field's value lies in every one of a topic's messages, when they all share
+    the first message's layout.
+
+    A message of only number fields that each appear once, single ones and packed repeated ones
+    of a fixed width, lays out by the wire format as: tag, value, tag, value, ... The layout of
+    the first message (the tags' places, the varints' lengths, the packed fields' lengths)
+    holds for every message of the same length whose tag and length bytes are the first's and
+    whose varints end where the first's do: each field then starts where the first's did, by
+    induction over its fields. That is checked for all messages at once (numpy over the
+    buffer); a topic that fails it, or whose message type has strings or nested messages, is
+    left to protobuf's parser.
+    """
+
+    def __init__(self, descriptor: Descriptor, fields: list[tuple[FieldDescriptor, int, int]]
+                 ) -> None:
+        self.fields = fields  # (field, offset of its value, bytes of its value)
+        present = {field.number for field, _, _ in fields}
+        # the fields no message has: left out where protobuf can tell they were never written,
+        # else their defaults (as decode_columns's parser path gives them)
+        self.absent = [field for field in descriptor.fields if field.number not in present
+                       and not _is_repeated(field) and not field.has_presence]
+        kept = present | {field.number for field in self.absent}
+        self.order = [field.name for field in descriptor.fields if field.number in kept]
+
+    @classmethod
+    def of(cls, message_class: type, buffer: bytes, starts: np.ndarray, ends: np.ndarray
+           ) -> _Layout | None:
+        descriptor = message_class.DESCRIPTOR
+        by_number = {field.number: field for field in descriptor.fields}
+        if not len(starts) or any(field.type not in _FIXED and field.type not in _VARINTS
+                                  for field in by_number.values()):
+            return None
+        lengths = ends - starts
+        size = int(lengths[0])
+        if np.any(lengths != size):
+            return None
+        first = buffer[int(starts[0]):int(starts[0]) + size]
+        exact: list[int] = []  # offsets whose byte every message must share with the first
+        stops: list[int] = []  # varint bytes: whether each continues must match the first
+        fields: list[tuple[FieldDescriptor, int, int]] = []
+        pos = 0
+        try:
+            while pos < size:
+                tag_start = pos
+                key, pos = _varint(first, pos)
+                exact += range(tag_start, pos)
+                field = by_number.get(key >> 3)
+                wire = key & 7
+                if field is None or any(f.number == field.number for f, _, _ in fields):
+                    return None  # an unknown field, or one written twice
+                repeated = _is_repeated(field)
+                if field.type in _FIXED and not repeated and wire == _FIXED[field.type][0]:
+                    width = 8 if wire == _I64 else 4
+                elif field.type in _VARINTS and not repeated and wire == _VARINT:
+                    end = _varint(first, pos)[1]
+                    stops += range(pos, end)
+                    width = end - pos
+                elif field.type in _FIXED and repeated and wire == _LEN:
+                    length_start = pos
+                    width, pos = _varint(first, pos)
+                    exact += range(length_start, pos)
+                    if width % (8 if _FIXED[field.type][0] == _I64 else 4):
+                        return None
+                else:
+                    return None  # a varint packed, a repeated field unpacked, a wrong wire type
+                fields.append((field, pos, width))
+                pos += width
+        except ValueError:
+            return None
+        if pos != size:
+            return None
+        view = np.frombuffer(buffer, dtype=np.uint8)
+        if exact:
+            offsets = np.array(exact, dtype=np.int64)
+            if np.any(view[starts[:, None] + offsets] != np.frombuffer(first, np.uint8)[offsets]):
+                return None
+        if stops:
+            offsets = np.array(stops, dtype=np.int64)
+            mine = np.frombuffer(first, np.uint8)[offsets] >= 0x80
+            if np.any((view[starts[:, None] + offsets] >= 0x80) != mine):
+                return None
+        return cls(descriptor, fields)
+
+    def columns(self, buffer: bytes, starts: np.ndarray) -> dict[str, np.ndarray]:
+        """The fields as ``decode_columns`` gives them, in the message's field order."""
+        view = np.frombuffer(buffer, dtype=np.uint8)
+        n = len(starts)
+        out: dict[str, np.ndarray] = {}
+        for field, offset, width in self.fields:
+            raw = view[starts[:, None] + np.arange(offset, offset + width)]
+            if field.type in _FIXED:
+                values = raw.view(_FIXED[field.type][1])  # rows of this field's values
+                values = values.astype(_dtype(field))
+                out[field.name] = values if _is_repeated(field) else values[:, 0]
+            else:
+                out[field.name] = _varint_column(raw, field)
+        for field in self.absent:
+            out[field.name] = np.full(n, field.default_value, dtype=_dtype(field))
+        return {name: out[name] for name in self.order}
+
+
+def _varint_column(raw: np.ndarray, field: FieldDescriptor) -> np.ndarray:
+    """Varints of one length, a row of bytes each, as the field's values."""
+    value = np.zeros(len(raw), dtype=np.uint64)
+    for k in range(raw.shape[1]):
+        value |= (raw[:, k] & 0x7F).astype(np.uint64) << np.uint64(7 * k)
+    if field.type == _F.TYPE_BOOL:
+        return value != 0
+    if field.type in (_F.TYPE_SINT64, _F.TYPE_SINT32):  # zigzag
+        return (value >> np.uint64(1)).astype(np.int64) ^ -(value & np.uint64(1)).astype(np.int64)
+    if field.type in (_F.TYPE_INT32, _F.TYPE_ENUM):  # a negative one is sign-extended to 64 bits
+        return value.view(np.int64).astype(np.int32).astype(np.int64)
+    return value.view(np.int64)
 
 
 def _dtype(field: FieldDescriptor):

@@ -1,21 +1,25 @@
 """MCAP run logs read back into numpy columns; a cut or unfinished log up to its last complete chunk.
 
-A finished log (footer and summary that check out) is read through its index in log-time order;
-anything else (a ``.partial`` of a killed run, a cut copy) record by record up to the first
-incomplete one. Every failure to parse the bytes is a ``LogFileError`` naming the file.
+A finished log (footer and summary that check out) is read through its chunk and message
+indexes in log-time order (``sim.logs.index``); anything else (a ``.partial`` of a killed run, a
+cut copy) record by record up to the first incomplete one. Either way each topic's messages are
+decoded by ``decode_topic``, one path per encoding, which the column reader shares. Every failure
+to parse the bytes is a ``LogFileError`` naming the file.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import struct
 import zlib
-from collections.abc import Collection, Mapping
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import msgspec
 import numpy as np
 from mcap.exceptions import EndOfFile
 from mcap.reader import SeekingReader
@@ -23,7 +27,9 @@ from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from sim.logs import proto
-from sim.logs.schema import LOG_TIME_COLUMN, MCAP_MAGIC, METADATA_NAME, LogFileError
+from sim.logs.index import Messages, indexed_topics
+from sim.logs.schema import (KNOWN_LOG_SCHEMA_VERSIONS, LOG_FORMAT_NAME, LOG_SCHEMA_VERSION_KEY,
+                             LOG_TIME_COLUMN, MCAP_MAGIC, METADATA_NAME, LogFileError)
 
 @dataclass(frozen=True, eq=False)
 class RunLog:
@@ -43,6 +49,8 @@ class RunLog:
       raw: topic -> each message's bytes as logged, in the same order as ``topics``.
       encodings: topic -> its messages' encoding, ``"json"`` or ``"protobuf"`` (logs written
         before the high-rate topics moved to protobuf are JSON throughout).
+      schema_version: the log format's version (``sim.logs.schema.LOG_SCHEMA_VERSION``; 1 for
+        a log written before the format recorded it).
     """
 
     path: Path
@@ -51,8 +59,9 @@ class RunLog:
     attachment_media_types: dict[str, str]
     topics: dict[str, dict[str, np.ndarray]]
     truncated: bool
-    raw: dict[str, list[bytes]] = field(repr=False)
+    raw: Mapping[str, list[bytes]] = field(repr=False)
     encodings: dict[str, str] = field(default_factory=dict)
+    schema_version: int = 1
 
     @property
     def raw_json(self) -> dict[str, list[bytes]]:
@@ -77,6 +86,27 @@ class RunLog:
                 node[leaf] = value
             out.append(message)
         return out
+
+
+class _RawMessages(Mapping):
+    """topic -> each message's bytes, cut out of the topic's buffer when first asked for (most
+    reads want the columns, and a session's 200,000 messages as bytes objects cost a tenth of
+    a second)."""
+
+    def __init__(self, messages: Mapping[str, Messages]) -> None:
+        self._messages = dict(messages)
+        self._items: dict[str, list[bytes]] = {}
+
+    def __getitem__(self, topic: str) -> list[bytes]:
+        if topic not in self._items:
+            self._items[topic] = self._messages[topic].items()
+        return self._items[topic]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._messages)
+
+    def __len__(self) -> int:
+        return len(self._messages)
 
 
 class _ExactReads:
@@ -137,13 +167,20 @@ class _Collected:
     media_types: dict[str, str] = field(default_factory=dict)
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
-    # topic -> [(log time, message bytes)]
+    # topic -> [(log time, message bytes)], read record by record
     messages: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
     only: frozenset[str] | None = None  # the topics to keep (all where None)
+    # topic -> its messages, found through the index (a finished log)
+    indexed: dict[str, tuple[Channel, Schema | None, Messages, np.ndarray]] = field(
+        default_factory=dict)
+
+    log_format: dict[str, str] | None = None  # the trackcoach.log record, if the log has one
 
     def add_metadata(self, record: Metadata) -> None:
         if record.name == METADATA_NAME:
             self.metadata = dict(record.metadata)
+        elif record.name == LOG_FORMAT_NAME:
+            self.log_format = dict(record.metadata)
 
     def add_attachment(self, record: Attachment) -> None:
         self.attachments[record.name] = bytes(record.data)
@@ -157,11 +194,19 @@ class _Collected:
 
 
 def _read_finished(file, collected: _Collected) -> None:
-    reader = SeekingReader(file, validate_crcs=True)
+    data = file.read()
+    reader = SeekingReader(io.BytesIO(data), validate_crcs=True)
     for record in reader.iter_metadata():
         collected.add_metadata(record)
     for record in reader.iter_attachments():
         collected.add_attachment(record)
+    found = indexed_topics(data, collected.only)
+    if found is not None:
+        for topic, item in found.items():
+            collected.indexed[topic] = (item.channel, item.schema, item.messages,
+                                        item.log_time_ns)
+        return
+    # finished without a chunk index (not written by this project): the mcap reader's order
     only = None if collected.only is None else list(collected.only)
     for schema, channel, message in reader.iter_messages(topics=only, log_time_order=True):
         if schema is not None:
@@ -243,39 +288,80 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> RunLog:
             raise LogFileError(path, f"corrupt MCAP log: {type(error).__name__}: "
                                      f"{error}") from error
 
-    topics: dict[str, dict[str, np.ndarray]] = {}
-    raw: dict[str, list[bytes]] = {}
-    encodings: dict[str, str] = {}
-    schema_by_topic = {c.topic: collected.schemas.get(c.schema_id)
-                       for c in collected.channels.values()}
+    version = schema_version(path, collected.log_format)
+    found = dict(collected.indexed)
     for topic, items in collected.messages.items():
         channel = next(c for c in collected.channels.values() if c.topic == topic)
         # stable: messages with equal log times keep their write order
         items = sorted(items, key=lambda item: item[0])
-        raw[topic] = [data for _, data in items]
+        found[topic] = (channel, collected.schemas.get(channel.schema_id),
+                        Messages.of([data for _, data in items]),
+                        np.array([t for t, _ in items], dtype=np.int64))
+    topics: dict[str, dict[str, np.ndarray]] = {}
+    encodings: dict[str, str] = {}
+    for topic, (channel, schema, messages, times) in found.items():
         encodings[topic] = channel.message_encoding
-        columns = decode_topic(path, topic, channel.message_encoding,
-                               schema_by_topic.get(topic), raw[topic])
-        columns[LOG_TIME_COLUMN] = np.array([t for t, _ in items], dtype=np.int64)
+        columns = decode_topic(path, topic, channel.message_encoding, schema, messages)
+        columns[LOG_TIME_COLUMN] = times
         topics[topic] = columns
+    raw = _RawMessages({topic: messages for topic, (_, _, messages, _) in found.items()})
     return RunLog(path=path, metadata=collected.metadata, attachments=collected.attachments,
                   attachment_media_types=collected.media_types, topics=topics,
-                  truncated=truncated, raw=raw, encodings=encodings)
+                  truncated=truncated, raw=raw, encodings=encodings,
+                  schema_version=version)
+
+
+def schema_version(path: Path, log_format: Mapping[str, str] | None) -> int:
+    """The log format's version that a log's ``trackcoach.log`` record gives (None: a log
+    written before the record, version 1).
+
+    Raises:
+      LogFileError: a version that is not a number, or one this reader does not know.
+    """
+    if log_format is None:
+        return 1
+    value = log_format.get(LOG_SCHEMA_VERSION_KEY)
+    try:
+        version = int(value)
+    except (TypeError, ValueError):
+        version = None
+    if version not in KNOWN_LOG_SCHEMA_VERSIONS:
+        known = ", ".join(map(str, KNOWN_LOG_SCHEMA_VERSIONS))
+        raise LogFileError(path, f"metadata {LOG_FORMAT_NAME} field {LOG_SCHEMA_VERSION_KEY}: "
+                                 f"log schema version {value!r} is not one this reader knows "
+                                 f"({known})")
+    return version
+
+
+def finished_schema_version(path: Path, data: bytes) -> int:
+    """``schema_version`` of a finished log's bytes, from its summary's metadata records."""
+    reader = SeekingReader(io.BytesIO(data))
+    log_format = None
+    for record in reader.iter_metadata():
+        if record.name == LOG_FORMAT_NAME:
+            log_format = dict(record.metadata)
+    return schema_version(path, log_format)
 
 
 def decode_topic(path: Path, topic: str, encoding: str, schema: Schema | None,
-                 data: list[bytes]) -> dict[str, np.ndarray]:
-    """One topic's messages (their bytes, in order) as columns, by the channel's message
-    encoding: JSON by its JSON schema's field types, protobuf by the message class its
-    embedded schema describes. ``read_numeric`` decodes protobuf topics here too.
+                 messages: Messages, fields: Sequence[str] | None = None
+                 ) -> dict[str, np.ndarray]:
+    """One topic's messages as columns, by the channel's message encoding: JSON by its JSON
+    schema's field types, protobuf by the message class its embedded schema describes (as
+    arrays straight from the bytes where the messages share a layout, ``proto.decode_columns``).
+    With ``fields`` (top-level number fields), only those, as float64 (a JSON null NaN): JSON
+    then decodes only them, in one msgspec call.
 
     Raises:
       LogFileError: an encoding other than json and protobuf, a protobuf channel without its
-        schema, or a message that does not decode (named by topic and index).
+        schema, a message that does not decode (named by topic and index), or one of ``fields``
+        that a message lacks.
     """
     if encoding == "json":
+        if fields is not None:
+            return _json_fields(path, topic, messages, fields)
         decoded = []
-        for index, item in enumerate(data):
+        for index, item in enumerate(messages.items()):
             try:
                 decoded.append(json.loads(item))
             except (ValueError, UnicodeDecodeError) as error:
@@ -285,12 +371,36 @@ def decode_topic(path: Path, topic: str, encoding: str, schema: Schema | None,
     if encoding == "protobuf":
         cls = protobuf_class(path, topic, schema)
         try:
-            return proto.decode_columns(cls, data)
+            columns = proto.decode_columns(cls, messages.buffer, messages.starts, messages.ends)
         except proto.DecodeError as error:
             raise LogFileError(path, f"topic {topic}: message {error.index} does not parse as "
                                      f"{schema.name}: {error}") from None
+        if fields is None:
+            return columns
+        missing = [name for name in fields if name not in columns]
+        if missing:
+            raise LogFileError(path, f"topic {topic}: messages lack field {missing[0]!r}")
+        return {name: np.asarray(columns[name], dtype=np.float64) for name in fields}
     raise LogFileError(path, f"topic {topic}: message encoding {encoding!r} is not json or "
                              f"protobuf")
+
+
+def _json_fields(path: Path, topic: str, messages: Messages, fields: Sequence[str]
+                 ) -> dict[str, np.ndarray]:
+    """The wanted number fields of JSON messages, decoded as one JSON array of structs of only
+    those fields (a replay's dozen of a state's thirty)."""
+    row_type = msgspec.defstruct("Row", [(name, float | None) for name in fields])
+    payload = b"[" + b",".join(messages.items()) + b"]"
+    try:
+        rows = msgspec.json.decode(payload, type=list[row_type])
+    except msgspec.ValidationError as error:
+        raise LogFileError(path, f"topic {topic}: {error}") from None
+    except msgspec.DecodeError as error:
+        raise LogFileError(path, f"topic {topic}: a message is not valid JSON: "
+                                 f"{error}") from None
+    table = np.array([msgspec.structs.astuple(row) for row in rows], dtype=np.float64)
+    table = table.reshape(len(rows), len(fields))
+    return {name: table[:, k].copy() for k, name in enumerate(fields)}
 
 
 def protobuf_class(path: Path, topic: str, schema: Schema | None) -> type:

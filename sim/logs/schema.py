@@ -58,6 +58,15 @@ LAP_PHASES: tuple[str, ...] = ("practice", "training", "retention")
 METADATA_NAME = "trackcoach.run"
 REQUIRED_METADATA_KEYS = ("track", "vehicle", "driver", "coach", "seed", "software_version")
 
+# the log format's own record, beside the run's: which version of these schemas wrote the log.
+# 1: every log written before the record existed (JSON throughout, or protobuf of the first
+# draft); 2: the high-rate topics' protobuf messages with explicit presence and fixed-width
+# integers (sim.logs.proto). A reader refuses a version it does not know rather than guess.
+LOG_FORMAT_NAME = "trackcoach.log"
+LOG_SCHEMA_VERSION_KEY = "schema_version"
+LOG_SCHEMA_VERSION = 2
+KNOWN_LOG_SCHEMA_VERSIONS = (1, 2)
+
 
 def _installed(package: str) -> str:
     """An installed package's version ("unknown" if it is not installed)."""

@@ -1,11 +1,13 @@
 """MCAP run logs written atomically: one session's messages in zstd-compressed chunks, ``<path>.partial`` until closed.
 
-Each topic's messages follow its schema in ``sim.logs.schema``, as JSON; with ``encoding=
-"protobuf"`` the high-rate topics are protobuf instead (``sim.logs.proto``, the schemas embedded
-as descriptor sets). The summary section and indexes are those that ``mcap.writer.Writer``
-writes by default.
+Each topic's messages follow its schema in ``sim.logs.schema``: the high-rate topics (states,
+controls, ``/tf``) as protobuf (``sim.logs.proto``, the schemas embedded as descriptor sets), the
+others as JSON; with ``encoding="json"`` every topic is JSON, as every log was before the
+protobuf schemas. The summary section and indexes are those that ``mcap.writer.Writer`` writes
+by default.
 
-File layout as written here: header, the metadata record ``trackcoach.run``, the attachments,
+File layout as written here: header, the metadata records ``trackcoach.run`` and
+``trackcoach.log`` (the log schema version), the attachments,
 then chunks (each topic's schema and channel records travel in the chunk that holds its first
 message), then the data-end record, the summary and the footer. The file is unbuffered: each
 record reaches the operating system as mcap emits it, so the log of a run killed at any point
@@ -34,7 +36,8 @@ from mcap.writer import CompressionType, Writer
 
 from sim.logs import proto
 from sim.logs.reader import flatten
-from sim.logs.schema import (LOG_TIME_COLUMN, METADATA_NAME, REQUIRED_FIELDS,
+from sim.logs.schema import (LOG_FORMAT_NAME, LOG_SCHEMA_VERSION, LOG_SCHEMA_VERSION_KEY,
+                             LOG_TIME_COLUMN, METADATA_NAME, REQUIRED_FIELDS,
                              REQUIRED_METADATA_KEYS, SCHEMAS, TOPICS)
 
 DEFAULT_CHUNK_SIZE_BYTES = 1024 * 1024
@@ -156,7 +159,7 @@ class LogWriter:
 
     def __init__(self, path: str | Path, metadata: Mapping[str, str],
                  attachments: Mapping[str, tuple[str, bytes]] | None = None,
-                 chunk_size: int = DEFAULT_CHUNK_SIZE_BYTES, encoding: str = "json") -> None:
+                 chunk_size: int = DEFAULT_CHUNK_SIZE_BYTES, encoding: str = "protobuf") -> None:
         """Opens ``<path>.partial`` and writes the header, metadata and attachments.
 
         Args:
@@ -195,6 +198,8 @@ class LogWriter:
                                   compression=CompressionType.ZSTD)
             self._writer.start()
             self._writer.add_metadata(METADATA_NAME, dict(metadata))
+            self._writer.add_metadata(LOG_FORMAT_NAME,
+                                      {LOG_SCHEMA_VERSION_KEY: str(LOG_SCHEMA_VERSION)})
             for name, (media_type, data) in attachments.items():
                 # zero times, never the wall clock: the same seed must give the same bytes
                 self._writer.add_attachment(create_time=0, log_time=0, name=name,

@@ -9,14 +9,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.writer import Writer
 
 from sim.logs import proto
 from sim.logs.columns import read_numeric
+from sim.logs.index import Messages
 from sim.logs.reader import read_log
 from sim.logs.scene import frame_transform_columns
-from sim.logs.schema import (SCHEMA_STATE, TOPIC_CONTROLS, TOPIC_LAP, TOPIC_STATE, TOPIC_TF,
-                             LogFileError)
+from sim.logs.schema import (LOG_FORMAT_NAME, LOG_SCHEMA_VERSION, METADATA_NAME,
+                             SCHEMA_CONTROLS, SCHEMA_STATE, TOPIC_CONTROLS, TOPIC_LAP, TOPIC_STATE,
+                             TOPIC_TF, LogFileError)
 from sim.logs.writer import LogWriter
 from tests.sim.logs.test_recording import ATTACHMENTS, METADATA, state_columns
 
@@ -25,7 +28,6 @@ N = 240
 
 def _write(path: Path, encoding: str) -> None:
     t_ns, state = state_columns(N, seed=3)
-    del state["wheel_load_n"]  # that test's own extra field; the simulation logs wheel_load
     rng = np.random.default_rng(4)
     state["x"][5] = np.nan  # a non-finite value: JSON's null, protobuf's NaN
     state.update(gear=rng.integers(1, 9, N), engine_rpm=rng.uniform(800, 7000, N),
@@ -196,12 +198,13 @@ def test_a_conversion_that_fails_leaves_nothing_and_an_existing_file_is_kept(log
 
     odd = tmp_path / "odd.mcap"  # a JSON log with a state field the protobuf message lacks
     t_ns, state = state_columns(20)
-    with LogWriter(odd, METADATA) as log:
+    state["tyre_temp_c"] = np.full(20, 80.0)
+    with LogWriter(odd, METADATA, encoding="json") as log:
         log.write_many(TOPIC_STATE, t_ns, state)
     new = tmp_path / "new.mcap"
     assert main(["log", "convert", str(odd), str(new)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and f"{odd}: topic {TOPIC_STATE}:" in err and "wheel_load_n" in err
+    assert err.count("\n") == 1 and f"{odd}: topic {TOPIC_STATE}:" in err and "tyre_temp_c" in err
     assert list(tmp_path.iterdir()) == [odd]
     kept = tmp_path / "kept.mcap"
     kept.write_bytes(b"mine")
@@ -211,3 +214,125 @@ def test_a_conversion_that_fails_leaves_nothing_and_an_existing_file_is_kept(log
     cut.write_bytes(logs[0].read_bytes()[:-100])
     assert main(["log", "convert", str(cut), str(new)]) == 2
     assert "not a finished log" in capsys.readouterr().err and not new.exists()
+
+
+def _parsed(cls: type, items: list[bytes]) -> dict[str, list]:
+    """Each field of each message as protobuf's own parser reads it, a row of values each."""
+    out: dict[str, list] = {}
+    parsed = [cls.FromString(item) for item in items]
+    for field in cls.DESCRIPTOR.fields:
+        repeated = proto._is_repeated(field)
+        values = [list(getattr(m, field.name)) if repeated else getattr(m, field.name)
+                  for m in parsed]
+        # a field no message holds is left out where protobuf can tell it was never written
+        if repeated and not any(values) or (not repeated and field.has_presence and not any(
+                m.HasField(field.name) for m in parsed)):
+            continue
+        out[field.name] = values
+    return out
+
+
+def _same_as_parsed(columns: dict[str, np.ndarray], parsed: dict[str, list]) -> None:
+    assert list(columns) == list(parsed)
+    for name, values in parsed.items():
+        np.testing.assert_array_equal(columns[name], np.array(values), err_msg=name)
+
+
+def test_the_array_decoder_reads_what_protobufs_parser_reads(logs) -> None:
+    """The project's messages share one layout and are read as arrays straight from their
+    bytes (NaN, negative integers, booleans, zeros and packed wheels among them); they give
+    what protobuf's parser gives message by message."""
+    log = read_log(logs[1])
+    for topic, schema in ((TOPIC_STATE, SCHEMA_STATE), (TOPIC_CONTROLS, SCHEMA_CONTROLS)):
+        items = log.raw[topic]
+        messages = Messages.of(items)
+        cls = proto.message_class(schema)
+        assert proto._Layout.of(cls, messages.buffer, messages.starts, messages.ends) is not None
+        _same_as_parsed(proto.decode_columns(cls, messages.buffer, messages.starts,
+                                             messages.ends), _parsed(cls, items))
+    rows = {"t": np.array([0.0, -0.0, np.nan, np.inf]), "gear": np.array([-1, 0, 1, 2**40]),
+            "valid": np.array([False, True, False, True]), "wheel_load": np.zeros((4, 4)),
+            "lap": np.array([0, 300, -2, 7])}
+    items = proto.encode_rows(SCHEMA_STATE, rows, 4)
+    messages = Messages.of(items)
+    cls = proto.message_class(SCHEMA_STATE)
+    assert proto._Layout.of(cls, messages.buffer, messages.starts, messages.ends) is not None
+    columns = proto.decode_columns(cls, messages.buffer, messages.starts, messages.ends)
+    _same_as_parsed(columns, _parsed(cls, items))
+    assert columns["gear"].tolist() == [-1, 0, 1, 2**40]
+    assert columns["lap"].tolist() == [0, 300, -2, 7] and "x" not in columns
+
+
+def _varint_class() -> type:
+    """A message of varint fields, implicit presence, as a log of another writer might hold."""
+    file = descriptor_pb2.FileDescriptorProto(name="other.proto", package="other",
+                                              syntax="proto3")
+    message = file.message_type.add(name="Sample")
+    kinds = {"a": "TYPE_INT64", "b": "TYPE_SINT64", "c": "TYPE_INT32", "d": "TYPE_UINT32",
+             "e": "TYPE_BOOL", "f": "TYPE_DOUBLE"}
+    for number, (name, kind) in enumerate(kinds.items(), start=1):
+        message.field.add(name=name, number=number,
+                          type=getattr(descriptor_pb2.FieldDescriptorProto, kind),
+                          label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL)
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(file)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName("other.Sample"))
+
+
+@pytest.mark.parametrize("values", [
+    # every varint of one length in every message: read as arrays
+    dict(a=[5, 100, 127], b=[-3, 60, -64], c=[-1, -7, -2**31], d=[1, 2, 3], e=[True] * 3,
+         f=[0.5, 1.5, -2.0]),
+    # zeros left out and varints of different lengths: the messages' layouts differ, and the
+    # parser reads them one by one
+    dict(a=[0, 1, 2**40], b=[0, -1, 2**20], c=[3, 0, -1], d=[0, 2**31, 5], e=[False, True, False],
+         f=[0.0, 1.0, 0.0]),
+], ids=["one-layout", "layouts-differ"])
+def test_varints_and_left_out_fields_decode_as_the_parser_reads_them(values) -> None:
+    cls = _varint_class()
+    items = [cls(**{name: column[i] for name, column in values.items()}).SerializeToString()
+             for i in range(3)]
+    messages = Messages.of(items)
+    layout = proto._Layout.of(cls, messages.buffer, messages.starts, messages.ends)
+    assert (layout is not None) == (values["a"][0] == 5)
+    _same_as_parsed(proto.decode_columns(cls, messages.buffer, messages.starts, messages.ends),
+                    _parsed(cls, items))
+
+
+@pytest.mark.parametrize("reader", [read_log, lambda p: read_numeric(p, {TOPIC_STATE: ["t"]})],
+                         ids=["read_log", "read_numeric"])
+def test_a_log_schema_version_this_reader_does_not_know_is_refused(logs, tmp_path,
+                                                                   reader) -> None:
+    log = read_log(logs[1])
+    assert log.schema_version == LOG_SCHEMA_VERSION
+    future = tmp_path / "future.mcap"
+    with open(future, "wb") as file:
+        writer = Writer(file)
+        writer.start()
+        writer.add_metadata(METADATA_NAME, METADATA)
+        writer.add_metadata(LOG_FORMAT_NAME, {"schema_version": "99"})
+        schema = writer.register_schema(SCHEMA_STATE, "protobuf", proto.schema_data(SCHEMA_STATE))
+        channel = writer.register_channel(TOPIC_STATE, "protobuf", schema)
+        for k, item in enumerate(log.raw[TOPIC_STATE][:3]):
+            writer.add_message(channel, log_time=k, data=item, publish_time=k)
+        writer.finish()
+    with pytest.raises(LogFileError) as error:
+        reader(future)
+    assert str(error.value) == (f"{future}: metadata trackcoach.log field schema_version: log "
+                                f"schema version '99' is not one this reader knows (1, 2)")
+
+
+def test_messages_built_as_arrays_are_the_bytes_protobufs_serialiser_writes() -> None:
+    rng = np.random.default_rng(7)
+    rows = {"t": np.array([0.0, -0.0, np.nan, np.inf, 1e300]), "x": rng.normal(size=5),
+            "lap": np.array([0, 1, 300, -2, 2**62]), "valid": np.array([True, False] * 2 + [True]),
+            "gear": np.array([-1, 0, 1, 6, 8], dtype=np.int32),
+            "kappa": rng.normal(size=(5, 4))}
+    cls = proto.message_class(SCHEMA_STATE)
+    assert proto._encode_fixed(cls, rows, 5) is not None  # the array path, not the parser's
+    expected = [cls(**{name: column[i].tolist() for name, column in rows.items()}
+                    ).SerializeToString() for i in range(5)]
+    assert proto.encode_rows(SCHEMA_STATE, rows, 5) == expected
+    # a value its field cannot hold as given goes the message-by-message way, and is refused
+    with pytest.raises(ValueError, match="VehicleState"):
+        proto.encode_rows(SCHEMA_STATE, {"lap": np.array([0.5])}, 1)

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 from mcap.reader import SeekingReader
 
-from sim.logs import reader as log_reader, scene as log_scene, schema as log_schema, writer as log_writer
+from sim.logs import proto as log_proto, reader as log_reader, scene as log_scene, schema as log_schema, writer as log_writer
+from sim.logs.index import indexed_topics
 from sim.logs.reader import read_log
 from sim.logs.schema import LogFileError
 from sim.logs.writer import LogWriter
@@ -41,8 +42,8 @@ def state_columns(n: int, seed: int = 0) -> tuple[np.ndarray, dict[str, np.ndarr
     cols["speed"] = np.abs(cols["speed"])
     cols["lap"] = np.arange(n) // 100
     cols["wheels_off"] = rng.integers(0, 5, n)
-    cols["gear"] = rng.integers(1, 7, n)                 # an extra scalar field
-    cols["wheel_load_n"] = rng.uniform(2e3, 6e3, (n, 4))  # an extra array field
+    cols["gear"] = rng.integers(1, 7, n)                # an extra scalar field
+    cols["wheel_load"] = rng.uniform(2e3, 6e3, (n, 4))  # an extra array field
     return t_ns, cols
 
 
@@ -143,8 +144,8 @@ def test_every_topic_round_trips_with_its_dtypes(session) -> None:
     for name in ("lap", "wheels_off", "gear"):
         assert state[name].dtype == np.int64, name
         np.testing.assert_array_equal(state[name], cols[name])
-    assert state["wheel_load_n"].shape == (300, 4) and state["wheel_load_n"].dtype == np.float64
-    np.testing.assert_array_equal(state["wheel_load_n"], cols["wheel_load_n"])
+    assert state["wheel_load"].shape == (300, 4) and state["wheel_load"].dtype == np.float64
+    np.testing.assert_array_equal(state["wheel_load"], cols["wheel_load"])
     assert state["log_time_ns"].dtype == np.int64
     np.testing.assert_array_equal(state["log_time_ns"], np.arange(300) * DT_NS)
 
@@ -237,33 +238,46 @@ def test_same_input_gives_the_same_bytes(tmp_path: Path) -> None:
 
 def test_finished_log_is_read_through_its_index(session, monkeypatch) -> None:
     path, _ = session
-    used = []
+    found = []
 
-    class Spy(SeekingReader):
-        def iter_messages(self, *args, **kwargs):
-            used.append(self.get_summary() is not None)
-            return super().iter_messages(*args, **kwargs)
+    def spy(data, topics=None):
+        out = indexed_topics(data, topics)
+        found.append(None if out is None else sorted(out))
+        return out
 
-    monkeypatch.setattr(log_reader, "SeekingReader", Spy)
-    assert not read_log(path).truncated
-    assert used == [True]
+    monkeypatch.setattr(log_reader, "indexed_topics", spy)
+    log = read_log(path)
+    assert not log.truncated
+    # every topic came from the chunk and message indexes, none record by record
+    assert found == [sorted(log.topics)]
 
 
-def test_file_is_indexed_zstd_json(session) -> None:
+def test_file_is_indexed_zstd_protobuf_and_json(session) -> None:
+    """The high-rate topics protobuf with their descriptor sets, the others JSON with their
+    JSON schemas; indexed and zstd-compressed; the log schema version recorded."""
     path, _ = session
     with open(path, "rb") as f:
-        summary = SeekingReader(f).get_summary()
+        reader = SeekingReader(f)
+        summary = reader.get_summary()
+        formats = [dict(r.metadata) for r in reader.iter_metadata()
+                   if r.name == log_schema.LOG_FORMAT_NAME]
+    assert formats == [{"schema_version": str(log_schema.LOG_SCHEMA_VERSION)}]
     assert summary is not None and summary.statistics is not None
     assert summary.chunk_indexes and {c.compression for c in summary.chunk_indexes} == {"zstd"}
+    binary = {log_schema.TOPIC_STATE, log_schema.TOPIC_CONTROLS, log_schema.TOPIC_TF}
     assert {c.topic: c.message_encoding for c in summary.channels.values()} == {
-        topic: "json" for topic in log_schema.TOPICS}
+        topic: "protobuf" if topic in binary else "json" for topic in log_schema.TOPICS}
     schemas = {s.name: s for s in summary.schemas.values()}
     assert set(schemas) == set(log_schema.TOPICS.values())
     for name, schema in schemas.items():
-        assert schema.encoding == "jsonschema"
-        assert json.loads(schema.data) == log_schema.SCHEMAS[name]
+        if schema.encoding == "protobuf":
+            assert name in {log_schema.TOPICS[topic] for topic in binary}
+            assert schema.data == log_proto.schema_data(name)
+        else:
+            assert schema.encoding == "jsonschema"
+            assert json.loads(schema.data) == log_schema.SCHEMAS[name]
     assert summary.statistics.message_count == sum(
-        len(v) for v in read_log(path).raw_json.values())
+        len(v) for v in read_log(path).raw.values())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -313,8 +327,8 @@ def test_nan_is_written_as_null_and_read_as_nan(tmp_path: Path) -> None:
     t_ns, cols = state_columns(4)
     cols["x"][1] = np.nan
     cols["y"][2] = np.inf
-    cols["wheel_load_n"][3, 2] = np.nan
-    with LogWriter(path, METADATA) as log:
+    cols["wheel_load"][3, 2] = np.nan
+    with LogWriter(path, METADATA, encoding="json") as log:
         log.write_many(log_schema.TOPIC_STATE, t_ns, cols)
         log.write(log_schema.TOPIC_LAP, 0, {"lap": np.int64(0), "lap_time": float("nan"),
                                      "out_of_bounds_fraction": np.float32(0.25),
@@ -326,7 +340,7 @@ def test_nan_is_written_as_null_and_read_as_nan(tmp_path: Path) -> None:
     state = log.topics[log_schema.TOPIC_STATE]
     assert np.isnan(state["x"][1]) and np.isnan(state["y"][2])
     assert np.isfinite(np.delete(state["x"], 1)).all()
-    assert np.isnan(state["wheel_load_n"][3, 2]) and state["wheel_load_n"].dtype == np.float64
+    assert np.isnan(state["wheel_load"][3, 2]) and state["wheel_load"].dtype == np.float64
     lap = log.topics[log_schema.TOPIC_LAP]
     assert b'"lap_time":null' in log.raw_json[log_schema.TOPIC_LAP][0]
     assert np.isnan(lap["lap_time"][0]) and lap["out_of_bounds_fraction"][0] == 0.25
