@@ -177,6 +177,12 @@ def encode_rows(schema_name: str, columns: Mapping[str, np.ndarray], n: int) -> 
     unknown = [name for name in columns if name not in paths]
     if unknown:
         raise ValueError(f"{schema_name} has no field {unknown[0]!r}")
+    for name, column in columns.items():
+        field = _field_at(cls.DESCRIPTOR, paths[name])
+        kind = np.asarray(column).dtype.kind
+        if field.cpp_type in _INTEGER_TYPES and kind not in "iub":
+            raise ValueError(f"{schema_name} field {name!r}: integers, not "
+                             f"{np.asarray(column).dtype}")
     fixed = _encode_fixed(cls, columns, n)
     if fixed is not None:
         return fixed
@@ -195,6 +201,18 @@ def encode_rows(schema_name: str, columns: Mapping[str, np.ndarray], n: int) -> 
     except (TypeError, ValueError) as error:
         raise ValueError(f"{schema_name}: {error}") from None
     return out
+
+
+_INTEGER_TYPES = (FieldDescriptor.CPPTYPE_INT32, FieldDescriptor.CPPTYPE_INT64,
+                  FieldDescriptor.CPPTYPE_UINT32, FieldDescriptor.CPPTYPE_UINT64)
+
+
+def _field_at(descriptor: Descriptor, path: str) -> FieldDescriptor:
+    """The field at a dotted attribute path of a message."""
+    *parents, leaf = path.split(".")
+    for part in parents:
+        descriptor = descriptor.fields_by_name[part].message_type
+    return descriptor.fields_by_name[leaf]
 
 
 def _encode_fixed(cls: type, columns: Mapping[str, np.ndarray], n: int) -> list[bytes] | None:

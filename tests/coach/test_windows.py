@@ -179,3 +179,21 @@ def test_shards_round_trip_atomically_and_bad_ones_are_named(session, tmp_path) 
         read_shard(cut)
     with pytest.raises(ShardError, match="no such shard"):
         read_shard(tmp_path / "shard-00009.npz")
+
+
+def test_an_old_json_log_cuts_the_windows_of_its_protobuf_twin(session, tmp_path) -> None:
+    """Sessions are logged with protobuf's high-rate topics; a log of before, all JSON, cuts
+    the same windows, value for value."""
+    from sim.logs.convert import convert_log
+
+    track, line, log = session
+    assert log.encodings["/vehicle/state"] == "protobuf"
+    old = tmp_path / "old.mcap"
+    convert_log(log.path, old, "json")
+    as_json = read_log(old)
+    assert set(as_json.encodings.values()) == {"json"}
+    new, before = cut_windows(log, track, line), cut_windows(as_json, track, line)
+    assert len(new.t0_s) > 10
+    for item in dataclasses.fields(new):
+        a, b = getattr(new, item.name), getattr(before, item.name)
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=item.name)

@@ -333,6 +333,8 @@ def test_messages_built_as_arrays_are_the_bytes_protobufs_serialiser_writes() ->
     expected = [cls(**{name: column[i].tolist() for name, column in rows.items()}
                     ).SerializeToString() for i in range(5)]
     assert proto.encode_rows(SCHEMA_STATE, rows, 5) == expected
-    # a value its field cannot hold as given goes the message-by-message way, and is refused
-    with pytest.raises(ValueError, match="VehicleState"):
-        proto.encode_rows(SCHEMA_STATE, {"lap": np.array([0.5])}, 1)
+    # a value its field cannot hold is refused, naming the field
+    with pytest.raises(ValueError, match="VehicleState field 'lap': integers, not float64"):
+        proto.encode_rows(SCHEMA_STATE, {"lap": np.array([2.0])}, 1)
+    with pytest.raises(ValueError, match="VehicleState: "):
+        proto.encode_rows(SCHEMA_STATE, {"lap": np.array([2**64 - 1], dtype=np.uint64)}, 1)

@@ -323,7 +323,7 @@ def test_offs_in_training_are_counted_by_the_time_since_the_last_word(tmp_path: 
     # 100 m/s round a lap of 1000 m: an off at t0 + 1.5 s is 150 m along the lap
     # the first off goes over the right edge at 20 m/s, the second over the left at 30
     second = t >= t0 + 4.0
-    cols.update(t=t, lap=lap.astype(float), wheels_off=np.where(off, 2.0, 0.0),
+    cols.update(t=t, lap=lap, wheels_off=np.where(off, 2, 0),
                 s=np.mod(t, 10.0) * 100.0, n=np.where(second, 5.0, -5.0),
                 speed=np.where(second, 30.0, 20.0))
     meta = {"track": "thunderhill_west", "vehicle": "lc500", "driver": "human", "coach": "oracle",
@@ -455,9 +455,10 @@ def test_spins_and_the_state_each_word_was_heard_in_are_read_from_the_log(tmp_pa
     # heard: in practice; in the slide; braking after it; braking; at the limit; neither
     words = np.array([2.0, t0 + 1.1, t0 + 1.4, t0 + 2.95, t0 + 8.0, t0 + 29.5])
     state = {name: np.zeros(t.size) for name in REQUIRED_FIELDS[TOPIC_STATE]}
-    state.update(t=t, lap=(t // 10.0), vx=vx, vy=vy, ay=ay, speed=np.hypot(vx, vy))
+    state.update(t=t, lap=(t // 10.0).astype(int), wheels_off=np.zeros(t.size, int), vx=vx,
+                 vy=vy, ay=ay, speed=np.hypot(vx, vy))
     controls = {name: np.zeros(t.size) for name in REQUIRED_FIELDS[TOPIC_CONTROLS]}
-    controls.update(t=t, brake=brake)
+    controls.update(t=t, brake=brake, gear=np.ones(t.size, int))
     path = tmp_path / "one.mcap"
     meta = {"track": "thunderhill_west", "vehicle": "lc500", "driver": "human", "coach": "oracle",
             "seed": "0", "software_version": "test"}

@@ -135,3 +135,23 @@ def test_view_refuses_what_is_not_a_log_in_one_line(tmp_path: Path, capsys, kind
     assert main(["view", str(path), "--port", "0"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"trackcoach: error: {path}: ") and "\n" not in err
+
+
+def test_an_old_json_log_replays_as_its_protobuf_twin(short_logs, tmp_path) -> None:
+    """A study's logs are protobuf in their high-rate topics; a log of before, all JSON, gives
+    the replay the same states, controls, laps and instructions."""
+    from sim.logs.convert import convert_log
+
+    new = short_logs[0]
+    assert read_log(new, topics=[TOPIC_STATE]).encodings[TOPIC_STATE] == "protobuf"
+    old = tmp_path / "old.mcap"
+    convert_log(new, old, "json")
+    a, b = load_session(new), load_session(old)
+    assert len(a.states["t"]) > 400
+    for got, want in ((a.states, b.states), (a.controls, b.controls)):
+        assert got.keys() == want.keys()
+        for name in got:
+            np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+    assert repr(a.laps) == repr(b.laps)  # NaN where a lap has no fraction: by its repr
+    np.testing.assert_array_equal(a.instructions.t_s, b.instructions.t_s)
+    assert a.metadata == b.metadata
