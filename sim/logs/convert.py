@@ -9,14 +9,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from sim.logs.reader import read_log
 from sim.logs.schema import LOG_TIME_COLUMN, LogFileError
 from sim.logs.writer import ENCODINGS, LogWriter
-
-# the most messages handed to the writer at once: a topic's columns are cut so that a chunk's
-# worth of rows is encoded at a time, not a whole session's
-_BLOCK = 5_000
-
 
 def convert_log(source: str | Path, dest: str | Path, encoding: str = "protobuf") -> dict:
     """Writes ``source`` as ``dest`` in ``encoding`` (``sim.logs.writer.ENCODINGS``); returns
@@ -46,22 +43,30 @@ def convert_log(source: str | Path, dest: str | Path, encoding: str = "protobuf"
         raise LogFileError(source, str(error)) from None
     try:
         with writer as out:
-            for topic, columns in log.topics.items():
-                times = columns[LOG_TIME_COLUMN]
+            # every topic's messages encoded first, then written in log-time order across
+            # topics (ties in the source's topic order): a converted log's chunks each span a
+            # stretch of time, as a recorded one's do, so a player seeks without reading all
+            times, messages, rank = [], [], []
+            for k, (topic, columns) in enumerate(log.topics.items()):
                 target = "protobuf" if out.is_protobuf(topic) else "json"
                 if target != log.encodings[topic]:
-                    fields = {k: v for k, v in columns.items() if k != LOG_TIME_COLUMN}
-                    for start in range(0, len(times), _BLOCK):
-                        block = slice(start, start + _BLOCK)
-                        try:
-                            out.write_many(topic, times[block],
-                                           {k: v[block] for k, v in fields.items()})
-                        except (TypeError, ValueError) as error:
-                            raise LogFileError(source, f"topic {topic}: {error}") from None
+                    fields = {name: v for name, v in columns.items() if name != LOG_TIME_COLUMN}
+                    try:
+                        encoded = out.encode_many(topic, fields, len(columns[LOG_TIME_COLUMN]))
+                    except (TypeError, ValueError) as error:
+                        raise LogFileError(source, f"topic {topic}: {error}") from None
                 else:
-                    for t, data in zip(times.tolist(), log.raw[topic]):
-                        out.write_encoded(topic, t, data)
-                written[topic] = (len(times), target)
+                    encoded = list(log.raw[topic])
+                times.append(columns[LOG_TIME_COLUMN])
+                messages += [(topic, data) for data in encoded]
+                rank.append(np.full(len(encoded), k))
+                written[topic] = (len(encoded), target)
+            if messages:
+                all_times, all_ranks = np.concatenate(times), np.concatenate(rank)
+                order = np.lexsort((np.arange(len(all_times)), all_ranks, all_times))
+                for index, t in zip(order.tolist(), all_times[order].tolist()):
+                    topic, data = messages[index]
+                    out.write_encoded(topic, t, data)
     except BaseException:
         dest.with_name(dest.name + ".partial").unlink(missing_ok=True)
         raise

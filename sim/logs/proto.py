@@ -294,7 +294,7 @@ def decode_columns(cls: type, buffer: bytes, starts: np.ndarray, ends: np.ndarra
     """
     layout = _Layout.of(cls, buffer, starts, ends)
     if layout is not None:
-        return layout.columns(buffer, starts)
+        return layout.columns()
     messages = []
     parse = cls.FromString
     for index, (a, b) in enumerate(zip(starts.tolist(), ends.tolist())):
@@ -372,9 +372,10 @@ class _Layout:
     left to protobuf's parser.
     """
 
-    def __init__(self, descriptor: Descriptor, fields: list[tuple[FieldDescriptor, int, int]]
-                 ) -> None:
+    def __init__(self, descriptor: Descriptor, fields: list[tuple[FieldDescriptor, int, int]],
+                 rows: np.ndarray) -> None:
         self.fields = fields  # (field, offset of its value, bytes of its value)
+        self.rows = rows  # [messages, bytes] uint8
         present = {field.number for field, _, _ in fields}
         # the fields no message has: left out where protobuf can tell they were never written,
         # else their defaults (as decode_columns's parser path gives them)
@@ -430,28 +431,32 @@ class _Layout:
             return None
         if pos != size:
             return None
-        view = np.frombuffer(buffer, dtype=np.uint8)
+        # every message's bytes as one row: a window of the buffer taken at each start (one
+        # copy of the messages, however many fields they have)
+        windows = np.lib.stride_tricks.sliding_window_view(
+            np.frombuffer(buffer, dtype=np.uint8), size)
+        rows = windows[starts]
+        mine = np.frombuffer(first, np.uint8)
         if exact:
             offsets = np.array(exact, dtype=np.int64)
-            if np.any(view[starts[:, None] + offsets] != np.frombuffer(first, np.uint8)[offsets]):
+            if np.any(rows[:, offsets] != mine[offsets]):
                 return None
         if stops:
             offsets = np.array(stops, dtype=np.int64)
-            mine = np.frombuffer(first, np.uint8)[offsets] >= 0x80
-            if np.any((view[starts[:, None] + offsets] >= 0x80) != mine):
+            if np.any((rows[:, offsets] >= 0x80) != (mine[offsets] >= 0x80)):
                 return None
-        return cls(descriptor, fields)
+        return cls(descriptor, fields, rows)
 
-    def columns(self, buffer: bytes, starts: np.ndarray) -> dict[str, np.ndarray]:
+    def columns(self) -> dict[str, np.ndarray]:
         """The fields as ``decode_columns`` gives them, in the message's field order."""
-        view = np.frombuffer(buffer, dtype=np.uint8)
-        n = len(starts)
+        n = len(self.rows)
         out: dict[str, np.ndarray] = {}
         for field, offset, width in self.fields:
-            raw = view[starts[:, None] + np.arange(offset, offset + width)]
+            raw = self.rows[:, offset:offset + width]
             if field.type in _FIXED:
-                values = raw.view(_FIXED[field.type][1])  # rows of this field's values
-                values = values.astype(_dtype(field))
+                # rows of this field's values
+                values = np.ascontiguousarray(raw).view(_FIXED[field.type][1])
+                values = values.astype(_dtype(field), copy=False)
                 out[field.name] = values if _is_repeated(field) else values[:, 0]
             else:
                 out[field.name] = _varint_column(raw, field)

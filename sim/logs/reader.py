@@ -49,6 +49,7 @@ class RunLog:
       raw: topic -> each message's bytes as logged, in the same order as ``topics``.
       encodings: topic -> its messages' encoding, ``"json"`` or ``"protobuf"`` (logs written
         before the high-rate topics moved to protobuf are JSON throughout).
+      schemas: topic -> the name of its messages' schema as the log gives it.
       schema_version: the log format's version (``sim.logs.schema.LOG_SCHEMA_VERSION``; 1 for
         a log written before the format recorded it).
     """
@@ -61,6 +62,7 @@ class RunLog:
     truncated: bool
     raw: Mapping[str, list[bytes]] = field(repr=False)
     encodings: dict[str, str] = field(default_factory=dict)
+    schemas: dict[str, str] = field(default_factory=dict)
     schema_version: int = 1
 
     @property
@@ -299,15 +301,17 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> RunLog:
                         np.array([t for t, _ in items], dtype=np.int64))
     topics: dict[str, dict[str, np.ndarray]] = {}
     encodings: dict[str, str] = {}
+    schemas: dict[str, str] = {}
     for topic, (channel, schema, messages, times) in found.items():
         encodings[topic] = channel.message_encoding
+        schemas[topic] = "" if schema is None else schema.name
         columns = decode_topic(path, topic, channel.message_encoding, schema, messages)
         columns[LOG_TIME_COLUMN] = times
         topics[topic] = columns
     raw = _RawMessages({topic: messages for topic, (_, _, messages, _) in found.items()})
     return RunLog(path=path, metadata=collected.metadata, attachments=collected.attachments,
                   attachment_media_types=collected.media_types, topics=topics,
-                  truncated=truncated, raw=raw, encodings=encodings,
+                  truncated=truncated, raw=raw, encodings=encodings, schemas=schemas,
                   schema_version=version)
 
 

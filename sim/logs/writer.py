@@ -308,7 +308,20 @@ class LogWriter:
                             f"shape {times.shape} dtype {times.dtype}")
         if times.size and (times.min() < 0):
             raise ValueError(f"{topic}: log times must be non-negative")
-        n = times.shape[0]
+        encoded = self.encode_many(topic, columns, times.shape[0])
+        channel_id = self._channel(topic)
+        sequence = self._sequence[topic]
+        add = self._writer.add_message
+        for t, data in zip(times.tolist(), encoded):
+            add(channel_id=channel_id, log_time=t, data=data, publish_time=t,
+                sequence=sequence & 0xFFFFFFFF)
+            sequence += 1
+        self._sequence[topic] = sequence
+
+    def encode_many(self, topic: str, columns: Mapping[str, np.ndarray], n: int) -> list[bytes]:
+        """The ``n`` messages ``write_many`` writes for the rows of ``columns``, encoded as this
+        log encodes ``topic`` but not written (``write_encoded`` writes them)."""
+        self._check_open(topic)
         names = list(columns)
         paths = [name.split(".") for name in names]
         self._check_fields(topic, {p[0] for p in paths})
@@ -327,20 +340,12 @@ class LogWriter:
                 raise ValueError(f"{topic}: column {name!r} has shape {array.shape}, "
                                  f"expected {n} rows")
             arrays[name] = array
-
-        channel_id = self._channel(topic)
-        sequence = self._sequence[topic]
-        add = self._writer.add_message
         if self.is_protobuf(topic):
-            for t, data in zip(times.tolist(), proto.encode_rows(TOPICS[topic], arrays, n)):
-                add(channel_id=channel_id, log_time=t, data=data, publish_time=t,
-                    sequence=sequence & 0xFFFFFFFF)
-                sequence += 1
-            self._sequence[topic] = sequence
-            return
+            return proto.encode_rows(TOPICS[topic], arrays, n)
         lists = [_column_list(name, array) for name, array in arrays.items()]
         encode = _ENCODER.encode
-        for t, row in zip(times.tolist(), zip(*lists)):
+        out = []
+        for row in zip(*lists) if lists else [()] * n:
             if nested:
                 message: dict[str, Any] = {}
                 for path, value in zip(paths, row):
@@ -350,10 +355,8 @@ class LogWriter:
                     node[path[-1]] = value
             else:
                 message = dict(zip(names, row))
-            add(channel_id=channel_id, log_time=t, data=encode(message),
-                publish_time=t, sequence=sequence & 0xFFFFFFFF)
-            sequence += 1
-        self._sequence[topic] = sequence
+            out.append(encode(message))
+        return out
 
     def flush(self) -> None:
         """Ends the chunk in progress and hands it to the operating system.

@@ -31,7 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "study": ("study", "run a between-subjects coaching study and write its report"),
     "demo": ("study", "the main job: a small coaching study on the default track"),
     "view": ("view", "review logs in a browser: replay, ghost, coach, telemetry"),
-    "log": ("log", "convert logs between encodings"),
+    "log": ("log", "a log's topics and encodings; logs converted between encodings"),
     "validate": ("validate", "validate models against published figures"),
     "bench": ("bench", "measure performance budgets"),
 }

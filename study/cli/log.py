@@ -1,4 +1,4 @@
-"""``trackcoach log``: logs rewritten in another encoding (``convert``)."""
+"""``trackcoach log``: what a log holds and how it is encoded (``info``), and logs rewritten in another encoding (``convert``)."""
 
 from __future__ import annotations
 
@@ -22,6 +22,25 @@ def configure(name: str, parser: argparse.ArgumentParser) -> None:
                          help="the new log's encoding of the high-rate topics (default: "
                               "protobuf)")
     convert.set_defaults(func=run_convert)
+    info = sub.add_parser(
+        "info", help="a log's schema version and each topic's messages and encoding",
+        description="Read a log (finished, or cut: up to its last complete chunk) and print its "
+                    "log schema version and, per topic, its messages, their encoding (json or "
+                    "protobuf) and schema.")
+    info.add_argument("log", help="the log to read")
+    info.set_defaults(func=run_info)
+
+
+def run_info(args: argparse.Namespace) -> int:
+    from sim.logs.reader import read_log
+
+    log = read_log(args.log)  # an unreadable log is a LogFileError: one line, the file named
+    state = "cut: read up to its last complete chunk" if log.truncated else "finished"
+    print(f"log        {log.path} ({state}; log schema version {log.schema_version})")
+    for topic, columns in log.topics.items():
+        count = len(columns["log_time_ns"])
+        print(f"{topic:20s} {count:7d} messages  {log.encodings[topic]:8s} {log.schemas[topic]}")
+    return 0
 
 
 def run_convert(args: argparse.Namespace) -> int:

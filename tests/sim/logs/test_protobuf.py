@@ -190,6 +190,16 @@ def test_log_convert_rewrites_an_old_log_losslessly_and_back(logs, tmp_path, cap
     assert main(["log", "convert", str(new), str(back), "--encoding", "json"]) == 0
     _same_columns(old, read_log(back))
     assert read_log(back).encodings[TOPIC_STATE] == "json"
+    # written in log-time order across topics, as a recorded log is (a player seeks by chunk)
+    with open(new, "rb") as file:
+        times = [m.log_time for _, _, m in make_reader(file).iter_messages(log_time_order=False)]
+    assert times == sorted(times)
+    capsys.readouterr()
+    assert main(["log", "info", str(new)]) == 0
+    said = capsys.readouterr().out.splitlines()
+    assert said[0] == f"log        {new} (finished; log schema version 2)"
+    assert f"{TOPIC_STATE:20s} {N:7d} messages  protobuf trackcoach.VehicleState" in said
+    assert f"{TOPIC_LAP:20s} {1:7d} messages  json     trackcoach.Lap" in said
 
 
 def test_a_conversion_that_fails_leaves_nothing_and_an_existing_file_is_kept(logs, tmp_path,
