@@ -393,7 +393,7 @@ def bench_logs(log: str) -> str:
     from sim.logs.columns import read_numeric
     from sim.logs.convert import convert_log
     from sim.logs.reader import read_log
-    from sim.logs.schema import TOPIC_CONTROLS, TOPIC_LAP, TOPIC_STATE
+    from sim.logs.schema import TOPIC_CONTROLS, TOPIC_LAP, TOPIC_STATE, TOPIC_TF
     from study.review.replay import CONTROL_FIELDS, STATE_FIELDS
 
     path = Path(log)
@@ -425,7 +425,9 @@ def bench_logs(log: str) -> str:
                         f"({size / 1e6:.1f} MB); read_log of its {states} states and controls "
                         f"{read_s:6.2f} s; the column reader (the viewer's fields) "
                         f"{columns_s:5.2f} s")
+        high = read_log(files["protobuf"], topics=[*high_rate, TOPIC_TF])
     (js, js_read, js_cols), (pb, pb_read, pb_cols) = results["json"], results["protobuf"]
+    floor = _lossless_floor_bytes(high.topics)
     return "\n".join([
         machine(),
         f"log        {path} ({laps} laps; converted to the other encoding in {convert_s:.1f} s)",
@@ -433,4 +435,34 @@ def bench_logs(log: str) -> str:
         f"share      protobuf {pb / js:.2f} of JSON's bytes (aim 0.20); read_log "
         f"{pb_read / js_read:.3f} of JSON's time (aim 0.10); the column reader "
         f"{pb_cols / js_cols:.2f} of JSON's",
+        f"floor      the high-rate topics' messages alone, as columns coded for size with "
+        f"nothing lost (each float column XOR'd with its previous sample, in byte planes, "
+        f"zstd 19; no player reads that): {floor / 1e6:.1f} MB, {floor / js:.2f} of the JSON "
+        f"log's bytes",
     ])
+
+
+def _lossless_floor_bytes(topics: dict[str, dict[str, np.ndarray]]) -> int:
+    """Bytes of the topics' columns coded for size without losing a bit (no reader but this
+    measure reads it): what any lossless log of these values could hope to approach. Each
+    float column's samples are XOR'd with the one before (the bits a smooth signal keeps cancel
+    out) and laid out byte plane by byte plane before zstd at level 19."""
+    import zstandard
+
+    from sim.logs.schema import LOG_TIME_COLUMN
+
+    compress = zstandard.ZstdCompressor(level=19).compress
+    total = 0
+    for columns in topics.values():
+        for name, column in columns.items():
+            if name == LOG_TIME_COLUMN:
+                continue  # every log's record headers carry it, outside the messages
+            values = np.ascontiguousarray(column)
+            if values.dtype == object:
+                values = np.array(values.tolist(), dtype="S")
+            if values.dtype.kind == "f":
+                bits = values.astype(np.float64).view(np.uint64)
+                bits = np.concatenate([bits[:1], bits[1:] ^ bits[:-1]])
+                values = bits.view(np.uint8).reshape(len(bits), -1, 8).transpose(2, 1, 0)
+            total += len(compress(np.ascontiguousarray(values).tobytes()))
+    return total

@@ -32,4 +32,7 @@ def test_bench_logs_sets_a_session_log_beside_its_protobuf_twin(short_logs) -> N
                          lines[encoding]), lines[encoding]
     share = float(re.search(r"protobuf ([\d.]+) of JSON's bytes", lines["share"]).group(1))
     assert 0.0 < share < 1.0  # a real session's log, smaller in protobuf
+    # the lossless floor of the high-rate topics: below the protobuf log, above nothing
+    floor = float(re.search(r"([\d.]+) of the JSON log's bytes", lines["floor"]).group(1))
+    assert 0.0 < floor < share
     assert main(["bench", "logs", str(short_logs[0].with_name("absent.mcap"))]) == 2
