@@ -4,10 +4,12 @@ published schemas and a protobuf-aware MCAP reader, and a bad message is named."
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.reader import make_reader
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.writer import Writer
@@ -97,13 +99,20 @@ def test_a_protobuf_aware_reader_decodes_every_channel_with_the_published_schema
     from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
     from mcap_protobuf.decoder import DecoderFactory
 
+    class JsonDecoders(McapDecoderFactory):  # JSON channels as a Foxglove player reads them
+        def decoder_for(self, message_encoding, schema):
+            return json.loads if message_encoding == "json" else None
+
     with open(logs[1], "rb") as file:
-        reader = make_reader(file, decoder_factories=[DecoderFactory()])
+        reader = make_reader(file, decoder_factories=[DecoderFactory(), JsonDecoders()])
+        listed = {c.topic: c.message_encoding for c in reader.get_summary().channels.values()}
         seen: dict[str, int] = {}
-        for schema, channel, message, decoded in reader.iter_decoded_messages(
-                topics=[TOPIC_STATE, TOPIC_CONTROLS, TOPIC_TF]):
-            assert schema.encoding == "protobuf" and channel.message_encoding == "protobuf"
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
             seen[channel.topic] = seen.get(channel.topic, 0) + 1
+            if channel.topic not in (TOPIC_STATE, TOPIC_CONTROLS, TOPIC_TF):
+                assert channel.message_encoding == "json" and isinstance(decoded, dict)
+                continue
+            assert schema.encoding == "protobuf" and channel.message_encoding == "protobuf"
             if channel.topic == TOPIC_TF:
                 published = FrameTransform.FromString(message.data)
                 assert (published.parent_frame_id, published.child_frame_id) == ("world", "car")
@@ -111,7 +120,9 @@ def test_a_protobuf_aware_reader_decodes_every_channel_with_the_published_schema
                 assert decoded.translation.y == published.translation.y
             elif channel.topic == TOPIC_STATE:
                 assert len(decoded.wheel_load) == 4
-    assert seen == {TOPIC_STATE: N, TOPIC_CONTROLS: N, TOPIC_TF: N}
+    assert listed == {TOPIC_STATE: "protobuf", TOPIC_CONTROLS: "protobuf", TOPIC_TF: "protobuf",
+                      TOPIC_LAP: "json"}
+    assert seen == {TOPIC_STATE: N, TOPIC_CONTROLS: N, TOPIC_TF: N, TOPIC_LAP: 1}
 
 
 def _hand_written(path: Path, encoding: str, schema_encoding: str, data: bytes,

@@ -495,3 +495,26 @@ def test_spins_and_the_state_each_word_was_heard_in_are_read_from_the_log(tmp_pa
 def _num_str(x: float) -> str:
     from study.analysis.report import _num
     return _num(x, 2)
+
+
+@pytest.mark.slow
+def test_a_studys_outcomes_read_the_same_from_its_logs_in_json(tiny, tmp_path) -> None:
+    """A study's logs are protobuf in their high-rate topics; the same logs rewritten as the
+    JSON of before give every outcome, off and spin the same, value for value."""
+    import dataclasses
+
+    from sim.logs.convert import convert_log
+    from sim.logs.reader import read_log
+
+    cfg, out = tiny
+    logs = [log_path(out, s.id) for s in subjects(cfg)]
+    assert {read_log(p, topics=["/vehicle/state"]).encodings["/vehicle/state"]
+            for p in logs} == {"protobuf"}
+    old = [tmp_path / p.name for p in logs]
+    for new, before in zip(logs, old):
+        convert_log(new, before, "json")
+    a, b = read_trials(cfg, logs), read_trials(cfg, old)
+    for item in dataclasses.fields(a):
+        if item.name != "log_path":
+            np.testing.assert_equal(getattr(a, item.name), getattr(b, item.name),
+                                    err_msg=item.name)
