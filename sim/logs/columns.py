@@ -43,7 +43,12 @@ def read_numeric(path: str | Path, wanted: Mapping[str, Sequence[str]]
         raise LogFileError(path, f"corrupt MCAP log: {error}") from None
     if found is None:
         return _via_read_log(path, wanted)
-    finished_schema_version(path, data)
+    try:
+        finished_schema_version(path, data)
+    except LogFileError:
+        raise
+    except Exception as error:  # noqa: BLE001 - a damaged metadata record is a bad file
+        raise LogFileError(path, f"corrupt MCAP log: {type(error).__name__}: {error}") from None
     out = {}
     for topic, item in found.items():
         columns = decode_topic(path, topic, item.channel.message_encoding, item.schema,

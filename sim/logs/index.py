@@ -10,8 +10,10 @@ each wanted topic its messages' start and end offsets in that buffer, sorted by 
 in write order, as the mcap reader's log-time order gives them): the decoders then read the
 messages without one Python object per message.
 
-A log without a chunk index (a killed run's ``.partial``, a cut copy, a log written without a
-summary) gets ``None``: the caller reads it record by record instead.
+A log whose index does not serve (a killed run's ``.partial`` or a cut copy, which have no
+summary; one written by another tool without message indexes, or with lz4 chunks) gets
+``None``: the caller reads it with the mcap library's reader instead. A chunk's CRC is checked
+where the writer gave one (a zero CRC means none).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ _MESSAGE_OPCODE = 0x05
 _MESSAGE_DATA_OFFSET = 1 + 8 + 2 + 4 + 8 + 8
 _CHUNK_HEAD = struct.Struct("<BQQQQII")  # opcode, length, start, end time, size, crc, name len
 _MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, length, channel, bytes of entries
+_COMPRESSIONS = ("zstd", "")  # what this module decompresses; others are left to mcap's reader
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,7 +93,9 @@ class TopicMessages:
 def indexed_topics(data: bytes, topics: Collection[str] | None = None
                    ) -> dict[str, TopicMessages] | None:
     """topic -> its messages, for each of ``topics`` (all where None) that has messages in the
-    finished log ``data``; None if the log has no readable summary with a chunk index.
+    finished log ``data``; None where the log's index does not serve (no readable summary, no
+    chunk index, a chunk without message indexes, a compression other than zstd or none, a
+    topic on channels of different encodings or schemas): the caller reads those otherwise.
 
     Raises:
       ValueError, struct.error, zstandard.ZstdError: a chunk or index that does not check out
@@ -102,11 +107,21 @@ def indexed_topics(data: bytes, topics: Collection[str] | None = None
         return None
     if summary is None or not summary.chunk_indexes:
         return None
+    if any(index.compression not in _COMPRESSIONS or not index.message_index_offsets
+           for index in summary.chunk_indexes):
+        return None
     wanted = {cid: channel for cid, channel in summary.channels.items()
               if topics is None or channel.topic in topics}
+    by_topic: dict[str, list[int]] = {}
+    for cid, channel in wanted.items():
+        by_topic.setdefault(channel.topic, []).append(cid)
+    for cids in by_topic.values():
+        if len({(wanted[c].message_encoding, wanted[c].schema_id) for c in cids}) > 1:
+            return None
     # per chunk only what must be: decompress, check, and take its message indexes; the
     # offsets are then handled for all chunks at once in one buffer
     blocks: list[bytes] = []
+    # channel -> [entries, 3]: log time, offset in the joined buffer, end of its chunk there
     found: dict[int, list[np.ndarray]] = {cid: [] for cid in wanted}
     decompressor = zstandard.ZstdDecompressor()
     base = 0
@@ -119,36 +134,41 @@ def indexed_topics(data: bytes, topics: Collection[str] | None = None
             entries = _message_index(data, index.message_index_offsets[cid], cid)
             if len(entries) and int(entries[:, 1].max()) + _MESSAGE_DATA_OFFSET > len(records):
                 raise ValueError("a message index points outside its chunk's messages")
-            entries = entries.astype(np.int64)
-            entries[:, 1] += base
-            found[cid].append(entries)
+            placed = np.empty((len(entries), 3), dtype=np.int64)
+            placed[:, :2] = entries
+            placed[:, 1] += base
+            placed[:, 2] = base + len(records)
+            found[cid].append(placed)
         blocks.append(records)
         base += len(records)
     whole = b"".join(blocks)
     view = np.frombuffer(whole, dtype=np.uint8)
     out = {}
-    for cid, channel in wanted.items():
-        if not found[cid]:
+    for topic, cids in by_topic.items():
+        parts = [(cid, part) for cid in cids for part in found[cid]]
+        if not parts:
             continue
-        entries = np.concatenate(found[cid])
+        entries = np.concatenate([part for _, part in parts])
+        owner = np.concatenate([np.full(len(part), cid) for cid, part in parts])
         # log time, then write order (the chunks are in file order, and so is the buffer)
-        entries = entries[np.lexsort((entries[:, 1], entries[:, 0]))]
+        order = np.lexsort((entries[:, 1], entries[:, 0]))
+        entries, owner = entries[order], owner[order]
         offsets = entries[:, 1]
         if np.any(view[offsets] != _MESSAGE_OPCODE):
             raise ValueError("a message index points at a record that is not a message")
         lengths = view[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
-        if np.any(lengths < _MESSAGE_DATA_OFFSET - 9):
-            raise ValueError("a message record is shorter than its header")
+        if np.any(lengths < _MESSAGE_DATA_OFFSET - 9) or np.any(lengths > len(whole)):
+            raise ValueError("a message record's length does not fit its chunk")
         ends = offsets + 9 + lengths.astype(np.int64)
-        if np.any(ends > len(whole)):
+        if np.any(ends > entries[:, 2]):
             raise ValueError("a message runs past its chunk")
         channel_ids = view[offsets[:, None] + np.arange(9, 11)].copy().view("<u2").ravel()
-        if np.any(channel_ids != cid):
-            raise ValueError(f"a message index of channel {cid} points at another channel's "
-                             f"message")
+        if np.any(channel_ids != owner):
+            raise ValueError("a message index points at another channel's message")
+        channel = wanted[cids[0]]
         messages = Messages(whole, offsets + _MESSAGE_DATA_OFFSET, ends)
-        out[channel.topic] = TopicMessages(channel, summary.schemas.get(channel.schema_id),
-                                           messages, entries[:, 0])
+        out[topic] = TopicMessages(channel, summary.schemas.get(channel.schema_id), messages,
+                                   entries[:, 0])
     return out
 
 

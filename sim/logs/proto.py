@@ -183,6 +183,8 @@ def encode_rows(schema_name: str, columns: Mapping[str, np.ndarray], n: int) -> 
         if field.cpp_type in _INTEGER_TYPES and kind not in "iub":
             raise ValueError(f"{schema_name} field {name!r}: integers, not "
                              f"{np.asarray(column).dtype}")
+    if n == 0:
+        return []
     fixed = _encode_fixed(cls, columns, n)
     if fixed is not None:
         return fixed
@@ -217,16 +219,18 @@ def _field_at(descriptor: Descriptor, path: str) -> FieldDescriptor:
 
 def _encode_fixed(cls: type, columns: Mapping[str, np.ndarray], n: int) -> list[bytes] | None:
     """``encode_rows``'s messages built as arrays, where every column given is a top-level field
-    of a fixed width (a double, a fixed-width integer, a boolean, or a packed repeated double of
-    the same count in every row) and its values go into it unchanged; None otherwise, for the
-    message-by-message path. The bytes are those protobuf's serialiser writes: fields in number
-    order, each its tag and its value (a packed field's tag, length and values)."""
+    of a fixed width with explicit presence (a double, a fixed-width integer or a boolean, as
+    the project's messages have), or a packed repeated one of the same count in every row, and
+    its values go into it unchanged; None otherwise, for the message-by-message path. The bytes
+    are those protobuf's serialiser writes: fields in number order, each its tag and its value
+    (a packed field's tag, length and values); with presence a zero is written too."""
     by_name = {field.name: field for field in cls.DESCRIPTOR.fields}
     parts: list[tuple[int, np.ndarray]] = []  # (field number, [n, bytes] of tag and value)
     for name, column in columns.items():
         field = by_name.get(name)
         array = np.asarray(column)
-        if field is None or len(array) != n:
+        if field is None or array.ndim == 0 or len(array) != n or not (
+                _is_repeated(field) or field.has_presence):
             return None
         if field.type == _F.TYPE_BOOL and not _is_repeated(field) and array.dtype == np.bool_:
             tag, values = _tag(field.number, _VARINT), array.astype(np.uint8)[:, None]
@@ -285,9 +289,10 @@ def decode_columns(cls: type, buffer: bytes, starts: np.ndarray, ends: np.ndarra
     where protobuf can tell: one with explicit presence (the project's own single fields), or a
     repeated one; a field without presence (Foxglove's numbers and strings) is its default.
 
-    Messages that all share one layout (``_Layout``: this module's own always do) are read as
-    arrays straight from the buffer; any others are parsed one by one by protobuf's own parser,
-    which gives the same columns.
+    A topic whose messages all share one layout (``_Layout``: the harness's states and controls,
+    each written with the same fields) is read as arrays straight from the buffer; a topic with
+    any message laid out otherwise (other fields written, another writer's schema) is parsed
+    message by message by protobuf's own parser, which gives the same columns, only slower.
 
     Raises:
       DecodeError: a message that does not parse; its ``index`` attribute is its place.
@@ -336,12 +341,14 @@ def _never_written(field: FieldDescriptor, path: str, messages: Sequence) -> boo
 
 _VARINT, _I64, _LEN, _I32 = 0, 1, 2, 5  # the wire types read here
 _F = FieldDescriptor
+# the field types read as arrays; every other (fixed64 and uint64, whose values pass int64's,
+# uint32 and sint32, whose parser cuts a longer varint to 32 bits, enums, strings, messages)
+# is left to protobuf's parser.
 # fixed-width field types: (wire type, numpy dtype of their little-endian bytes)
-_FIXED = {_F.TYPE_DOUBLE: (_I64, "<f8"), _F.TYPE_FIXED64: (_I64, "<u8"),
-          _F.TYPE_SFIXED64: (_I64, "<i8"), _F.TYPE_FLOAT: (_I32, "<f4"),
-          _F.TYPE_FIXED32: (_I32, "<u4"), _F.TYPE_SFIXED32: (_I32, "<i4")}
-_VARINTS = (_F.TYPE_INT64, _F.TYPE_UINT64, _F.TYPE_INT32, _F.TYPE_UINT32, _F.TYPE_SINT64,
-            _F.TYPE_SINT32, _F.TYPE_BOOL, _F.TYPE_ENUM)
+_FIXED = {_F.TYPE_DOUBLE: (_I64, "<f8"), _F.TYPE_SFIXED64: (_I64, "<i8"),
+          _F.TYPE_FLOAT: (_I32, "<f4"), _F.TYPE_FIXED32: (_I32, "<u4"),
+          _F.TYPE_SFIXED32: (_I32, "<i4")}
+_VARINTS = (_F.TYPE_INT64, _F.TYPE_INT32, _F.TYPE_SINT64, _F.TYPE_BOOL)
 
 
 def _varint(data: bytes, pos: int) -> tuple[int, int]:
@@ -392,6 +399,8 @@ class _Layout:
         if not len(starts) or any(field.type not in _FIXED and field.type not in _VARINTS
                                   for field in by_number.values()):
             return None
+        if any(len(oneof.fields) > 1 for oneof in descriptor.oneofs):
+            return None  # a real oneof: the parser keeps only the last member written
         lengths = ends - starts
         size = int(lengths[0])
         if np.any(lengths != size):
@@ -421,8 +430,8 @@ class _Layout:
                     length_start = pos
                     width, pos = _varint(first, pos)
                     exact += range(length_start, pos)
-                    if width % (8 if _FIXED[field.type][0] == _I64 else 4):
-                        return None
+                    if not width or width % (8 if _FIXED[field.type][0] == _I64 else 4):
+                        return None  # an empty packed field reads as absent; a cut one fails
                 else:
                     return None  # a varint packed, a repeated field unpacked, a wrong wire type
                 fields.append((field, pos, width))
@@ -472,9 +481,9 @@ def _varint_column(raw: np.ndarray, field: FieldDescriptor) -> np.ndarray:
         value |= (raw[:, k] & 0x7F).astype(np.uint64) << np.uint64(7 * k)
     if field.type == _F.TYPE_BOOL:
         return value != 0
-    if field.type in (_F.TYPE_SINT64, _F.TYPE_SINT32):  # zigzag
+    if field.type == _F.TYPE_SINT64:  # zigzag
         return (value >> np.uint64(1)).astype(np.int64) ^ -(value & np.uint64(1)).astype(np.int64)
-    if field.type in (_F.TYPE_INT32, _F.TYPE_ENUM):  # a negative one is sign-extended to 64 bits
+    if field.type == _F.TYPE_INT32:  # the low 32 bits (a negative one is sign-extended to 64)
         return value.view(np.int64).astype(np.int32).astype(np.int64)
     return value.view(np.int64)
 

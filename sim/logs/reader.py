@@ -68,7 +68,7 @@ class RunLog:
     @property
     def raw_json(self) -> dict[str, list[bytes]]:
         """topic -> each message's JSON bytes, for the topics logged as JSON."""
-        return {t: data for t, data in self.raw.items() if self.encodings.get(t) == "json"}
+        return {t: self.raw[t] for t in self.raw if self.encodings.get(t) == "json"}
 
     def messages(self, topic: str) -> list[dict[str, Any]]:
         """The topic's messages as freshly decoded dicts, in log-time order ([] if none); a
@@ -379,6 +379,9 @@ def decode_topic(path: Path, topic: str, encoding: str, schema: Schema | None,
         except proto.DecodeError as error:
             raise LogFileError(path, f"topic {topic}: message {error.index} does not parse as "
                                      f"{schema.name}: {error}") from None
+        except OverflowError as error:  # a uint64 past int64's range
+            raise LogFileError(path, f"topic {topic}: a value of {schema.name} does not fit "
+                                     f"its column: {error}") from None
         if fields is None:
             return columns
         missing = [name for name in fields if name not in columns]

@@ -16,6 +16,7 @@ from mcap.writer import Writer
 
 from sim.logs import proto
 from sim.logs.columns import read_numeric
+from sim.logs.convert import convert_log
 from sim.logs.index import Messages
 from sim.logs.reader import read_log
 from sim.logs.scene import frame_transform_columns
@@ -289,7 +290,7 @@ def _varint_class() -> type:
     file = descriptor_pb2.FileDescriptorProto(name="other.proto", package="other",
                                               syntax="proto3")
     message = file.message_type.add(name="Sample")
-    kinds = {"a": "TYPE_INT64", "b": "TYPE_SINT64", "c": "TYPE_INT32", "d": "TYPE_UINT32",
+    kinds = {"a": "TYPE_INT64", "b": "TYPE_SINT64", "c": "TYPE_INT32", "d": "TYPE_SFIXED32",
              "e": "TYPE_BOOL", "f": "TYPE_DOUBLE"}
     for number, (name, kind) in enumerate(kinds.items(), start=1):
         message.field.add(name=name, number=number,
@@ -306,7 +307,7 @@ def _varint_class() -> type:
          f=[0.5, 1.5, -2.0]),
     # zeros left out and varints of different lengths: the messages' layouts differ, and the
     # parser reads them one by one
-    dict(a=[0, 1, 2**40], b=[0, -1, 2**20], c=[3, 0, -1], d=[0, 2**31, 5], e=[False, True, False],
+    dict(a=[0, 1, 2**40], b=[0, -1, 2**20], c=[3, 0, -1], d=[0, -2**31, 5], e=[False, True, False],
          f=[0.0, 1.0, 0.0]),
 ], ids=["one-layout", "layouts-differ"])
 def test_varints_and_left_out_fields_decode_as_the_parser_reads_them(values) -> None:
@@ -359,3 +360,129 @@ def test_messages_built_as_arrays_are_the_bytes_protobufs_serialiser_writes() ->
         proto.encode_rows(SCHEMA_STATE, {"lap": np.array([2.0])}, 1)
     with pytest.raises(ValueError, match="VehicleState: "):
         proto.encode_rows(SCHEMA_STATE, {"lap": np.array([2**64 - 1], dtype=np.uint64)}, 1)
+
+
+def _class(name: str, fields: list[tuple[str, str, int | None]], syntax: str = "proto3") -> type:
+    """A message class of (field, type, oneof index or None) fields, as another writer's."""
+    file = descriptor_pb2.FileDescriptorProto(name=f"{name}.proto", package="other",
+                                              syntax=syntax)
+    message = file.message_type.add(name=name)
+    if any(oneof is not None for _, _, oneof in fields):
+        message.oneof_decl.add(name="either")
+    for number, (field, kind, oneof) in enumerate(fields, start=1):
+        added = message.field.add(name=field, number=number,
+                                  type=getattr(descriptor_pb2.FieldDescriptorProto, kind),
+                                  label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL)
+        if oneof is not None:
+            added.oneof_index = oneof
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(file)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(f"other.{name}"))
+
+
+def test_what_the_arrays_would_misread_is_left_to_protobufs_parser() -> None:
+    """A uint32 varint longer than 32 bits (the parser keeps the low 32), a uint64 past int64,
+    a real oneof (the parser keeps the last member) and an empty packed field (absent) are read
+    by the parser, never as arrays."""
+    long_varint = b"\x08" + bytes([0x81, 0x80, 0x80, 0x80, 0x10])  # 2**32 + 1 as field 1
+    cases = [
+        (_class("Narrow", [("a", "TYPE_UINT32", None)]), [long_varint, long_varint]),
+        (_class("Either", [("a", "TYPE_DOUBLE", 0), ("b", "TYPE_DOUBLE", 0)]),
+         [b"\x09" + bytes(8) + b"\x11" + bytes(8)] * 2),
+    ]
+    for cls, items in cases:
+        messages = Messages.of(items)
+        assert proto._Layout.of(cls, messages.buffer, messages.starts, messages.ends) is None
+        _same_as_parsed(proto.decode_columns(cls, messages.buffer, messages.starts,
+                                             messages.ends), _parsed(cls, items))
+    cls = proto.message_class(SCHEMA_STATE)
+    empty = [b"\x09" + bytes(8) + b"\xb2\x01\x00"] * 2  # t, then wheel_load packed and empty
+    messages = Messages.of(empty)
+    assert proto._Layout.of(cls, messages.buffer, messages.starts, messages.ends) is None
+    assert list(proto.decode_columns(cls, messages.buffer, messages.starts, messages.ends)) == ["t"]
+    assert proto.encode_rows(SCHEMA_STATE, {"t": np.zeros(0)}, 0) == []
+
+
+def _first_draft_log(path: Path, columns: dict[str, np.ndarray]) -> None:
+    """A controls log as the first protobuf draft wrote it: implicit presence (a zero left out)
+    and varint integers, its own schema embedded, no log schema version record."""
+    draft = _class("Controls", [("t", "TYPE_DOUBLE", None), ("steer", "TYPE_DOUBLE", None),
+                                ("throttle", "TYPE_DOUBLE", None), ("brake", "TYPE_DOUBLE", None),
+                                ("gear", "TYPE_INT64", None)])
+    files = descriptor_pb2.FileDescriptorSet()
+    draft.DESCRIPTOR.file.CopyToProto(files.file.add())
+    files.file[0].package, files.file[0].name = "trackcoach", "trackcoach/logs.proto"
+    files.file[0].message_type[0].name = "Controls"
+    cls = proto.class_from_schema(SCHEMA_CONTROLS, files.SerializeToString())
+    with open(path, "wb") as file:
+        writer = Writer(file)
+        writer.start()
+        writer.add_metadata(METADATA_NAME, METADATA)
+        schema = writer.register_schema(SCHEMA_CONTROLS, "protobuf", files.SerializeToString())
+        channel = writer.register_channel(TOPIC_CONTROLS, "protobuf", schema)
+        for k in range(len(columns["t"])):
+            data = cls(**{name: column[k].item() for name, column in columns.items()})
+            writer.add_message(channel, log_time=k, data=data.SerializeToString(), publish_time=k)
+        writer.finish()
+
+
+def test_a_first_draft_protobuf_log_reads_and_converts_under_the_current_schema(tmp_path
+                                                                                ) -> None:
+    columns = {"t": np.array([0.0, 0.02, 0.04]), "steer": np.array([0.0, 0.1, -0.1]),
+               "throttle": np.array([0.5, 0.0, 1.0]), "brake": np.zeros(3),
+               "gear": np.array([1, 2, 300])}
+    draft = tmp_path / "draft.mcap"
+    _first_draft_log(draft, columns)
+    log = read_log(draft)
+    assert log.schema_version == 1 and log.encodings[TOPIC_CONTROLS] == "protobuf"
+    for name, column in columns.items():  # the zeros the draft left out read as zeros
+        np.testing.assert_array_equal(log.topics[TOPIC_CONTROLS][name], column, err_msg=name)
+    new = tmp_path / "new.mcap"
+    convert_log(draft, new, "protobuf")
+    converted = read_log(new)
+    assert converted.schema_version == LOG_SCHEMA_VERSION
+    for name, column in columns.items():
+        np.testing.assert_array_equal(converted.topics[TOPIC_CONTROLS][name], column,
+                                      err_msg=name)
+
+
+def test_logs_of_other_writers_read_as_the_mcap_library_reads_them(tmp_path) -> None:
+    """lz4 chunks, no message indexes, a topic on two channels: the index is not used where it
+    does not serve, and every message is read."""
+    from mcap.writer import CompressionType, IndexType
+
+    item = proto.encode_rows(SCHEMA_CONTROLS, {"t": np.array([0.5])}, 1)[0]
+    data = proto.schema_data(SCHEMA_CONTROLS)
+    for name, options, channels in (
+            ("lz4", dict(compression=CompressionType.LZ4), 1),
+            ("unindexed", dict(index_types=IndexType.ALL & ~IndexType.MESSAGE), 1),
+            ("two", {}, 2)):
+        path = tmp_path / f"{name}.mcap"
+        with open(path, "wb") as file:
+            writer = Writer(file, chunk_size=64, **options)
+            writer.start()
+            schema = writer.register_schema(SCHEMA_CONTROLS, "protobuf", data)
+            ids = [writer.register_channel(TOPIC_CONTROLS, "protobuf", schema)
+                   for _ in range(channels)]
+            for k in range(4):
+                writer.add_message(ids[k % channels], log_time=k, data=item, publish_time=k)
+            writer.finish()
+        for reader in (read_log, lambda p: read_numeric(p, {TOPIC_CONTROLS: ["t"]})):
+            got = reader(path)
+            topics = got.topics if hasattr(got, "topics") else got
+            assert topics[TOPIC_CONTROLS]["log_time_ns"].tolist() == [0, 1, 2, 3], name
+            assert topics[TOPIC_CONTROLS]["t"].tolist() == [0.5] * 4, name
+
+
+@pytest.mark.parametrize("reader", [read_log, lambda p: read_numeric(p, {TOPIC_STATE: ["t"]})],
+                         ids=["read_log", "read_numeric"])
+def test_a_damaged_log_format_record_is_a_one_line_error(logs, tmp_path, reader) -> None:
+    data = bytearray(logs[1].read_bytes())
+    at = data.index(LOG_FORMAT_NAME.encode())
+    data[at - 4] ^= 0xFF  # the record's name length
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    with pytest.raises(LogFileError) as error:
+        reader(damaged)
+    assert str(error.value).startswith(f"{damaged}: corrupt MCAP log") and "\n" not in str(
+        error.value)
