@@ -21,7 +21,8 @@ import numpy as np
 import zstandard
 
 from sim.logs.index import indexed_topics
-from sim.logs.reader import decode_topic, finished_schema_version, open_log, read_log
+from sim.logs.reader import (decode_topic, finished_schema_version, open_log, read_log,
+                             wanted_fields)
 from sim.logs.schema import LOG_TIME_COLUMN, LogFileError
 
 
@@ -43,12 +44,7 @@ def read_numeric(path: str | Path, wanted: Mapping[str, Sequence[str]]
         raise LogFileError(path, f"corrupt MCAP log: {error}") from None
     if found is None:
         return _via_read_log(path, wanted)
-    try:
-        finished_schema_version(path, data)
-    except LogFileError:
-        raise
-    except Exception as error:  # noqa: BLE001 - a damaged metadata record is a bad file
-        raise LogFileError(path, f"corrupt MCAP log: {type(error).__name__}: {error}") from None
+    finished_schema_version(path, data)
     out = {}
     for topic, item in found.items():
         columns = decode_topic(path, topic, item.channel.message_encoding, item.schema,
@@ -65,16 +61,6 @@ def _via_read_log(path: Path, wanted: Mapping[str, Sequence[str]]
     for topic, fields in wanted.items():
         columns = log.topics.get(topic)
         if columns is not None:
-            out[topic] = _wanted(path, topic, columns, fields, columns[LOG_TIME_COLUMN])
-    return out
-
-
-def _wanted(path: Path, topic: str, columns: Mapping[str, np.ndarray], fields: Sequence[str],
-            times: np.ndarray) -> dict[str, np.ndarray]:
-    """The wanted fields of a topic's decoded columns as float64, and its log times."""
-    missing = [name for name in fields if name not in columns]
-    if missing:
-        raise LogFileError(path, f"topic {topic}: messages lack field {missing[0]!r}")
-    out = {name: np.asarray(columns[name], dtype=np.float64) for name in fields}
-    out[LOG_TIME_COLUMN] = times
+            out[topic] = wanted_fields(path, topic, columns, fields)
+            out[topic][LOG_TIME_COLUMN] = columns[LOG_TIME_COLUMN]
     return out

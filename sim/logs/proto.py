@@ -173,14 +173,14 @@ def encode_rows(schema_name: str, columns: Mapping[str, np.ndarray], n: int) -> 
       ValueError: a column that the message has no field for, or a value its field cannot hold.
     """
     cls = message_class(schema_name)
-    paths = {name: path for name, path, _ in _leaves(cls.DESCRIPTOR)}
-    unknown = [name for name in columns if name not in paths]
+    leaves = {name: (path, field) for name, path, field in _leaves(cls.DESCRIPTOR)}
+    unknown = [name for name in columns if name not in leaves]
     if unknown:
         raise ValueError(f"{schema_name} has no field {unknown[0]!r}")
+    paths = {name: path for name, (path, _) in leaves.items()}
     for name, column in columns.items():
-        field = _field_at(cls.DESCRIPTOR, paths[name])
         kind = np.asarray(column).dtype.kind
-        if field.cpp_type in _INTEGER_TYPES and kind not in "iub":
+        if leaves[name][1].cpp_type in _INTEGER_TYPES and kind not in "iub":
             raise ValueError(f"{schema_name} field {name!r}: integers, not "
                              f"{np.asarray(column).dtype}")
     if n == 0:
@@ -207,14 +207,6 @@ def encode_rows(schema_name: str, columns: Mapping[str, np.ndarray], n: int) -> 
 
 _INTEGER_TYPES = (FieldDescriptor.CPPTYPE_INT32, FieldDescriptor.CPPTYPE_INT64,
                   FieldDescriptor.CPPTYPE_UINT32, FieldDescriptor.CPPTYPE_UINT64)
-
-
-def _field_at(descriptor: Descriptor, path: str) -> FieldDescriptor:
-    """The field at a dotted attribute path of a message."""
-    *parents, leaf = path.split(".")
-    for part in parents:
-        descriptor = descriptor.fields_by_name[part].message_type
-    return descriptor.fields_by_name[leaf]
 
 
 def _encode_fixed(cls: type, columns: Mapping[str, np.ndarray], n: int) -> list[bytes] | None:

@@ -27,7 +27,7 @@ from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from sim.logs import proto
-from sim.logs.index import Messages, indexed_topics
+from sim.logs.index import Messages, TopicMessages, indexed_topics
 from sim.logs.schema import (KNOWN_LOG_SCHEMA_VERSIONS, LOG_FORMAT_NAME, LOG_SCHEMA_VERSION_KEY,
                              LOG_TIME_COLUMN, MCAP_MAGIC, METADATA_NAME, LogFileError)
 
@@ -173,8 +173,7 @@ class _Collected:
     messages: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
     only: frozenset[str] | None = None  # the topics to keep (all where None)
     # topic -> its messages, found through the index (a finished log)
-    indexed: dict[str, tuple[Channel, Schema | None, Messages, np.ndarray]] = field(
-        default_factory=dict)
+    indexed: dict[str, TopicMessages] = field(default_factory=dict)
 
     log_format: dict[str, str] | None = None  # the trackcoach.log record, if the log has one
 
@@ -204,9 +203,7 @@ def _read_finished(file, collected: _Collected) -> None:
         collected.add_attachment(record)
     found = indexed_topics(data, collected.only)
     if found is not None:
-        for topic, item in found.items():
-            collected.indexed[topic] = (item.channel, item.schema, item.messages,
-                                        item.log_time_ns)
+        collected.indexed = found
         return
     # finished without a chunk index (not written by this project): the mcap reader's order
     only = None if collected.only is None else list(collected.only)
@@ -296,19 +293,20 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> RunLog:
         channel = next(c for c in collected.channels.values() if c.topic == topic)
         # stable: messages with equal log times keep their write order
         items = sorted(items, key=lambda item: item[0])
-        found[topic] = (channel, collected.schemas.get(channel.schema_id),
-                        Messages.of([data for _, data in items]),
-                        np.array([t for t, _ in items], dtype=np.int64))
+        found[topic] = TopicMessages(channel, collected.schemas.get(channel.schema_id),
+                                     Messages.of([data for _, data in items]),
+                                     np.array([t for t, _ in items], dtype=np.int64))
     topics: dict[str, dict[str, np.ndarray]] = {}
     encodings: dict[str, str] = {}
     schemas: dict[str, str] = {}
-    for topic, (channel, schema, messages, times) in found.items():
-        encodings[topic] = channel.message_encoding
-        schemas[topic] = "" if schema is None else schema.name
-        columns = decode_topic(path, topic, channel.message_encoding, schema, messages)
-        columns[LOG_TIME_COLUMN] = times
+    for topic, item in found.items():
+        encodings[topic] = item.channel.message_encoding
+        schemas[topic] = "" if item.schema is None else item.schema.name
+        columns = decode_topic(path, topic, item.channel.message_encoding, item.schema,
+                               item.messages)
+        columns[LOG_TIME_COLUMN] = item.log_time_ns
         topics[topic] = columns
-    raw = _RawMessages({topic: messages for topic, (_, _, messages, _) in found.items()})
+    raw = _RawMessages({topic: item.messages for topic, item in found.items()})
     return RunLog(path=path, metadata=collected.metadata, attachments=collected.attachments,
                   attachment_media_types=collected.media_types, topics=topics,
                   truncated=truncated, raw=raw, encodings=encodings, schemas=schemas,
@@ -338,12 +336,18 @@ def schema_version(path: Path, log_format: Mapping[str, str] | None) -> int:
 
 
 def finished_schema_version(path: Path, data: bytes) -> int:
-    """``schema_version`` of a finished log's bytes, from its summary's metadata records."""
-    reader = SeekingReader(io.BytesIO(data))
+    """``schema_version`` of a finished log's bytes, from its summary's metadata records.
+
+    Raises:
+      LogFileError: as ``schema_version``, or a metadata record that does not parse.
+    """
     log_format = None
-    for record in reader.iter_metadata():
-        if record.name == LOG_FORMAT_NAME:
-            log_format = dict(record.metadata)
+    try:
+        for record in SeekingReader(io.BytesIO(data)).iter_metadata():
+            if record.name == LOG_FORMAT_NAME:
+                log_format = dict(record.metadata)
+    except Exception as error:  # noqa: BLE001 - a damaged metadata record is a bad file
+        raise LogFileError(path, f"corrupt MCAP log: {type(error).__name__}: {error}") from None
     return schema_version(path, log_format)
 
 
@@ -382,14 +386,22 @@ def decode_topic(path: Path, topic: str, encoding: str, schema: Schema | None,
         except OverflowError as error:  # a uint64 past int64's range
             raise LogFileError(path, f"topic {topic}: a value of {schema.name} does not fit "
                                      f"its column: {error}") from None
-        if fields is None:
-            return columns
-        missing = [name for name in fields if name not in columns]
-        if missing:
-            raise LogFileError(path, f"topic {topic}: messages lack field {missing[0]!r}")
-        return {name: np.asarray(columns[name], dtype=np.float64) for name in fields}
+        return columns if fields is None else wanted_fields(path, topic, columns, fields)
     raise LogFileError(path, f"topic {topic}: message encoding {encoding!r} is not json or "
                              f"protobuf")
+
+
+def wanted_fields(path: Path, topic: str, columns: Mapping[str, np.ndarray],
+                  fields: Sequence[str]) -> dict[str, np.ndarray]:
+    """The ``fields`` of a topic's decoded columns, as float64.
+
+    Raises:
+      LogFileError: a field the columns lack.
+    """
+    missing = [name for name in fields if name not in columns]
+    if missing:
+        raise LogFileError(path, f"topic {topic}: messages lack field {missing[0]!r}")
+    return {name: np.asarray(columns[name], dtype=np.float64) for name in fields}
 
 
 def _json_fields(path: Path, topic: str, messages: Messages, fields: Sequence[str]
